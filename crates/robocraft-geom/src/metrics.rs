@@ -1,0 +1,260 @@
+//! Distances between point clouds in the RoboCraft convention (DESIGN.md "Metrics"): unsquared
+//! Euclidean; `chamfer` and `hausdorff` sum both directions; `emd` is the mean matched distance of
+//! the optimal one-to-one assignment. Sums run in `f64`.
+
+use rayon::prelude::*;
+
+use crate::error::{GeomError, Result};
+use crate::lap::LapWorkspace;
+use crate::points::dist2;
+use crate::spatial::KdTree;
+
+/// Above this many point pairs the nearest-neighbour search uses k-d trees instead of a scan.
+const BRUTE_FORCE_PAIRS: usize = 1 << 22;
+
+fn check_nonempty(a: &[[f32; 3]], b: &[[f32; 3]]) -> Result<()> {
+    for (what, c) in [("first cloud", a), ("second cloud", b)] {
+        if c.is_empty() {
+            return Err(GeomError::Empty { what: what.into() });
+        }
+    }
+    Ok(())
+}
+
+/// For every point of `a` its distance to the nearest point of `b`, and for every point of `b`
+/// its distance to the nearest of `a`.
+///
+/// # Shapes
+/// Returns `(a.len(), b.len())` distances, metres.
+pub fn nearest_distances(a: &[[f32; 3]], b: &[[f32; 3]]) -> (Vec<f32>, Vec<f32>) {
+    if a.is_empty() || b.is_empty() {
+        return (vec![f32::INFINITY; a.len()], vec![f32::INFINITY; b.len()]);
+    }
+    if a.len() * b.len() <= BRUTE_FORCE_PAIRS {
+        return nearest_brute_force(a, b);
+    }
+    let one_way = |from: &[[f32; 3]], to: &[[f32; 3]]| -> Vec<f32> {
+        let tree = KdTree::build(to).expect("non-empty, checked above");
+        from.par_iter().map(|p| tree.nearest(p).1).collect()
+    };
+    (one_way(a, b), one_way(b, a))
+}
+
+/// One scan over all pairs, minimising along rows and columns together.
+fn nearest_brute_force(a: &[[f32; 3]], b: &[[f32; 3]]) -> (Vec<f32>, Vec<f32>) {
+    let bx: Vec<f32> = b.iter().map(|p| p[0]).collect();
+    let by: Vec<f32> = b.iter().map(|p| p[1]).collect();
+    let bz: Vec<f32> = b.iter().map(|p| p[2]).collect();
+    let mut col_min = vec![f32::INFINITY; b.len()];
+    let mut row_min = Vec::with_capacity(a.len());
+    for p in a {
+        let mut best = f32::INFINITY;
+        for (((cm, &x), &y), &z) in col_min.iter_mut().zip(&bx).zip(&by).zip(&bz) {
+            let dx = p[0] - x;
+            let dy = p[1] - y;
+            let dz = p[2] - z;
+            let d = dx * dx + dy * dy + dz * dz;
+            best = best.min(d);
+            *cm = cm.min(d);
+        }
+        row_min.push(best.sqrt());
+    }
+    (row_min, col_min.into_iter().map(f32::sqrt).collect())
+}
+
+fn mean(v: &[f32]) -> f64 {
+    v.iter().map(|&x| x as f64).sum::<f64>() / v.len() as f64
+}
+
+fn max(v: &[f32]) -> f64 {
+    v.iter().fold(0.0f32, |m, &x| m.max(x)) as f64
+}
+
+/// Chamfer distance: mean over `a` of the nearest distance to `b` plus mean over `b` of the
+/// nearest distance to `a`, metres. Counts may differ.
+pub fn chamfer(a: &[[f32; 3]], b: &[[f32; 3]]) -> Result<f64> {
+    check_nonempty(a, b)?;
+    let (ab, ba) = nearest_distances(a, b);
+    Ok(mean(&ab) + mean(&ba))
+}
+
+/// Hausdorff distance in the RoboCraft convention: max over `a` of the nearest distance to `b`
+/// plus max over `b` of the nearest distance to `a`, metres.
+pub fn hausdorff(a: &[[f32; 3]], b: &[[f32; 3]]) -> Result<f64> {
+    check_nonempty(a, b)?;
+    let (ab, ba) = nearest_distances(a, b);
+    Ok(max(&ab) + max(&ba))
+}
+
+/// Chamfer and Hausdorff from one nearest-neighbour pass.
+pub fn chamfer_and_hausdorff(a: &[[f32; 3]], b: &[[f32; 3]]) -> Result<(f64, f64)> {
+    check_nonempty(a, b)?;
+    let (ab, ba) = nearest_distances(a, b);
+    Ok((mean(&ab) + mean(&ba), max(&ab) + max(&ba)))
+}
+
+/// The Earth Mover's distance between equal-size clouds and the matching that attains it.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Emd {
+    /// Mean distance between matched points, metres.
+    pub distance: f64,
+    /// `assignment[i]` is the point of `b` matched to point `i` of `a` (a permutation).
+    pub assignment: Vec<usize>,
+}
+
+/// Reusable buffers for [`emd`]: the cost matrix and the assignment solver's scratch.
+#[derive(Default, Debug)]
+pub struct EmdWorkspace {
+    cost: Vec<f64>,
+    lap: LapWorkspace,
+}
+
+impl EmdWorkspace {
+    /// A new, empty workspace.
+    pub fn new() -> Self {
+        Self::default()
+    }
+
+    /// Exact EMD of `a` and `b` (see [`emd`]), reusing this workspace's memory.
+    pub fn emd(&mut self, a: &[[f32; 3]], b: &[[f32; 3]]) -> Result<Emd> {
+        check_nonempty(a, b)?;
+        if a.len() != b.len() {
+            return Err(GeomError::CountMismatch { n_a: a.len(), n_b: b.len() });
+        }
+        let n = a.len();
+        self.cost.resize(n * n, 0.0);
+        let fill = |(i, row): (usize, &mut [f64])| {
+            let p = &a[i];
+            for (c, q) in row.iter_mut().zip(b) {
+                *c = (dist2(p, q) as f64).sqrt();
+            }
+        };
+        if n >= 512 {
+            self.cost.par_chunks_mut(n).enumerate().for_each(fill);
+        } else {
+            self.cost.chunks_mut(n).enumerate().for_each(fill);
+        }
+        let assignment = self.lap.solve(n, &self.cost).to_vec();
+        let total: f64 = assignment.iter().enumerate().map(|(i, &j)| self.cost[i * n + j]).sum();
+        Ok(Emd { distance: total / n as f64, assignment })
+    }
+}
+
+/// Exact Earth Mover's distance: the mean distance under the optimal one-to-one assignment of
+/// `a` to `b` (Jonker–Volgenant on the dense `f64` distance matrix). Equal counts are required.
+pub fn emd(a: &[[f32; 3]], b: &[[f32; 3]]) -> Result<Emd> {
+    EmdWorkspace::new().emd(a, b)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use rand::{Rng, SeedableRng};
+
+    fn cloud(rng: &mut impl Rng, n: usize) -> Vec<[f32; 3]> {
+        (0..n).map(|_| [rng.random::<f32>() * 0.1, rng.random::<f32>() * 0.1, rng.random::<f32>() * 0.1]).collect()
+    }
+
+    fn brute_emd(a: &[[f32; 3]], b: &[[f32; 3]]) -> f64 {
+        fn permutations(n: usize) -> Vec<Vec<usize>> {
+            if n == 0 {
+                return vec![vec![]];
+            }
+            let mut out = Vec::new();
+            for p in permutations(n - 1) {
+                for k in 0..=p.len() {
+                    let mut q = p.clone();
+                    q.insert(k, n - 1);
+                    out.push(q);
+                }
+            }
+            out
+        }
+        permutations(a.len())
+            .iter()
+            .map(|perm| perm.iter().enumerate().map(|(i, &j)| (dist2(&a[i], &b[j]) as f64).sqrt()).sum::<f64>())
+            .fold(f64::INFINITY, f64::min)
+            / a.len() as f64
+    }
+
+    #[test]
+    fn emd_is_optimal_on_small_cases() {
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(3);
+        for n in 1..=7 {
+            for _ in 0..10 {
+                let (a, b) = (cloud(&mut rng, n), cloud(&mut rng, n));
+                let e = emd(&a, &b).unwrap();
+                assert!((e.distance - brute_emd(&a, &b)).abs() < 1e-9);
+            }
+        }
+    }
+
+    #[test]
+    fn emd_with_duplicates_and_ties() {
+        // Every point of `a` sits on the same spot: any matching is optimal.
+        let a = vec![[0.0f32, 0.0, 0.0]; 6];
+        let b: Vec<[f32; 3]> = (0..6).map(|i| [i as f32 * 0.01, 0.0, 0.0]).collect();
+        let e = emd(&a, &b).unwrap();
+        assert!((e.distance - 0.025).abs() < 1e-9, "{}", e.distance);
+        let mut seen = e.assignment.clone();
+        seen.sort();
+        assert_eq!(seen, (0..6).collect::<Vec<_>>());
+        // Identical clouds, each point doubled: distance zero.
+        let c: Vec<[f32; 3]> = b.iter().chain(b.iter()).copied().collect();
+        assert_eq!(emd(&c, &c).unwrap().distance, 0.0);
+        // Two points exchanged between clouds with equal cost either way.
+        let sq = vec![[0.0f32, 0.0, 0.0], [1.0, 1.0, 0.0]];
+        let sq2 = vec![[1.0f32, 0.0, 0.0], [0.0, 1.0, 0.0]];
+        assert!((emd(&sq, &sq2).unwrap().distance - 1.0).abs() < 1e-9);
+    }
+
+    #[test]
+    fn emd_of_permuted_copy_is_zero_and_recovers_the_permutation() {
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(4);
+        let a = cloud(&mut rng, 200);
+        let perm: Vec<usize> = (0..200).map(|i| (i * 37 + 11) % 200).collect();
+        let b: Vec<[f32; 3]> = perm.iter().map(|&k| a[k]).collect();
+        let e = emd(&a, &b).unwrap();
+        assert_eq!(e.distance, 0.0);
+        for (i, &j) in e.assignment.iter().enumerate() {
+            assert_eq!(perm[j], i);
+        }
+    }
+
+    #[test]
+    fn unequal_counts_and_empty_clouds_are_errors() {
+        let a = vec![[0.0f32; 3]; 3];
+        let b = vec![[0.0f32; 3]; 4];
+        let err = emd(&a, &b).unwrap_err().to_string();
+        assert!(err.contains('3') && err.contains('4'), "{err}");
+        assert!(chamfer(&a, &b).is_ok());
+        assert!(chamfer(&a, &[]).is_err());
+        assert!(hausdorff(&[], &b).is_err());
+    }
+
+    #[test]
+    fn kd_tree_path_matches_brute_force() {
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(5);
+        let a = cloud(&mut rng, 2500);
+        let b = cloud(&mut rng, 2000);
+        let (ab, ba) = nearest_brute_force(&a, &b);
+        let tree_b = KdTree::build(&b).unwrap();
+        let tree_a = KdTree::build(&a).unwrap();
+        for (p, d) in a.iter().zip(&ab) {
+            assert!((tree_b.nearest(p).1 - d).abs() < 1e-6);
+        }
+        for (p, d) in b.iter().zip(&ba) {
+            assert!((tree_a.nearest(p).1 - d).abs() < 1e-6);
+        }
+    }
+
+    #[test]
+    fn metrics_of_a_shift() {
+        // Two single points 3 cm apart: every metric equals the gap (CD and HD count it twice).
+        let a = [[0.0f32, 0.0, 0.0]];
+        let b = [[0.03f32, 0.0, 0.0]];
+        assert!((chamfer(&a, &b).unwrap() - 0.06).abs() < 1e-7);
+        assert!((hausdorff(&a, &b).unwrap() - 0.06).abs() < 1e-7);
+        assert!((emd(&a, &b).unwrap().distance - 0.03).abs() < 1e-7);
+    }
+}
