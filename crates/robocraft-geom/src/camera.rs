@@ -86,13 +86,22 @@ impl Camera {
     pub fn validate(&self) -> Result<()> {
         let k = &self.intrinsics;
         if k.width == 0 || k.height == 0 {
-            return Err(GeomError::param("width/height", format!("camera {} has an empty image", self.name)));
+            return Err(GeomError::param(
+                "width/height",
+                format!("camera {} has an empty image", self.name),
+            ));
         }
         if !(k.fx > 0.0 && k.fy > 0.0 && k.cx.is_finite() && k.cy.is_finite()) {
-            return Err(GeomError::param("fx/fy", format!("camera {} needs positive focal lengths", self.name)));
+            return Err(GeomError::param(
+                "fx/fy",
+                format!("camera {} needs positive focal lengths", self.name),
+            ));
         }
         if !(self.depth_scale > 0.0 && self.depth_scale.is_finite()) {
-            return Err(GeomError::param("depth_scale", format!("camera {} needs a positive depth scale", self.name)));
+            return Err(GeomError::param(
+                "depth_scale",
+                format!("camera {} needs a positive depth scale", self.name),
+            ));
         }
         Ok(())
     }
@@ -100,7 +109,10 @@ impl Camera {
     /// Projects a world point; `None` when it is behind the camera (or on its plane).
     #[inline]
     pub fn project(&self, point_in_world: &Vector3<f32>) -> Option<Projection> {
-        let p = self.world_from_camera.inverse().transform_point(point_in_world);
+        let p = self
+            .world_from_camera
+            .inverse()
+            .transform_point(point_in_world);
         self.project_camera_point(&p)
     }
 
@@ -123,7 +135,8 @@ impl Camera {
     #[inline]
     pub fn back_project(&self, u: f32, v: f32, depth: f32) -> Vector3<f32> {
         let k = &self.intrinsics;
-        let point_in_camera = Vector3::new((u - k.cx) / k.fx * depth, (v - k.cy) / k.fy * depth, depth);
+        let point_in_camera =
+            Vector3::new((u - k.cx) / k.fx * depth, (v - k.cy) / k.fy * depth, depth);
         self.world_from_camera.transform_point(&point_in_camera)
     }
 
@@ -133,11 +146,18 @@ impl Camera {
     /// # Shapes
     /// `depth`: `height * width` values.
     pub fn back_project_depth(&self, depth: &[u16]) -> Result<BackProjection> {
-        let (w, h) = (self.intrinsics.width as usize, self.intrinsics.height as usize);
+        let (w, h) = (
+            self.intrinsics.width as usize,
+            self.intrinsics.height as usize,
+        );
         if depth.len() != w * h {
             return Err(GeomError::param(
                 "depth",
-                format!("camera {} is {w}x{h} but its depth image has {} pixels", self.name, depth.len()),
+                format!(
+                    "camera {} is {w}x{h} but its depth image has {} pixels",
+                    self.name,
+                    depth.len()
+                ),
             ));
         }
         let rows: Vec<(Vec<[f32; 3]>, Vec<u32>)> = depth
@@ -200,7 +220,9 @@ impl Camera {
                     world_from_camera: pose,
                     depth_scale: c.depth_scale,
                 };
-                camera.validate().map_err(|e| GeomError::format(path, e.to_string()))?;
+                camera
+                    .validate()
+                    .map_err(|e| GeomError::format(path, e.to_string()))?;
                 Ok(camera)
             })
             .collect()
@@ -236,7 +258,14 @@ mod tests {
     fn camera() -> Camera {
         Camera {
             name: "cam0".into(),
-            intrinsics: Intrinsics { width: 64, height: 48, fx: 60.0, fy: 61.0, cx: 31.5, cy: 23.5 },
+            intrinsics: Intrinsics {
+                width: 64,
+                height: 48,
+                fx: 60.0,
+                fy: 61.0,
+                cx: 31.5,
+                cy: 23.5,
+            },
             world_from_camera: Pose::look_at(
                 Vector3::new(0.3, -0.3, 0.35),
                 Vector3::new(0.0, 0.0, 0.01),
@@ -259,7 +288,9 @@ mod tests {
         for (u, v, d) in [(0.0, 0.0, 0.4), (63.0, 47.0, 0.25), (10.5, 30.25, 0.5)] {
             let p = cam.back_project(u, v, d);
             let px = cam.project(&p).unwrap();
-            assert!((px.u - u).abs() < 1e-3 && (px.v - v).abs() < 1e-3 && (px.depth - d).abs() < 1e-6);
+            assert!(
+                (px.u - u).abs() < 1e-3 && (px.v - v).abs() < 1e-3 && (px.depth - d).abs() < 1e-6
+            );
         }
     }
 
@@ -272,7 +303,9 @@ mod tests {
         let bp = cam.back_project_depth(&depth).unwrap();
         assert_eq!(bp.pixels, vec![5 * 64 + 7, 20 * 64 + 30]);
         let px = cam.project(&Vector3::from(bp.points_in_world[0])).unwrap();
-        assert!((px.u - 7.0).abs() < 1e-3 && (px.v - 5.0).abs() < 1e-3 && (px.depth - 0.4).abs() < 1e-6);
+        assert!(
+            (px.u - 7.0).abs() < 1e-3 && (px.v - 5.0).abs() < 1e-3 && (px.depth - 0.4).abs() < 1e-6
+        );
         assert!(cam.back_project_depth(&depth[1..]).is_err());
     }
 
@@ -285,11 +318,20 @@ mod tests {
         let back = Camera::read_rig(&path).unwrap();
         assert_eq!(back.len(), 1);
         assert_eq!(back[0].intrinsics, camera().intrinsics);
-        assert!(back[0].world_from_camera.rotation.angle_to(&camera().world_from_camera.rotation) < 1e-5);
+        assert!(
+            back[0]
+                .world_from_camera
+                .rotation
+                .angle_to(&camera().world_from_camera.rotation)
+                < 1e-5
+        );
 
         std::fs::write(&path, r#"{"cameras": [{"name": "a", "width": 4, "height": 4, "fx": 1, "fy": 1, "cx": 1, "cy": 1, "world_from_camera": [1,0,0,0], "depth_scale": 1000}]}"#).unwrap();
         let e = Camera::read_rig(&path).unwrap_err().to_string();
-        assert!(e.contains("cameras.json") && e.contains("16 numbers"), "{e}");
+        assert!(
+            e.contains("cameras.json") && e.contains("16 numbers"),
+            "{e}"
+        );
         std::fs::write(&path, r#"{"cameras": [], "extra": 1}"#).unwrap();
         let e = Camera::read_rig(&path).unwrap_err().to_string();
         assert!(e.contains("extra"), "{e}");

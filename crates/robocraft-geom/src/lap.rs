@@ -1,10 +1,12 @@
 //! Exact linear assignment on a dense square cost matrix: Jonker & Volgenant (1987), "A shortest
 //! augmenting path algorithm for dense and sparse linear assignment problems".
 //!
-//! Three phases: column reduction with reduction transfer, two passes of augmenting row
-//! reduction (an auction-like step that settles most rows cheaply), then Dijkstra-style shortest
-//! augmenting paths for the rest. The result is an optimal assignment; the dual prices are kept
-//! consistent throughout, so optimality does not depend on the heuristics of the first phases.
+//! Column reduction with reduction transfer, then a Dijkstra-style shortest augmenting path for
+//! every row left free. The dual prices stay feasible throughout, so the result is optimal.
+//!
+//! JV's optional augmenting row reduction (an auction-like middle phase) is left out on purpose:
+//! on point-cloud distance matrices its bids bounce between near-equal columns, and it measured
+//! 2.7× slower overall on the anchors' 300- and 1000-point cases (BENCHMARKS.md).
 
 /// Scratch memory for [`solve`], reused across calls so hot loops (training, planning) allocate once.
 #[derive(Default, Debug)]
@@ -57,12 +59,6 @@ impl LapWorkspace {
             return &self.x;
         }
         self.column_reduction(n, cost);
-        for _ in 0..2 {
-            if self.free.is_empty() {
-                break;
-            }
-            self.augmenting_row_reduction(n, cost);
-        }
         let free = std::mem::take(&mut self.free);
         for &row in &free {
             self.augment(n, cost, row);
@@ -108,67 +104,6 @@ impl LapWorkspace {
                 v[j] -= min;
             }
         }
-    }
-
-    /// One pass of augmenting row reduction over the free rows.
-    fn augmenting_row_reduction(&mut self, n: usize, cost: &[f64]) {
-        let free = &mut self.free;
-        let (x, y, v) = (&mut self.x, &mut self.y, &mut self.v);
-        let n_free = free.len();
-        let mut current = 0usize;
-        let mut new_free = 0usize;
-        let mut rr_count = 0usize;
-        while current < n_free {
-            rr_count += 1;
-            let free_i = free[current];
-            current += 1;
-            let row = &cost[free_i * n..(free_i + 1) * n];
-            // The smallest and second-smallest reduced costs of this row.
-            let mut j1 = 0usize;
-            let mut u1 = row[0] - v[0];
-            let mut j2 = NONE;
-            let mut u2 = f64::INFINITY;
-            for j in 1..n {
-                let h = row[j] - v[j];
-                if h < u2 {
-                    if h >= u1 {
-                        u2 = h;
-                        j2 = j;
-                    } else {
-                        u2 = u1;
-                        u1 = h;
-                        j2 = j1;
-                        j1 = j;
-                    }
-                }
-            }
-            let mut i0 = y[j1];
-            let v1_new = v[j1] - (u2 - u1);
-            let v1_lowers = v1_new < v[j1];
-            if rr_count < current * n {
-                if v1_lowers {
-                    v[j1] = v1_new;
-                } else if i0 != NONE && j2 != NONE {
-                    j1 = j2;
-                    i0 = y[j2];
-                }
-                if i0 != NONE {
-                    if v1_lowers {
-                        current -= 1;
-                        free[current] = i0;
-                    } else {
-                        free[new_free] = i0;
-                        new_free += 1;
-                    }
-                }
-            } else if i0 != NONE {
-                free[new_free] = i0;
-                new_free += 1;
-            }
-            x[free_i] = j1;
-            y[j1] = free_i;
-        }
-        free.truncate(new_free);
     }
 
     /// Finds a shortest augmenting path from `start` (Dijkstra on reduced costs) and flips it.
@@ -308,7 +243,8 @@ mod tests {
 
     fn is_permutation(a: &[usize]) -> bool {
         let mut seen = vec![false; a.len()];
-        a.iter().all(|&j| j < a.len() && !std::mem::replace(&mut seen[j], true))
+        a.iter()
+            .all(|&j| j < a.len() && !std::mem::replace(&mut seen[j], true))
     }
 
     #[test]
@@ -326,7 +262,11 @@ mod tests {
             let a = ws.solve(n, &cost).to_vec();
             assert!(is_permutation(&a), "{a:?}");
             let best = brute_force(n, &cost);
-            assert!((total(n, &cost, &a) - best).abs() < 1e-12, "trial {trial}: {} vs {best}", total(n, &cost, &a));
+            assert!(
+                (total(n, &cost, &a) - best).abs() < 1e-12,
+                "trial {trial}: {} vs {best}",
+                total(n, &cost, &a)
+            );
         }
     }
 
@@ -335,7 +275,9 @@ mod tests {
         let n = 50;
         let a = solve(n, &vec![1.0; n * n]);
         assert!(is_permutation(&a));
-        let cost: Vec<f64> = (0..n * n).map(|k| if k / n == k % n { 0.0 } else { 1.0 }).collect();
+        let cost: Vec<f64> = (0..n * n)
+            .map(|k| if k / n == k % n { 0.0 } else { 1.0 })
+            .collect();
         assert_eq!(solve(n, &cost), (0..n).collect::<Vec<_>>());
         assert!(solve(0, &[]).is_empty());
     }

@@ -6,7 +6,6 @@ use rayon::prelude::*;
 
 use crate::error::{GeomError, Result};
 use crate::lap::LapWorkspace;
-use crate::points::dist2;
 use crate::spatial::KdTree;
 
 /// Above this many point pairs the nearest-neighbour search uses k-d trees instead of a scan.
@@ -40,26 +39,62 @@ pub fn nearest_distances(a: &[[f32; 3]], b: &[[f32; 3]]) -> (Vec<f32>, Vec<f32>)
     (one_way(a, b), one_way(b, a))
 }
 
-/// One scan over all pairs, minimising along rows and columns together.
+/// One scan over all pairs, minimising along rows and columns together. Rows of `a` are split
+/// across threads for larger inputs; each thread keeps its own column minima, merged at the end.
 fn nearest_brute_force(a: &[[f32; 3]], b: &[[f32; 3]]) -> (Vec<f32>, Vec<f32>) {
-    let bx: Vec<f32> = b.iter().map(|p| p[0]).collect();
-    let by: Vec<f32> = b.iter().map(|p| p[1]).collect();
-    let bz: Vec<f32> = b.iter().map(|p| p[2]).collect();
-    let mut col_min = vec![f32::INFINITY; b.len()];
-    let mut row_min = Vec::with_capacity(a.len());
-    for p in a {
-        let mut best = f32::INFINITY;
-        for (((cm, &x), &y), &z) in col_min.iter_mut().zip(&bx).zip(&by).zip(&bz) {
-            let dx = p[0] - x;
-            let dy = p[1] - y;
-            let dz = p[2] - z;
-            let d = dx * dx + dy * dy + dz * dz;
-            best = best.min(d);
-            *cm = cm.min(d);
+    const LANES: usize = 8;
+    // Structure of arrays, padded to whole lanes with far-away points.
+    let padded = b.len().div_ceil(LANES) * LANES;
+    let mut soa = vec![[f32::MAX / 4.0; LANES]; 3 * padded / LANES];
+    for (j, q) in b.iter().enumerate() {
+        for k in 0..3 {
+            soa[(j / LANES) * 3 + k][j % LANES] = q[k];
         }
-        row_min.push(best.sqrt());
     }
-    (row_min, col_min.into_iter().map(f32::sqrt).collect())
+    let scan = |rows: &[[f32; 3]]| -> (Vec<f32>, Vec<[f32; LANES]>) {
+        let mut col_min = vec![[f32::INFINITY; LANES]; padded / LANES];
+        let mut row_min = Vec::with_capacity(rows.len());
+        for p in rows {
+            let mut best = [f32::INFINITY; LANES];
+            for (block, cm) in soa.chunks_exact(3).zip(col_min.iter_mut()) {
+                for l in 0..LANES {
+                    let dx = p[0] - block[0][l];
+                    let dy = p[1] - block[1][l];
+                    let dz = p[2] - block[2][l];
+                    let d = dx * dx + dy * dy + dz * dz;
+                    // Plain comparisons (not `f32::min`, whose NaN rule blocks SIMD) vectorise.
+                    best[l] = if d < best[l] { d } else { best[l] };
+                    cm[l] = if d < cm[l] { d } else { cm[l] };
+                }
+            }
+            row_min.push(best.iter().fold(f32::INFINITY, |m, &v| m.min(v)).sqrt());
+        }
+        (row_min, col_min)
+    };
+    let (row_min, col_min) = if a.len() * b.len() >= 1 << 18 {
+        let chunk = a.len().div_ceil(rayon::current_num_threads());
+        a.par_chunks(chunk.max(1)).map(scan).reduce(
+            || (Vec::new(), vec![[f32::INFINITY; LANES]; padded / LANES]),
+            |(mut ra, mut ca), (rb, cb)| {
+                ra.extend(rb);
+                for (x, y) in ca.iter_mut().zip(cb) {
+                    for l in 0..LANES {
+                        x[l] = x[l].min(y[l]);
+                    }
+                }
+                (ra, ca)
+            },
+        )
+    } else {
+        scan(a)
+    };
+    let col_min = col_min
+        .iter()
+        .flatten()
+        .take(b.len())
+        .map(|d| d.sqrt())
+        .collect();
+    (row_min, col_min)
 }
 
 fn mean(v: &[f32]) -> f64 {
@@ -102,6 +137,15 @@ pub struct Emd {
     pub assignment: Vec<usize>,
 }
 
+/// The assignment cost: Euclidean distance, computed in `f64` from the `f32` coordinates.
+#[inline]
+fn cost(a: &[f32; 3], b: &[f32; 3]) -> f64 {
+    let dx = a[0] as f64 - b[0] as f64;
+    let dy = a[1] as f64 - b[1] as f64;
+    let dz = a[2] as f64 - b[2] as f64;
+    (dx * dx + dy * dy + dz * dz).sqrt()
+}
+
 /// Reusable buffers for [`emd`]: the cost matrix and the assignment solver's scratch.
 #[derive(Default, Debug)]
 pub struct EmdWorkspace {
@@ -119,14 +163,17 @@ impl EmdWorkspace {
     pub fn emd(&mut self, a: &[[f32; 3]], b: &[[f32; 3]]) -> Result<Emd> {
         check_nonempty(a, b)?;
         if a.len() != b.len() {
-            return Err(GeomError::CountMismatch { n_a: a.len(), n_b: b.len() });
+            return Err(GeomError::CountMismatch {
+                n_a: a.len(),
+                n_b: b.len(),
+            });
         }
         let n = a.len();
         self.cost.resize(n * n, 0.0);
         let fill = |(i, row): (usize, &mut [f64])| {
             let p = &a[i];
             for (c, q) in row.iter_mut().zip(b) {
-                *c = (dist2(p, q) as f64).sqrt();
+                *c = cost(p, q);
             }
         };
         if n >= 512 {
@@ -135,8 +182,15 @@ impl EmdWorkspace {
             self.cost.chunks_mut(n).enumerate().for_each(fill);
         }
         let assignment = self.lap.solve(n, &self.cost).to_vec();
-        let total: f64 = assignment.iter().enumerate().map(|(i, &j)| self.cost[i * n + j]).sum();
-        Ok(Emd { distance: total / n as f64, assignment })
+        let total: f64 = assignment
+            .iter()
+            .enumerate()
+            .map(|(i, &j)| self.cost[i * n + j])
+            .sum();
+        Ok(Emd {
+            distance: total / n as f64,
+            assignment,
+        })
     }
 }
 
@@ -152,7 +206,15 @@ mod tests {
     use rand::{Rng, SeedableRng};
 
     fn cloud(rng: &mut impl Rng, n: usize) -> Vec<[f32; 3]> {
-        (0..n).map(|_| [rng.random::<f32>() * 0.1, rng.random::<f32>() * 0.1, rng.random::<f32>() * 0.1]).collect()
+        (0..n)
+            .map(|_| {
+                [
+                    rng.random::<f32>() * 0.1,
+                    rng.random::<f32>() * 0.1,
+                    rng.random::<f32>() * 0.1,
+                ]
+            })
+            .collect()
     }
 
     fn brute_emd(a: &[[f32; 3]], b: &[[f32; 3]]) -> f64 {
@@ -172,7 +234,12 @@ mod tests {
         }
         permutations(a.len())
             .iter()
-            .map(|perm| perm.iter().enumerate().map(|(i, &j)| (dist2(&a[i], &b[j]) as f64).sqrt()).sum::<f64>())
+            .map(|perm| {
+                perm.iter()
+                    .enumerate()
+                    .map(|(i, &j)| cost(&a[i], &b[j]))
+                    .sum::<f64>()
+            })
             .fold(f64::INFINITY, f64::min)
             / a.len() as f64
     }

@@ -19,13 +19,8 @@ impl Points {
 
     /// Builds from a flat `[x0, y0, z0, x1, …]` slice; its length must be a multiple of 3.
     pub fn from_flat(flat: &[f32]) -> Option<Self> {
-        (flat.len() % 3 == 0).then(|| {
-            Points(
-                flat.chunks_exact(3)
-                    .map(|c| [c[0], c[1], c[2]])
-                    .collect(),
-            )
-        })
+        (flat.len() % 3 == 0)
+            .then(|| Points(flat.chunks_exact(3).map(|c| [c[0], c[1], c[2]]).collect()))
     }
 
     /// The points as a flat `[x0, y0, z0, x1, …]` vector.

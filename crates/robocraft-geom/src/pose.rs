@@ -39,7 +39,10 @@ impl Pose {
 
     /// A rotation by `rz` radians about z followed by a translation.
     pub fn from_rz(rz: f32, translation: Vector3<f32>) -> Self {
-        Pose::new(UnitQuaternion::from_axis_angle(&Vector3::z_axis(), rz), translation)
+        Pose::new(
+            UnitQuaternion::from_axis_angle(&Vector3::z_axis(), rz),
+            translation,
+        )
     }
 
     /// From a position and a quaternion `[w, x, y, z]` (DESIGN.md's `tools.npy` layout,
@@ -70,7 +73,10 @@ impl Pose {
     /// within 1e-3 (calibration files carry rounding); it is projected onto the nearest rotation.
     pub fn from_matrix_row_major(m: &[f32; 16]) -> Result<Self> {
         if !m.iter().all(|v| v.is_finite()) {
-            return Err(GeomError::param("world_from_camera", "matrix has non-finite entries"));
+            return Err(GeomError::param(
+                "world_from_camera",
+                "matrix has non-finite entries",
+            ));
         }
         let r = Matrix3::new(m[0], m[1], m[2], m[4], m[5], m[6], m[8], m[9], m[10]);
         let orthogonality = (r.transpose() * r - Matrix3::identity()).abs().max();
@@ -107,10 +113,22 @@ impl Pose {
         let r = r.matrix();
         let t = self.translation;
         [
-            r[(0, 0)], r[(0, 1)], r[(0, 2)], t.x,
-            r[(1, 0)], r[(1, 1)], r[(1, 2)], t.y,
-            r[(2, 0)], r[(2, 1)], r[(2, 2)], t.z,
-            0.0, 0.0, 0.0, 1.0,
+            r[(0, 0)],
+            r[(0, 1)],
+            r[(0, 2)],
+            t.x,
+            r[(1, 0)],
+            r[(1, 1)],
+            r[(1, 2)],
+            t.y,
+            r[(2, 0)],
+            r[(2, 1)],
+            r[(2, 2)],
+            t.z,
+            0.0,
+            0.0,
+            0.0,
+            1.0,
         ]
     }
 
@@ -120,10 +138,9 @@ impl Pose {
         let forward = (target - eye)
             .try_normalize(1e-9)
             .ok_or_else(|| GeomError::param("look_at", "eye and target coincide"))?;
-        let right = forward
-            .cross(&up)
-            .try_normalize(1e-9)
-            .ok_or_else(|| GeomError::param("look_at", "up is parallel to the viewing direction"))?;
+        let right = forward.cross(&up).try_normalize(1e-9).ok_or_else(|| {
+            GeomError::param("look_at", "up is parallel to the viewing direction")
+        })?;
         let down = forward.cross(&right);
         let r = Matrix3::from_columns(&[right, down, forward]);
         Ok(Pose::new(
@@ -180,7 +197,9 @@ mod tests {
     fn inverse_and_compose() {
         let a_from_b = Pose::from_rz(0.7, Vector3::new(1.0, 2.0, 3.0));
         let p = Vector3::new(0.3, -0.1, 0.2);
-        let q = a_from_b.inverse().transform_point(&a_from_b.transform_point(&p));
+        let q = a_from_b
+            .inverse()
+            .transform_point(&a_from_b.transform_point(&p));
         assert!((q - p).norm() < 1e-6);
         let id = a_from_b.compose(&a_from_b.inverse());
         assert!(id.translation.norm() < 1e-6 && id.rotation.angle() < 1e-6);

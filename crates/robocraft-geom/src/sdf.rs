@@ -24,7 +24,11 @@ pub trait Sdf {
 
 /// Any unit vector perpendicular to `axis` (which must be a unit vector).
 fn perpendicular(axis: &Vector3<f32>) -> Vector3<f32> {
-    let helper = if axis.x.abs() < 0.9 { Vector3::x() } else { Vector3::y() };
+    let helper = if axis.x.abs() < 0.9 {
+        Vector3::x()
+    } else {
+        Vector3::y()
+    };
     axis.cross(&helper).normalize()
 }
 
@@ -43,7 +47,11 @@ impl Capsule {
     fn closest_on_axis(&self, p: &Vector3<f32>) -> Vector3<f32> {
         let ab = self.b - self.a;
         let len2 = ab.norm_squared();
-        let t = if len2 > 0.0 { ((p - self.a).dot(&ab) / len2).clamp(0.0, 1.0) } else { 0.0 };
+        let t = if len2 > 0.0 {
+            ((p - self.a).dot(&ab) / len2).clamp(0.0, 1.0)
+        } else {
+            0.0
+        };
         self.a + ab * t
     }
 }
@@ -61,7 +69,11 @@ impl Sdf for Capsule {
         let g = if n > 1e-12 {
             r / n
         } else {
-            perpendicular(&(self.b - self.a).try_normalize(1e-12).unwrap_or(Vector3::z()))
+            perpendicular(
+                &(self.b - self.a)
+                    .try_normalize(1e-12)
+                    .unwrap_or(Vector3::z()),
+            )
         };
         (n - self.radius, g)
     }
@@ -93,7 +105,11 @@ impl Sdf for Cylinder {
         let h = rel.dot(&axis);
         let radial_vec = rel - axis * h;
         let r = radial_vec.norm();
-        let radial = if r > 1e-12 { radial_vec / r } else { perpendicular(&axis) };
+        let radial = if r > 1e-12 {
+            radial_vec / r
+        } else {
+            perpendicular(&axis)
+        };
         let axial = if h >= 0.0 { axis } else { -axis };
         let dr = r - self.radius;
         let dh = h.abs() - half;
@@ -181,20 +197,37 @@ mod tests {
         vec![
             (
                 "capsule",
-                Box::new(Capsule { a: Vector3::new(0.0, 0.0, 0.0), b: Vector3::new(0.01, 0.0, 0.05), radius: 0.01 }),
+                Box::new(Capsule {
+                    a: Vector3::new(0.0, 0.0, 0.0),
+                    b: Vector3::new(0.01, 0.0, 0.05),
+                    radius: 0.01,
+                }),
             ),
             (
                 "cylinder",
-                Box::new(Cylinder { a: Vector3::new(0.0, 0.0, 0.0), b: Vector3::new(0.0, 0.02, 0.06), radius: 0.012 }),
+                Box::new(Cylinder {
+                    a: Vector3::new(0.0, 0.0, 0.0),
+                    b: Vector3::new(0.0, 0.02, 0.06),
+                    radius: 0.012,
+                }),
             ),
             (
                 "cuboid",
                 Box::new(Cuboid {
-                    world_from_box: Pose::new(UnitQuaternion::from_euler_angles(0.2, 0.4, -0.7), Vector3::new(0.01, 0.0, 0.02)),
+                    world_from_box: Pose::new(
+                        UnitQuaternion::from_euler_angles(0.2, 0.4, -0.7),
+                        Vector3::new(0.01, 0.0, 0.02),
+                    ),
                     half_extents: Vector3::new(0.03, 0.02, 0.0125),
                 }),
             ),
-            ("plane", Box::new(Plane::from_point_normal(&Vector3::new(0.0, 0.0, 0.01), &Vector3::new(0.1, 0.2, 1.0)))),
+            (
+                "plane",
+                Box::new(Plane::from_point_normal(
+                    &Vector3::new(0.0, 0.0, 0.01),
+                    &Vector3::new(0.1, 0.2, 1.0),
+                )),
+            ),
         ]
     }
 
@@ -205,9 +238,17 @@ mod tests {
         for (name, s) in shapes() {
             let mut checked = 0;
             for _ in 0..2000 {
-                let p = Vector3::new(rng.random_range(-0.06..0.06), rng.random_range(-0.06..0.06), rng.random_range(-0.03..0.09));
+                let p = Vector3::new(
+                    rng.random_range(-0.06..0.06),
+                    rng.random_range(-0.06..0.06),
+                    rng.random_range(-0.03..0.09),
+                );
                 let (d, g) = s.distance_and_gradient(&p);
-                assert!((g.norm() - 1.0).abs() < 1e-4, "{name}: |grad| = {}", g.norm());
+                assert!(
+                    (g.norm() - 1.0).abs() < 1e-4,
+                    "{name}: |grad| = {}",
+                    g.norm()
+                );
                 assert!((d - s.distance(&p)).abs() < 1e-7);
                 let fd = Vector3::from_fn(|k, _| {
                     let mut e = Vector3::zeros();
@@ -216,7 +257,10 @@ mod tests {
                 });
                 // Skip points near a medial-axis kink, where the gradient jumps.
                 if (fd.norm() - 1.0).abs() < 1e-2 {
-                    assert!((fd - g).norm() < 2e-2, "{name} at {p:?}: fd {fd:?} vs {g:?}");
+                    assert!(
+                        (fd - g).norm() < 2e-2,
+                        "{name} at {p:?}: fd {fd:?} vs {g:?}"
+                    );
                     checked += 1;
                 }
             }
@@ -238,17 +282,31 @@ mod tests {
 
     #[test]
     fn known_distances() {
-        let cap = Capsule { a: Vector3::zeros(), b: Vector3::new(0.0, 0.0, 0.1), radius: 0.01 };
+        let cap = Capsule {
+            a: Vector3::zeros(),
+            b: Vector3::new(0.0, 0.0, 0.1),
+            radius: 0.01,
+        };
         assert!((cap.distance(&Vector3::new(0.03, 0.0, 0.05)) - 0.02).abs() < 1e-7);
         assert!((cap.distance(&Vector3::new(0.0, 0.0, 0.12)) - 0.01).abs() < 1e-7);
         assert!((cap.distance(&Vector3::new(0.0, 0.0, 0.05)) + 0.01).abs() < 1e-7);
-        let cyl = Cylinder { a: Vector3::zeros(), b: Vector3::new(0.0, 0.0, 0.1), radius: 0.01 };
+        let cyl = Cylinder {
+            a: Vector3::zeros(),
+            b: Vector3::new(0.0, 0.0, 0.1),
+            radius: 0.01,
+        };
         assert!((cyl.distance(&Vector3::new(0.0, 0.0, 0.12)) - 0.02).abs() < 1e-7);
         assert!((cyl.distance(&Vector3::new(0.04, 0.0, 0.14)) - 0.05).abs() < 1e-6);
-        let cube = Cuboid { world_from_box: Pose::identity(), half_extents: Vector3::new(0.03, 0.03, 0.0125) };
+        let cube = Cuboid {
+            world_from_box: Pose::identity(),
+            half_extents: Vector3::new(0.03, 0.03, 0.0125),
+        };
         assert!((cube.distance(&Vector3::zeros()) + 0.0125).abs() < 1e-7);
         assert!((cube.distance(&Vector3::new(0.0, 0.0, 0.0225)) - 0.01).abs() < 1e-7);
-        let table = Plane { normal: Vector3::z(), offset: 0.0 };
+        let table = Plane {
+            normal: Vector3::z(),
+            offset: 0.0,
+        };
         assert_eq!(table.distance(&Vector3::new(1.0, 2.0, -0.5)), -0.5);
     }
 }

@@ -23,14 +23,19 @@ impl KdTree {
     /// Builds a tree over `points`, which must be non-empty and finite.
     pub fn build(points: &[[f32; 3]]) -> Result<Self> {
         if points.is_empty() {
-            return Err(GeomError::Empty { what: "k-d tree input".into() });
+            return Err(GeomError::Empty {
+                what: "k-d tree input".into(),
+            });
         }
         if u32::try_from(points.len()).is_err() {
             return Err(GeomError::param("points", "more than 2^32 points"));
         }
         let tree = ImmutableKdTree::new_from_slice(points)
             .map_err(|e| GeomError::param("points", e.to_string()))?;
-        Ok(KdTree { tree, len: points.len() })
+        Ok(KdTree {
+            tree,
+            len: points.len(),
+        })
     }
 
     /// Number of points in the tree.
@@ -46,7 +51,11 @@ impl KdTree {
     /// The nearest point: `(index, distance)`.
     #[inline]
     pub fn nearest(&self, query: &[f32; 3]) -> (usize, f32) {
-        let r = self.tree.query(query).nearest_one::<SquaredEuclidean<f32>>().execute();
+        let r = self
+            .tree
+            .query(query)
+            .nearest_one::<SquaredEuclidean<f32>>()
+            .execute();
         (r.item as usize, r.distance.sqrt())
     }
 
@@ -57,8 +66,16 @@ impl KdTree {
         let Some(k) = NonZeroUsize::new(k.min(self.len)) else {
             return;
         };
-        let found = self.tree.query(query).nearest_n::<SquaredEuclidean<f32>>(k).execute();
-        out.extend(found.into_iter().map(|r| (r.item as usize, r.distance.sqrt())));
+        let found = self
+            .tree
+            .query(query)
+            .nearest_n::<SquaredEuclidean<f32>>(k)
+            .execute();
+        out.extend(
+            found
+                .into_iter()
+                .map(|r| (r.item as usize, r.distance.sqrt())),
+        );
     }
 
     /// The `k` nearest points, closest first, as `(index, distance)`.
@@ -98,7 +115,9 @@ mod tests {
     #[test]
     fn queries_match_brute_force() {
         let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(9);
-        let pts: Vec<[f32; 3]> = (0..3000).map(|_| [rng.random(), rng.random(), rng.random()]).collect();
+        let pts: Vec<[f32; 3]> = (0..3000)
+            .map(|_| [rng.random(), rng.random(), rng.random()])
+            .collect();
         let tree = KdTree::build(&pts).unwrap();
         for _ in 0..50 {
             let q: [f32; 3] = [rng.random(), rng.random(), rng.random()];
@@ -108,7 +127,9 @@ mod tests {
             let knn: Vec<usize> = tree.knn(&q, 10).into_iter().map(|(i, _)| i).collect();
             assert_eq!(knn, order[..10].to_vec());
             let r = 0.1f32;
-            let mut brute: Vec<usize> = (0..pts.len()).filter(|&i| dist2(&q, &pts[i]) <= r * r).collect();
+            let mut brute: Vec<usize> = (0..pts.len())
+                .filter(|&i| dist2(&q, &pts[i]) <= r * r)
+                .collect();
             brute.sort();
             assert_eq!(tree.within(&q, r), brute);
         }

@@ -37,7 +37,10 @@ pub fn write_npy(path: &Path, shape: &[usize], data: &[f32]) -> Result<()> {
     if count != data.len() {
         return Err(GeomError::format(
             path,
-            format!("shape {shape:?} holds {count} values but {} were given", data.len()),
+            format!(
+                "shape {shape:?} holds {count} values but {} were given",
+                data.len()
+            ),
         ));
     }
     write_atomic(path, &encode_npy(shape, data))
@@ -49,7 +52,11 @@ pub fn encode_npy(shape: &[usize], data: &[f32]) -> Vec<u8> {
         [n] => format!("({n},)"),
         _ => format!(
             "({})",
-            shape.iter().map(|s| s.to_string()).collect::<Vec<_>>().join(", ")
+            shape
+                .iter()
+                .map(|s| s.to_string())
+                .collect::<Vec<_>>()
+                .join(", ")
         ),
     };
     let mut header = format!("{{'descr': '<f4', 'fortran_order': False, 'shape': {shape_text}, }}");
@@ -162,7 +169,9 @@ pub fn parse_npy(bytes: &[u8]) -> std::result::Result<NpyArray, String> {
 /// Finds `'key': value` in the header dictionary and returns the raw value text.
 fn dict_value<'a>(header: &'a str, key: &str) -> Option<&'a str> {
     let quoted = [format!("'{key}'"), format!("\"{key}\"")];
-    let at = quoted.iter().find_map(|q| header.find(q.as_str()).map(|i| i + q.len()))?;
+    let at = quoted
+        .iter()
+        .find_map(|q| header.find(q.as_str()).map(|i| i + q.len()))?;
     let rest = header[at..].trim_start().strip_prefix(':')?.trim_start();
     let end = if rest.starts_with('(') {
         rest.find(')')? + 1
@@ -229,7 +238,11 @@ mod tests {
     fn round_trip_keeps_shape_and_values() {
         let data: Vec<f32> = (0..24).map(|i| i as f32 * 0.5 - 3.0).collect();
         let bytes = encode_npy(&[2, 4, 3], &data);
-        assert_eq!((bytes.len() - 4 * data.len()) % 64, 0, "header not 64-byte aligned");
+        assert_eq!(
+            (bytes.len() - 4 * data.len()) % 64,
+            0,
+            "header not 64-byte aligned"
+        );
         let back = parse_npy(&bytes).unwrap();
         assert_eq!(back.shape, vec![2, 4, 3]);
         assert_eq!(back.data, data);
@@ -241,7 +254,10 @@ mod tests {
         let le: Vec<u8> = values.iter().flat_map(|v| v.to_le_bytes()).collect();
         let a = parse_npy(&header_bytes("<f8", false, "(2, 3)", &le)).unwrap();
         assert_eq!(a.data, values.map(|v| v as f32).to_vec());
-        let be: Vec<u8> = values.iter().flat_map(|v| (*v as f32).to_be_bytes()).collect();
+        let be: Vec<u8> = values
+            .iter()
+            .flat_map(|v| (*v as f32).to_be_bytes())
+            .collect();
         let b = parse_npy(&header_bytes(">f4", false, "(2, 3)", &be)).unwrap();
         assert_eq!(b.data, a.data);
     }
@@ -249,7 +265,10 @@ mod tests {
     #[test]
     fn fortran_order_is_transposed_to_c() {
         // C-order [[0,1,2],[3,4,5]] stored column-major is 0,3,1,4,2,5.
-        let payload: Vec<u8> = [0f32, 3., 1., 4., 2., 5.].iter().flat_map(|v| v.to_le_bytes()).collect();
+        let payload: Vec<u8> = [0f32, 3., 1., 4., 2., 5.]
+            .iter()
+            .flat_map(|v| v.to_le_bytes())
+            .collect();
         let a = parse_npy(&header_bytes("<f4", true, "(2, 3)", &payload)).unwrap();
         assert_eq!(a.data, vec![0., 1., 2., 3., 4., 5.]);
     }

@@ -67,7 +67,11 @@ impl Scalar {
         macro_rules! num {
             ($t:ty, $n:expr) => {{
                 let a: [u8; $n] = b[..$n].try_into().expect("sized");
-                (if big { <$t>::from_be_bytes(a) } else { <$t>::from_le_bytes(a) }) as f64
+                (if big {
+                    <$t>::from_be_bytes(a)
+                } else {
+                    <$t>::from_le_bytes(a)
+                }) as f64
             }};
         }
         match self {
@@ -114,7 +118,10 @@ pub fn write_ply(path: &Path, cloud: &PlyCloud, encoding: PlyEncoding) -> Result
     if cloud.colors.as_ref().is_some_and(|c| c.len() != n)
         || cloud.normals.as_ref().is_some_and(|c| c.len() != n)
     {
-        return Err(GeomError::format(path, "colours or normals do not match the point count"));
+        return Err(GeomError::format(
+            path,
+            "colours or normals do not match the point count",
+        ));
     }
     write_atomic(path, &encode_ply(cloud, encoding))
 }
@@ -173,8 +180,7 @@ pub fn encode_ply(cloud: &PlyCloud, encoding: PlyEncoding) -> Vec<u8> {
 
 /// Parses `.ply` bytes; the error says what is wrong, the caller adds the file name.
 pub fn parse_ply(bytes: &[u8]) -> std::result::Result<PlyCloud, String> {
-    let end = find_subslice(bytes, b"end_header")
-        .ok_or("not a .ply file: no end_header")?;
+    let end = find_subslice(bytes, b"end_header").ok_or("not a .ply file: no end_header")?;
     let mut body_start = end + b"end_header".len();
     if bytes.get(body_start) == Some(&b'\r') {
         body_start += 1;
@@ -205,14 +211,18 @@ pub fn parse_ply(bytes: &[u8]) -> std::result::Result<PlyCloud, String> {
             }),
             ["property", "list", count_type, item_type, _name] => {
                 let element = elements.last_mut().ok_or("property before any element")?;
-                let c = Scalar::parse(count_type).ok_or_else(|| format!("unknown type in '{line}'"))?;
-                let i = Scalar::parse(item_type).ok_or_else(|| format!("unknown type in '{line}'"))?;
+                let c =
+                    Scalar::parse(count_type).ok_or_else(|| format!("unknown type in '{line}'"))?;
+                let i =
+                    Scalar::parse(item_type).ok_or_else(|| format!("unknown type in '{line}'"))?;
                 element.properties.push(Property::List(c, i));
             }
             ["property", ty, name] => {
                 let element = elements.last_mut().ok_or("property before any element")?;
                 let s = Scalar::parse(ty).ok_or_else(|| format!("unknown type in '{line}'"))?;
-                element.properties.push(Property::Scalar(name.to_string(), s));
+                element
+                    .properties
+                    .push(Property::Scalar(name.to_string(), s));
             }
             ["comment", ..] | ["obj_info", ..] | [] => {}
             _ => return Err(format!("unexpected .ply header line '{line}'")),
@@ -263,7 +273,10 @@ pub fn parse_ply(bytes: &[u8]) -> std::result::Result<PlyCloud, String> {
             colors.push(color_cols.map(|c| {
                 let v = row[c.expect("checked")];
                 // Colours stored as floats are in [0, 1].
-                let v = if matches!(vertex.properties[c.expect("checked")], Property::Scalar(_, Scalar::F32 | Scalar::F64)) {
+                let v = if matches!(
+                    vertex.properties[c.expect("checked")],
+                    Property::Scalar(_, Scalar::F32 | Scalar::F64)
+                ) {
                     v * 255.0
                 } else {
                     v
@@ -287,7 +300,11 @@ struct BodyReader<'a> {
 
 impl<'a> BodyReader<'a> {
     fn new(bytes: &'a [u8], format: Format) -> Self {
-        BodyReader { bytes, at: 0, format }
+        BodyReader {
+            bytes,
+            at: 0,
+            format,
+        }
     }
 
     fn next_line(&mut self) -> std::result::Result<&'a str, String> {
@@ -315,7 +332,11 @@ impl<'a> BodyReader<'a> {
         Ok(v)
     }
 
-    fn read_row(&mut self, props: &[Property], row: &mut Vec<f64>) -> std::result::Result<(), String> {
+    fn read_row(
+        &mut self,
+        props: &[Property],
+        row: &mut Vec<f64>,
+    ) -> std::result::Result<(), String> {
         match self.format {
             Format::Ascii => {
                 let line = self.next_line()?;
@@ -323,7 +344,8 @@ impl<'a> BodyReader<'a> {
                 for p in props {
                     let mut next = || -> std::result::Result<f64, String> {
                         let w = words.next().ok_or("too few values on a line")?;
-                        w.parse::<f64>().map_err(|_| format!("'{w}' is not a number"))
+                        w.parse::<f64>()
+                            .map_err(|_| format!("'{w}' is not a number"))
                     };
                     match p {
                         Property::Scalar(..) => row.push(next()?),
@@ -392,7 +414,8 @@ mod tests {
 
     #[test]
     fn reads_double_coordinates_and_skips_faces_before_vertices() {
-        let text = "ply\nformat ascii 1.0\nelement face 1\nproperty list uchar int vertex_indices\n\
+        let text =
+            "ply\nformat ascii 1.0\nelement face 1\nproperty list uchar int vertex_indices\n\
                     element vertex 2\nproperty double x\nproperty double y\nproperty double z\n\
                     property float intensity\nend_header\n3 0 1 2\n1 2 3 0.5\n4 5 6 0.25\n";
         let c = parse_ply(text.as_bytes()).unwrap();
