@@ -8,13 +8,12 @@ use std::path::PathBuf;
 #[derive(Debug, thiserror::Error)]
 pub enum GeomError {
     /// The operating system refused to read or write a file.
-    #[error("{}: {source}", path.display())]
+    #[error("{}: {error}", path.display())]
     Io {
         /// The file that could not be read or written.
         path: PathBuf,
-        /// What the operating system said.
-        #[source]
-        source: std::io::Error,
+        /// What the operating system said (shown in the message, so not chained as a source).
+        error: std::io::Error,
     },
     /// A file was read but its contents are not what the format requires.
     #[error("{}: {reason}", path.display())]
@@ -70,10 +69,10 @@ impl GeomError {
         }
     }
 
-    pub(crate) fn io(path: impl Into<PathBuf>, source: std::io::Error) -> Self {
+    pub(crate) fn io(path: impl Into<PathBuf>, error: std::io::Error) -> Self {
         GeomError::Io {
             path: path.into(),
-            source,
+            error,
         }
     }
 

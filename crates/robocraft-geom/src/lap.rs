@@ -135,7 +135,8 @@ impl LapWorkspace {
                 // Collect the columns at the new minimum distance into cols[lo..hi].
                 hi = lo + 1;
                 mind = d[cols[lo]];
-                for k in hi..n {
+                let first = hi;
+                for k in first..n {
                     let j = cols[k];
                     let dj = d[j];
                     if dj <= mind {

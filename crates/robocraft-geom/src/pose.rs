@@ -50,7 +50,7 @@ impl Pose {
     pub fn from_array7(a: &[f32; 7]) -> Result<Self> {
         let q = nalgebra::Quaternion::new(a[3], a[4], a[5], a[6]);
         let norm = q.norm();
-        if !(norm.is_finite() && norm > 1e-6) || !a[..3].iter().all(|v| v.is_finite()) {
+        if !(norm.is_finite() && norm > 1e-6 && a[..3].iter().all(|v| v.is_finite())) {
             return Err(GeomError::param(
                 "pose",
                 format!("not a valid position + quaternion: {a:?}"),

@@ -1,1 +1,43 @@
-fn main() {}
+//! `robocraft`: the command-line program. Thin: it parses arguments, calls the stage crates and
+//! reports. The data flow, stage by stage, reads from here down (DESIGN.md).
+
+mod metrics;
+
+use std::process::ExitCode;
+
+use clap::{Parser, Subcommand};
+
+/// See, simulate and shape elasto-plastic objects with a two-finger gripper (RoboCraft).
+#[derive(Parser)]
+#[command(name = "robocraft", version, about, long_about = None)]
+struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Subcommand)]
+enum Command {
+    /// Chamfer, Earth Mover's and Hausdorff distances between two point clouds (.npy or .ply).
+    Metrics(metrics::MetricsArgs),
+}
+
+fn main() -> ExitCode {
+    tracing_subscriber::fmt()
+        .with_writer(std::io::stderr)
+        .with_env_filter(
+            tracing_subscriber::EnvFilter::try_from_default_env()
+                .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("warn")),
+        )
+        .init();
+    let cli = Cli::parse();
+    let result = match cli.command {
+        Command::Metrics(args) => metrics::run(&args),
+    };
+    match result {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("error: {e:#}");
+            ExitCode::from(1)
+        }
+    }
+}

@@ -66,7 +66,7 @@ pub fn segment_plane(points: &[[f32; 3]], params: &RansacParams) -> Result<Plane
             format!("{n} points, need at least {}", params.ransac_n),
         ));
     }
-    if !(params.distance_threshold > 0.0) {
+    if params.distance_threshold.is_nan() || params.distance_threshold <= 0.0 {
         return Err(GeomError::param("distance_threshold", "must be positive"));
     }
     let mut rng = ChaCha8Rng::seed_from_u64(params.seed);
