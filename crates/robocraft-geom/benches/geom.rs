@@ -6,7 +6,12 @@
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
+use rand::{Rng, SeedableRng};
 use robocraft_geom::metrics::{chamfer, EmdWorkspace};
+use robocraft_geom::ops::{
+    crop_box, estimate_normals, farthest_point_sampling, orient_outward, segment_plane,
+    statistical_outlier_removal, voxel_downsample, OutlierParams, RansacParams,
+};
 use robocraft_geom::Points;
 
 /// Median and minimum wall time of `reps` runs, milliseconds.
@@ -48,4 +53,61 @@ fn main() {
                 "chamfer_ms_med": cd_med, "chamfer_ms_min": cd_min, "chamfer": cd})
         );
     }
+
+    pipeline(&dir, threads);
+}
+
+/// The anchor's Open3D pipeline, stage by stage, with its parameters (`pointcloud_open3d.py`).
+fn pipeline(dir: &Path, threads: usize) {
+    let scene = load(dir, "scene.npy");
+    let reps = 7;
+    let params = RansacParams::default();
+    let (ransac_med, _, fit) = time(reps, || segment_plane(&scene, &params).unwrap());
+    let mut on_plane = vec![false; scene.len()];
+    for &i in &fit.inliers {
+        on_plane[i] = true;
+    }
+    let off_plane: Vec<usize> = (0..scene.len()).filter(|&i| !on_plane[i]).collect();
+    let object = scene.select(&off_plane);
+    let (crop_med, _, kept) = time(reps, || {
+        crop_box(&object, [-0.08, -0.08, 0.0], [0.08, 0.08, 0.06])
+    });
+    let object = object.select(&kept);
+    let after_crop = object.len();
+    let (voxel_med, _, object) = time(reps, || voxel_downsample(&object, 0.002).unwrap());
+    let after_voxel = object.len();
+    let (sor_med, _, kept) = time(reps, || {
+        statistical_outlier_removal(&object, &OutlierParams::default()).unwrap()
+    });
+    let object = object.select(&kept);
+    let (normals_med, _, normals) = time(reps, || estimate_normals(&object, 30).unwrap());
+    let centre = object.centroid().unwrap();
+    let (orient_med, _, _) = time(reps, || {
+        let mut n = normals.clone();
+        orient_outward(&object, &mut n, centre);
+        n
+    });
+    // FPS input: 10k points inside the object, as the anchor's inside sampling gives.
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(0);
+    let inside: Vec<[f32; 3]> = (0..10_000)
+        .map(|_| {
+            [
+                rng.random_range(-0.03..0.03),
+                rng.random_range(-0.03..0.03),
+                rng.random_range(0.0..0.025),
+            ]
+        })
+        .collect();
+    let (fps_med, _, picked) = time(reps, || farthest_point_sampling(&inside, 300, 0).unwrap());
+    println!(
+        "{}",
+        serde_json::json!({"bench": "geom_pipeline", "threads": threads, "times_ms": {
+            "ransac_plane": ransac_med, "crop": crop_med, "voxel_down_sample": voxel_med,
+            "statistical_outlier": sor_med, "estimate_normals_knn30": normals_med,
+            "orient_normals_outward": orient_med, "fps_300": fps_med},
+            "counts": {"input": scene.len(), "plane_inliers": fit.inliers.len(),
+            "ransac_iterations": fit.iterations, "after_crop": after_crop, "after_voxel": after_voxel,
+            "after_sor": kept.len(), "fps": picked.len()},
+            "plane": [fit.plane.normal.x, fit.plane.normal.y, fit.plane.normal.z, -fit.plane.offset]})
+    );
 }

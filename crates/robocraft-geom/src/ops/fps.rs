@@ -34,28 +34,47 @@ pub fn farthest_point_sampling(points: &[[f32; 3]], k: usize, start: usize) -> R
     let mut picked = Vec::with_capacity(k);
     let mut current = start;
     // Updates one slice of the distance field and returns its farthest point (value, index).
+    // Eight independent lanes keep the loop free of cross-iteration dependencies, so it vectorises.
     let update = |offset: usize, md: &mut [f32], c: [f32; 3]| -> (f32, usize) {
-        let (mut best, mut best_i) = (-1.0f32, 0usize);
-        let range = offset..offset + md.len();
-        for (((m, &x), &y), (&z, i)) in md
-            .iter_mut()
-            .zip(&xs[range.clone()])
-            .zip(&ys[range.clone()])
-            .zip(zs[range.clone()].iter().zip(range))
-        {
-            let dx = x - c[0];
-            let dy = y - c[1];
-            let dz = z - c[2];
-            let d = dx * dx + dy * dy + dz * dz;
-            if d < *m {
-                *m = d;
-            }
-            if *m > best {
-                best = *m;
-                best_i = i;
+        const L: usize = 8;
+        let mut best = [-1.0f32; L];
+        let mut best_i = [0u32; L];
+        let end = offset + md.len();
+        let (x, y, z) = (&xs[offset..end], &ys[offset..end], &zs[offset..end]);
+        let whole = md.len() / L * L;
+        for (blk, m) in md[..whole].chunks_exact_mut(L).enumerate() {
+            let base = blk * L;
+            for l in 0..L {
+                let dx = x[base + l] - c[0];
+                let dy = y[base + l] - c[1];
+                let dz = z[base + l] - c[2];
+                let d = dx * dx + dy * dy + dz * dz;
+                let v = if d < m[l] { d } else { m[l] };
+                m[l] = v;
+                let better = v > best[l];
+                best[l] = if better { v } else { best[l] };
+                best_i[l] = if better { (base + l) as u32 } else { best_i[l] };
             }
         }
-        (best, best_i)
+        let (mut value, mut index) = (-1.0f32, 0usize);
+        for l in 0..L {
+            // Lower index wins a tie, as in a plain left-to-right scan.
+            if best[l] > value || (best[l] == value && (best_i[l] as usize) < index) {
+                value = best[l];
+                index = best_i[l] as usize;
+            }
+        }
+        for i in whole..md.len() {
+            let d = (x[i] - c[0]).powi(2) + (y[i] - c[1]).powi(2) + (z[i] - c[2]).powi(2);
+            if d < md[i] {
+                md[i] = d;
+            }
+            if md[i] > value {
+                value = md[i];
+                index = i;
+            }
+        }
+        (value, offset + index)
     };
     for _ in 0..k {
         picked.push(current);
