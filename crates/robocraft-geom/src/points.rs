@@ -55,14 +55,7 @@ impl Points {
 
     /// Axis-aligned bounds `(min, max)`; `None` when empty.
     pub fn bounds(&self) -> Option<([f32; 3], [f32; 3])> {
-        let first = *self.0.first()?;
-        Some(self.0.iter().fold((first, first), |(mut lo, mut hi), p| {
-            for k in 0..3 {
-                lo[k] = lo[k].min(p[k]);
-                hi[k] = hi[k].max(p[k]);
-            }
-            (lo, hi)
-        }))
+        bounds(&self.0)
     }
 
     /// Checks the cloud is non-empty and every coordinate finite; `what` names it in the error.
@@ -158,6 +151,18 @@ impl FromIterator<[f32; 3]> for Points {
     fn from_iter<I: IntoIterator<Item = [f32; 3]>>(iter: I) -> Self {
         Points(iter.into_iter().collect())
     }
+}
+
+/// Axis-aligned bounds `(min, max)` of a slice of points; `None` when empty.
+pub fn bounds(points: &[[f32; 3]]) -> Option<([f32; 3], [f32; 3])> {
+    let first = *points.first()?;
+    Some(points.iter().fold((first, first), |(mut lo, mut hi), p| {
+        for k in 0..3 {
+            lo[k] = lo[k].min(p[k]);
+            hi[k] = hi[k].max(p[k]);
+        }
+        (lo, hi)
+    }))
 }
 
 /// Squared Euclidean distance.

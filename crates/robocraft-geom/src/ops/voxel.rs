@@ -65,7 +65,7 @@ pub fn voxel_clusters(points: &[[f32; 3]], voxel_size: f32) -> Result<VoxelClust
             starts: vec![0],
         });
     }
-    let (lo, _) = Points::new(points.to_vec()).bounds().expect("non-empty");
+    let (lo, _) = crate::points::bounds(points).expect("non-empty");
     let inv = 1.0 / voxel_size as f64;
     let cell = |p: &[f32; 3], k: usize| ((p[k] as f64 - lo[k] as f64) * inv).floor() as u64;
     let max_cell = points
