@@ -78,6 +78,27 @@ impl KdTree {
         );
     }
 
+    /// For every query, in parallel and in order, `f(query, k nearest)` with the neighbours
+    /// closest first as `(index, distance)`; one neighbour buffer per worker is reused.
+    pub fn map_knn<T, F>(&self, queries: &[[f32; 3]], k: usize, f: F) -> Vec<T>
+    where
+        T: Send,
+        F: Fn(&[f32; 3], &[(usize, f32)]) -> T + Sync,
+    {
+        use rayon::prelude::*;
+        queries
+            .par_iter()
+            .with_min_len(256)
+            .map_init(
+                || Vec::with_capacity(k),
+                |knn, p| {
+                    self.knn_into(p, k, knn);
+                    f(p, knn)
+                },
+            )
+            .collect()
+    }
+
     /// The `k` nearest points, closest first, as `(index, distance)`.
     pub fn knn(&self, query: &[f32; 3], k: usize) -> Vec<(usize, f32)> {
         let mut out = Vec::with_capacity(k);

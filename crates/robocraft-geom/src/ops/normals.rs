@@ -1,7 +1,6 @@
 //! Normal estimation by principal component analysis of each point's neighbourhood.
 
 use nalgebra::{Matrix3, Vector3};
-use rayon::prelude::*;
 
 use crate::error::{GeomError, Result};
 use crate::spatial::KdTree;
@@ -69,35 +68,27 @@ pub fn estimate_normals(points: &[[f32; 3]], k: usize) -> Result<Vec<[f32; 3]>> 
         ));
     }
     let tree = KdTree::build(points)?;
-    Ok(points
-        .par_iter()
-        .with_min_len(256)
-        .map_init(
-            || Vec::with_capacity(k),
-            |knn, p| {
-                tree.knn_into(p, k, knn);
-                // Covariance about the neighbourhood mean, accumulated relative to the query
-                // point so that small neighbourhoods far from the origin keep their precision.
-                let mut sum = Vector3::<f64>::zeros();
-                let mut outer = Matrix3::<f64>::zeros();
-                for &(j, _) in knn.iter() {
-                    let q = points[j];
-                    let d = Vector3::new(
-                        (q[0] - p[0]) as f64,
-                        (q[1] - p[1]) as f64,
-                        (q[2] - p[2]) as f64,
-                    );
-                    sum += d;
-                    outer += d * d.transpose();
-                }
-                let n = knn.len() as f64;
-                let mean = sum / n;
-                let cov = outer / n - mean * mean.transpose();
-                let normal = smallest_eigenvector(&cov).unwrap_or(Vector3::z());
-                [normal.x as f32, normal.y as f32, normal.z as f32]
-            },
-        )
-        .collect())
+    Ok(tree.map_knn(points, k, |p, knn| {
+        // Covariance about the neighbourhood mean, accumulated relative to the query
+        // point so that small neighbourhoods far from the origin keep their precision.
+        let mut sum = Vector3::<f64>::zeros();
+        let mut outer = Matrix3::<f64>::zeros();
+        for &(j, _) in knn.iter() {
+            let q = points[j];
+            let d = Vector3::new(
+                (q[0] - p[0]) as f64,
+                (q[1] - p[1]) as f64,
+                (q[2] - p[2]) as f64,
+            );
+            sum += d;
+            outer += d * d.transpose();
+        }
+        let n = knn.len() as f64;
+        let mean = sum / n;
+        let cov = outer / n - mean * mean.transpose();
+        let normal = smallest_eigenvector(&cov).unwrap_or(Vector3::z());
+        [normal.x as f32, normal.y as f32, normal.z as f32]
+    }))
 }
 
 /// Flips normals to face `viewpoint` (a camera centre): `n · (viewpoint − p) ≥ 0`.

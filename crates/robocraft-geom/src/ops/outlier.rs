@@ -1,7 +1,5 @@
 //! Statistical outlier removal.
 
-use rayon::prelude::*;
-
 use crate::error::{GeomError, Result};
 use crate::spatial::KdTree;
 
@@ -44,18 +42,10 @@ pub fn statistical_outlier_removal(
     }
     let tree = KdTree::build(points)?;
     let k = params.neighbors + 1;
-    let mean_distance: Vec<f64> = points
-        .par_iter()
-        .with_min_len(256)
-        .map_init(
-            || Vec::with_capacity(k),
-            |knn, p| {
-                tree.knn_into(p, k, knn);
-                // The first neighbour is the point itself (or a duplicate, at distance 0).
-                knn[1..].iter().map(|&(_, d)| d as f64).sum::<f64>() / (knn.len() - 1) as f64
-            },
-        )
-        .collect();
+    let mean_distance: Vec<f64> = tree.map_knn(points, k, |_, knn| {
+        // The first neighbour is the point itself (or a duplicate, at distance 0).
+        knn[1..].iter().map(|&(_, d)| d as f64).sum::<f64>() / (knn.len() - 1) as f64
+    });
     let n = mean_distance.len() as f64;
     let mean = mean_distance.iter().sum::<f64>() / n;
     let var = mean_distance
