@@ -106,13 +106,16 @@ impl Camera {
         Ok(())
     }
 
-    /// Projects a world point; `None` when it is behind the camera (or on its plane).
+    /// The inverse of `world_from_camera`. Projecting many points, compute it once and call
+    /// [`Camera::project_camera_point`] on `camera_from_world.transform_point(p)`.
+    pub fn camera_from_world(&self) -> Pose {
+        self.world_from_camera.inverse()
+    }
+
+    /// Projects one world point; `None` when it is behind the camera (or on its plane).
     #[inline]
     pub fn project(&self, point_in_world: &Vector3<f32>) -> Option<Projection> {
-        let p = self
-            .world_from_camera
-            .inverse()
-            .transform_point(point_in_world);
+        let p = self.camera_from_world().transform_point(point_in_world);
         self.project_camera_point(&p)
     }
 
