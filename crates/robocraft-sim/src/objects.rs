@@ -1,0 +1,218 @@
+//! Material points filling an object's initial shape.
+
+use robocraft_geom::{KdTree, Points};
+
+use crate::error::{Result, SimError};
+use crate::scene::{CloudFill, ObjectShape};
+
+/// Material points of an object at rest.
+#[derive(Clone, Debug)]
+pub struct FilledObject {
+    /// Particle positions, m, world frame.
+    pub positions: Vec<[f32; 3]>,
+    /// Rest volume each particle stands for, m³ (their sum is the object's volume).
+    pub particle_volume: f32,
+}
+
+impl FilledObject {
+    /// The object's volume, m³.
+    pub fn volume(&self) -> f32 {
+        self.particle_volume * self.positions.len() as f32
+    }
+}
+
+/// A regular lattice of about `target` points with spacing chosen so the points fill
+/// `inside` over the box `[lo, hi]`. Cell-centred, so points sit half a spacing inside the box.
+fn lattice_fill(lo: [f32; 3], hi: [f32; 3], target: usize, inside: &dyn Fn(&[f32; 3]) -> bool) -> FilledObject {
+    let fill = |s: f32| -> Vec<[f32; 3]> {
+        let n = [0, 1, 2].map(|a| (((hi[a] - lo[a]) / s).ceil() as usize).max(1));
+        let mut pts = Vec::new();
+        for i in 0..n[0] {
+            for j in 0..n[1] {
+                for k in 0..n[2] {
+                    let p = [
+                        lo[0] + (i as f32 + 0.5) * s,
+                        lo[1] + (j as f32 + 0.5) * s,
+                        lo[2] + (k as f32 + 0.5) * s,
+                    ];
+                    if inside(&p) {
+                        pts.push(p);
+                    }
+                }
+            }
+        }
+        pts
+    };
+    let box_volume: f32 = (0..3).map(|a| hi[a] - lo[a]).product();
+    // Two passes: measure the solid's volume on a first lattice, then space for `target`.
+    let mut s = (box_volume / target as f32).cbrt();
+    for _ in 0..2 {
+        let count = fill(s).len().max(1);
+        let volume = count as f32 * s * s * s;
+        s = (volume / target as f32).cbrt();
+    }
+    let positions = fill(s);
+    FilledObject {
+        positions,
+        particle_volume: s * s * s,
+    }
+}
+
+/// Fills `shape` with about `target` particles.
+pub fn fill_object(shape: &ObjectShape, target: usize) -> Result<FilledObject> {
+    match shape {
+        ObjectShape::Cuboid { size, center } => {
+            // Per-axis counts so the lattice fills the box exactly.
+            let s = (size[0] * size[1] * size[2] / target as f32).cbrt();
+            let n = size.map(|l| ((l / s).round() as usize).max(1));
+            let step = [0, 1, 2].map(|a| size[a] / n[a] as f32);
+            let mut positions = Vec::with_capacity(n[0] * n[1] * n[2]);
+            for i in 0..n[0] {
+                for j in 0..n[1] {
+                    for k in 0..n[2] {
+                        positions.push([
+                            center[0] - 0.5 * size[0] + (i as f32 + 0.5) * step[0],
+                            center[1] - 0.5 * size[1] + (j as f32 + 0.5) * step[1],
+                            center[2] - 0.5 * size[2] + (k as f32 + 0.5) * step[2],
+                        ]);
+                    }
+                }
+            }
+            Ok(FilledObject {
+                positions,
+                particle_volume: step[0] * step[1] * step[2],
+            })
+        }
+        ObjectShape::Cylinder {
+            radius,
+            height,
+            center,
+        } => {
+            let (r, h, c) = (*radius, *height, *center);
+            let lo = [c[0] - r, c[1] - r, c[2] - 0.5 * h];
+            let hi = [c[0] + r, c[1] + r, c[2] + 0.5 * h];
+            // A lattice along z sized to the height exactly, as for the cuboid.
+            let filled = lattice_fill(lo, hi, target, &|p| {
+                let (dx, dy) = (p[0] - c[0], p[1] - c[1]);
+                dx * dx + dy * dy <= r * r
+            });
+            Ok(filled)
+        }
+        ObjectShape::Cloud { path, fill } => {
+            let cloud = Points::read(path)?;
+            if cloud.len() < 4 {
+                return Err(SimError::File {
+                    path: path.clone(),
+                    reason: format!("{} points cannot enclose a solid (need at least 4)", cloud.len()),
+                });
+            }
+            let filled = match fill {
+                CloudFill::ConvexHull => fill_hull(&cloud, target).map_err(|reason| SimError::File {
+                    path: path.clone(),
+                    reason,
+                })?,
+                CloudFill::Balls => fill_balls(&cloud, target)?,
+            };
+            if filled.positions.is_empty() {
+                return Err(SimError::File {
+                    path: path.clone(),
+                    reason: "the cloud encloses no volume".into(),
+                });
+            }
+            Ok(filled)
+        }
+    }
+}
+
+fn fill_hull(cloud: &Points, target: usize) -> std::result::Result<FilledObject, String> {
+    let pts: Vec<Vec<f64>> = cloud.iter().map(|p| p.iter().map(|&v| v as f64).collect()).collect();
+    let hull = chull::ConvexHullWrapper::try_new(&pts, None)
+        .map_err(|e| format!("its points have no convex hull with volume ({e:?})"))?;
+    let (verts, idx) = hull.vertices_indices();
+    let n = verts.len() as f64;
+    let centroid: Vec<f64> = (0..3).map(|a| verts.iter().map(|v| v[a]).sum::<f64>() / n).collect();
+    // Facet planes (normal, offset) oriented outward from the hull's vertex centroid.
+    let planes: Vec<([f64; 3], f64)> = idx
+        .chunks(3)
+        .filter_map(|t| {
+            let (a, b, c) = (&verts[t[0]], &verts[t[1]], &verts[t[2]]);
+            let u = [b[0] - a[0], b[1] - a[1], b[2] - a[2]];
+            let v = [c[0] - a[0], c[1] - a[1], c[2] - a[2]];
+            let mut nrm = [u[1] * v[2] - u[2] * v[1], u[2] * v[0] - u[0] * v[2], u[0] * v[1] - u[1] * v[0]];
+            let len = (nrm[0] * nrm[0] + nrm[1] * nrm[1] + nrm[2] * nrm[2]).sqrt();
+            if len < 1e-18 {
+                return None;
+            }
+            nrm = nrm.map(|x| x / len);
+            let mut off = nrm[0] * a[0] + nrm[1] * a[1] + nrm[2] * a[2];
+            let side = nrm[0] * centroid[0] + nrm[1] * centroid[1] + nrm[2] * centroid[2] - off;
+            if side > 0.0 {
+                nrm = nrm.map(|x| -x);
+                off = -off;
+            }
+            Some((nrm, off))
+        })
+        .collect();
+    let (lo, hi) = cloud.bounds().expect("non-empty");
+    Ok(lattice_fill(lo, hi, target, &|p| {
+        let p = [p[0] as f64, p[1] as f64, p[2] as f64];
+        planes
+            .iter()
+            .all(|(nrm, off)| nrm[0] * p[0] + nrm[1] * p[1] + nrm[2] * p[2] - off <= 1e-9)
+    }))
+}
+
+fn fill_balls(cloud: &Points, target: usize) -> Result<FilledObject> {
+    let tree = KdTree::build(cloud)?;
+    let mut nn: Vec<f32> = cloud
+        .iter()
+        .map(|p| tree.knn(p, 2).get(1).map(|&(_, d2)| d2.sqrt()).unwrap_or(0.0))
+        .collect();
+    nn.sort_by(|a, b| a.total_cmp(b));
+    let radius = 1.5 * nn[nn.len() / 2];
+    let (mut lo, mut hi) = cloud.bounds().expect("non-empty");
+    for a in 0..3 {
+        lo[a] -= radius;
+        hi[a] += radius;
+    }
+    // The table bounds every object from below.
+    lo[2] = lo[2].max(0.0);
+    let r2 = radius * radius;
+    Ok(lattice_fill(lo, hi, target, &|p| tree.nearest(p).1 <= r2))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn cuboid_fill_is_exact() {
+        let f = fill_object(
+            &ObjectShape::Cuboid {
+                size: [0.06, 0.06, 0.025],
+                center: [0.0, 0.0, 0.0125],
+            },
+            12_000,
+        )
+        .unwrap();
+        assert!((f.volume() - 0.06 * 0.06 * 0.025).abs() < 1e-9);
+        assert!((f.positions.len() as f32 / 12_000.0 - 1.0).abs() < 0.1);
+        let (lo, hi) = robocraft_geom::points::bounds(&f.positions).unwrap();
+        assert!(lo[2] > 0.0 && hi[2] < 0.025 && lo[0] > -0.03 && hi[0] < 0.03);
+    }
+
+    #[test]
+    fn cylinder_volume_close_to_analytic() {
+        let f = fill_object(
+            &ObjectShape::Cylinder {
+                radius: 0.03,
+                height: 0.03,
+                center: [0.0, 0.0, 0.015],
+            },
+            8_000,
+        )
+        .unwrap();
+        let v = std::f32::consts::PI * 0.03 * 0.03 * 0.03;
+        assert!((f.volume() / v - 1.0).abs() < 0.05, "{} vs {v}", f.volume());
+    }
+}

@@ -1,0 +1,761 @@
+//! The MLS-MPM solver: particles, a background grid, one substep at a time.
+//!
+//! Transfer is APIC with quadratic B-spline weights (Hu et al., "A moving least squares material
+//! point method", 2018), the constitutive model is fixed-corotated elasticity with a von Mises
+//! return mapping on the Hencky strain, as PlasticineLab's `mpm_simulator.py`.
+//!
+//! Parallel and deterministic: particles are binned into 2×2-cell columns of the grid; columns
+//! of one of four colours never touch the same node, so they scatter in parallel without atomics,
+//! and each node sums its contributions in the same order (colour by colour, particle index
+//! order within a column) whatever the number of threads. Only the nodes the particles can reach
+//! are cleared and updated.
+
+use rayon::prelude::*;
+use robocraft_geom::{Capsule, Cylinder, Sdf};
+
+use crate::params::MpmParams;
+use crate::lanes::{self, L, LANES};
+use crate::svd::{identity, svd3_lanes, Mat3};
+
+/// Width, in cells, of a scatter column along x and y. Two is the smallest width for which
+/// same-coloured columns (four apart) write disjoint nodes.
+const TILE: usize = 2;
+
+/// The regular background grid: `cells` nodes per axis from `lower` with spacing `dx`.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct GridSpec {
+    /// World position of node (0, 0, 0), m.
+    pub lower: [f32; 3],
+    /// Node spacing, m.
+    pub dx: f32,
+    /// Nodes per axis.
+    pub cells: usize,
+    /// Nodes next to each wall whose outward velocity is removed (PlasticineLab: 3). Along z
+    /// the low side is the table: node `boundary` lies on it.
+    pub boundary: usize,
+}
+
+impl GridSpec {
+    /// World position of a node.
+    #[inline(always)]
+    pub fn node_position(&self, i: usize, j: usize, k: usize) -> [f32; 3] {
+        [
+            self.lower[0] + i as f32 * self.dx,
+            self.lower[1] + j as f32 * self.dx,
+            self.lower[2] + k as f32 * self.dx,
+        ]
+    }
+
+    /// The box particles are kept in, m: the nodes of the outermost cells are never a
+    /// particle's stencil centre.
+    pub fn particle_bounds(&self) -> ([f32; 3], [f32; 3]) {
+        let lo = self.dx * 1.0;
+        let hi = self.dx * (self.cells as f32 - 2.0);
+        (
+            [self.lower[0] + lo, self.lower[1] + lo, self.lower[2] + lo],
+            [self.lower[0] + hi, self.lower[1] + hi, self.lower[2] + hi],
+        )
+    }
+}
+
+/// How the table (the plane z = 0) acts on material below it.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum TableContact {
+    /// Material touching the table does not move (the object is held in place).
+    Sticky,
+    /// Coulomb friction with this coefficient; material may lift off.
+    Friction(f32),
+}
+
+/// The shape of a collider.
+#[derive(Clone, Copy, Debug)]
+pub enum ColliderShape {
+    /// Round-ended finger.
+    Capsule(Capsule),
+    /// Flat-ended finger.
+    Cylinder(Cylinder),
+}
+
+impl ColliderShape {
+    #[inline(always)]
+    fn distance_and_gradient(&self, p: &nalgebra::Vector3<f32>) -> (f32, nalgebra::Vector3<f32>) {
+        match self {
+            ColliderShape::Capsule(c) => c.distance_and_gradient(p),
+            ColliderShape::Cylinder(c) => c.distance_and_gradient(p),
+        }
+    }
+
+    /// Signed distance, m.
+    pub fn distance(&self, p: &[f32; 3]) -> f32 {
+        let p = nalgebra::Vector3::from(*p);
+        match self {
+            ColliderShape::Capsule(c) => c.distance(&p),
+            ColliderShape::Cylinder(c) => c.distance(&p),
+        }
+    }
+}
+
+/// A rigid tool acting on grid nodes during one substep.
+#[derive(Clone, Copy, Debug)]
+pub struct Collider {
+    /// Where it is at the start of the substep.
+    pub shape: ColliderShape,
+    /// Its velocity during the substep, m/s.
+    pub velocity: [f32; 3],
+    /// Coulomb friction coefficient against the material.
+    pub friction: f32,
+}
+
+/// One material point.
+#[derive(Clone, Copy, Debug)]
+#[repr(C)]
+pub struct Particle {
+    /// Position, m.
+    pub x: [f32; 3],
+    /// Velocity, m/s.
+    pub v: [f32; 3],
+    /// APIC affine velocity field, 1/s.
+    pub c: Mat3,
+    /// Deformation gradient (elastic part after plastic return mapping).
+    pub f: Mat3,
+}
+
+impl Particle {
+    /// A particle at rest, undeformed.
+    pub fn at_rest(x: [f32; 3]) -> Particle {
+        Particle {
+            x,
+            v: [0.0; 3],
+            c: [[0.0; 3]; 3],
+            f: identity(),
+        }
+    }
+}
+
+/// Constants of one substep, derived once.
+#[derive(Clone, Copy, Debug)]
+struct StepConstants {
+    dt: f32,
+    inv_dx: f32,
+    dx: f32,
+    mu: f32,
+    lambda: f32,
+    yield_strain: f32,
+    min_sigma: f32,
+    particle_mass: f32,
+    stress_scale: f32,
+    gravity: [f32; 3],
+    softness: f32,
+}
+
+/// Raw pointer that may cross threads; every use writes memory no other thread touches.
+#[derive(Clone, Copy)]
+struct SyncPtr<T>(*mut T);
+unsafe impl<T> Send for SyncPtr<T> {}
+unsafe impl<T> Sync for SyncPtr<T> {}
+
+impl<T> SyncPtr<T> {
+    #[inline(always)]
+    fn get(self) -> *mut T {
+        self.0
+    }
+}
+
+/// Node bounds touched in a substep, inclusive-exclusive per axis.
+#[derive(Clone, Copy, Debug, PartialEq)]
+struct NodeBox {
+    lo: [usize; 3],
+    hi: [usize; 3],
+}
+
+impl NodeBox {
+    const EMPTY: NodeBox = NodeBox {
+        lo: [0; 3],
+        hi: [0; 3],
+    };
+}
+
+/// Particles, grid and scratch memory of an MLS-MPM simulation.
+pub struct Mpm {
+    params: MpmParams,
+    grid_spec: GridSpec,
+    particle_volume: f32,
+    particle_mass: f32,
+    particles: Vec<Particle>,
+    /// Per node: momentum (then velocity) and mass. z is the fastest axis.
+    grid: Vec<[f32; 4]>,
+    touched: NodeBox,
+    base: Vec<[i32; 3]>,
+    tile_of: Vec<u32>,
+    order: Vec<u32>,
+    tile_start: Vec<u32>,
+    colour_tiles: [Vec<u32>; 4],
+    substeps: u64,
+}
+
+impl Mpm {
+    /// A simulation of `positions`, each particle of volume `particle_volume` (m³).
+    pub fn new(
+        params: MpmParams,
+        grid_spec: GridSpec,
+        positions: &[[f32; 3]],
+        particle_volume: f32,
+    ) -> Mpm {
+        let n = grid_spec.cells;
+        let tiles_per_axis = n.div_ceil(TILE);
+        let particle_mass = params.density * particle_volume;
+        Mpm {
+            params,
+            grid_spec,
+            particle_volume,
+            particle_mass,
+            particles: positions.iter().map(|&x| Particle::at_rest(x)).collect(),
+            grid: vec![[0.0; 4]; n * n * n],
+            touched: NodeBox::EMPTY,
+            base: vec![[0; 3]; positions.len()],
+            tile_of: vec![0; positions.len()],
+            order: vec![0; positions.len()],
+            tile_start: vec![0; tiles_per_axis * tiles_per_axis + 1],
+            colour_tiles: Default::default(),
+            substeps: 0,
+        }
+    }
+
+    /// The particles.
+    pub fn particles(&self) -> &[Particle] {
+        &self.particles
+    }
+
+    /// Mutable access, for setting initial velocities in tests and scenes.
+    pub fn particles_mut(&mut self) -> &mut [Particle] {
+        &mut self.particles
+    }
+
+    /// Particle positions, m.
+    pub fn positions(&self) -> Vec<[f32; 3]> {
+        self.particles.iter().map(|p| p.x).collect()
+    }
+
+    /// Mass of one particle, kg.
+    pub fn particle_mass(&self) -> f32 {
+        self.particle_mass
+    }
+
+    /// Volume of one particle at rest, m³.
+    pub fn particle_volume(&self) -> f32 {
+        self.particle_volume
+    }
+
+    /// The grid.
+    pub fn grid_spec(&self) -> &GridSpec {
+        &self.grid_spec
+    }
+
+    /// The material and solver constants.
+    pub fn params(&self) -> &MpmParams {
+        &self.params
+    }
+
+    /// Substeps run so far.
+    pub fn substeps(&self) -> u64 {
+        self.substeps
+    }
+
+    /// Total mass on the grid after the last substep's transfer, kg (equals the particles'
+    /// total mass up to rounding: the B-spline weights sum to one).
+    pub fn grid_mass(&self) -> f64 {
+        let n = self.grid_spec.cells;
+        let b = self.touched;
+        let mut sum = 0.0f64;
+        for i in b.lo[0]..b.hi[0] {
+            for j in b.lo[1]..b.hi[1] {
+                for k in b.lo[2]..b.hi[2] {
+                    sum += self.grid[(i * n + j) * n + k][3] as f64;
+                }
+            }
+        }
+        sum
+    }
+
+    /// Total momentum of the particles, kg·m/s.
+    pub fn momentum(&self) -> [f64; 3] {
+        let mut p = [0.0f64; 3];
+        for q in &self.particles {
+            for (a, v) in p.iter_mut().zip(q.v) {
+                *a += v as f64;
+            }
+        }
+        p.map(|a| a * self.particle_mass as f64)
+    }
+
+    fn constants(&self) -> StepConstants {
+        let dx = self.grid_spec.dx;
+        let inv_dx = 1.0 / dx;
+        StepConstants {
+            dt: self.params.dt,
+            inv_dx,
+            dx,
+            mu: self.params.mu(),
+            lambda: self.params.lambda(),
+            yield_strain: self.params.yield_stress / (2.0 * self.params.mu()),
+            min_sigma: self.params.min_singular_value,
+            particle_mass: self.particle_mass,
+            stress_scale: -self.params.dt * self.particle_volume * 4.0 * inv_dx * inv_dx,
+            gravity: self.params.gravity,
+            softness: self.params.collider_softness,
+        }
+    }
+
+    /// Advances one substep of `params.dt` with `colliders` acting on the grid.
+    pub fn substep(&mut self, colliders: &[Collider], table: TableContact) {
+        let k = self.constants();
+        self.clear_touched();
+        self.bin();
+        self.particle_to_grid(&k);
+        self.update_grid(&k, colliders, table);
+        self.grid_to_particle(&k);
+        self.substeps += 1;
+    }
+
+    fn clear_touched(&mut self) {
+        let n = self.grid_spec.cells;
+        let b = self.touched;
+        if b.hi[0] <= b.lo[0] {
+            return;
+        }
+        let plane = n * n;
+        self.grid[b.lo[0] * plane..b.hi[0] * plane]
+            .par_chunks_mut(plane)
+            .for_each(|slab| {
+                for j in b.lo[1]..b.hi[1] {
+                    slab[j * n + b.lo[2]..j * n + b.hi[2]].fill([0.0; 4]);
+                }
+            });
+    }
+
+    /// Stencil base cells, the touched node box, and a stable counting sort of the particles
+    /// by scatter column.
+    fn bin(&mut self) {
+        let spec = self.grid_spec;
+        let inv_dx = 1.0 / spec.dx;
+        let tiles_per_axis = spec.cells.div_ceil(TILE);
+        self.particles
+            .par_iter()
+            .zip(self.base.par_iter_mut())
+            .zip(self.tile_of.par_iter_mut())
+            .with_min_len(1024)
+            .for_each(|((p, base), tile)| {
+                let mut b = [0i32; 3];
+                for a in 0..3 {
+                    b[a] = ((p.x[a] - spec.lower[a]) * inv_dx - 0.5).floor() as i32;
+                }
+                *base = b;
+                *tile = (b[0] as usize / TILE * tiles_per_axis + b[1] as usize / TILE) as u32;
+            });
+        let mut lo = [i32::MAX; 3];
+        let mut hi = [i32::MIN; 3];
+        for b in &self.base {
+            for a in 0..3 {
+                lo[a] = lo[a].min(b[a]);
+                hi[a] = hi[a].max(b[a]);
+            }
+        }
+        self.touched = if self.particles.is_empty() {
+            NodeBox::EMPTY
+        } else {
+            NodeBox {
+                lo: lo.map(|v| v as usize),
+                hi: hi.map(|v| v as usize + 3),
+            }
+        };
+        let starts = &mut self.tile_start;
+        starts.fill(0);
+        for &t in &self.tile_of {
+            starts[t as usize + 1] += 1;
+        }
+        for c in &mut self.colour_tiles {
+            c.clear();
+        }
+        for t in 0..starts.len() - 1 {
+            if starts[t + 1] > 0 {
+                let (tx, ty) = (t / tiles_per_axis, t % tiles_per_axis);
+                self.colour_tiles[(tx % 2) * 2 + ty % 2].push(t as u32);
+            }
+            starts[t + 1] += starts[t];
+        }
+        let mut cursor: Vec<u32> = starts[..starts.len() - 1].to_vec();
+        for (i, &t) in self.tile_of.iter().enumerate() {
+            let c = &mut cursor[t as usize];
+            self.order[*c as usize] = i as u32;
+            *c += 1;
+        }
+    }
+
+    fn particle_to_grid(&mut self, k: &StepConstants) {
+        let n = self.grid_spec.cells;
+        let lower = self.grid_spec.lower;
+        let grid = SyncPtr(self.grid.as_mut_ptr());
+        let particles = SyncPtr(self.particles.as_mut_ptr());
+        let base = &self.base;
+        let order = &self.order;
+        let starts = &self.tile_start;
+        for tiles in &self.colour_tiles {
+            tiles.par_iter().for_each(|&t| {
+                let range = starts[t as usize] as usize..starts[t as usize + 1] as usize;
+                for chunk in order[range].chunks(LANES) {
+                    // SAFETY: each particle index is in exactly one column, and each column is
+                    // handled by one task, so no other thread touches these particles; columns
+                    // of one colour are 2·TILE cells apart and a particle writes the 3×3×3
+                    // nodes from its base cell, so they write disjoint nodes, and colours run
+                    // one after the other.
+                    unsafe { scatter_chunk(chunk, particles, base, lower, n, grid, k) };
+                }
+            });
+        }
+    }
+
+    fn update_grid(&mut self, k: &StepConstants, colliders: &[Collider], table: TableContact) {
+        let spec = self.grid_spec;
+        let n = spec.cells;
+        let b = self.touched;
+        if b.hi[0] <= b.lo[0] {
+            return;
+        }
+        let plane = n * n;
+        let bound = spec.boundary;
+        self.grid[b.lo[0] * plane..b.hi[0] * plane]
+            .par_chunks_mut(plane)
+            .enumerate()
+            .for_each(|(di, slab)| {
+                let i = b.lo[0] + di;
+                for j in b.lo[1]..b.hi[1] {
+                    for kk in b.lo[2]..b.hi[2] {
+                        let node = &mut slab[j * n + kk];
+                        let m = node[3];
+                        if m <= 0.0 {
+                            continue;
+                        }
+                        let inv_m = 1.0 / m;
+                        let mut v = [
+                            node[0] * inv_m + k.dt * k.gravity[0],
+                            node[1] * inv_m + k.dt * k.gravity[1],
+                            node[2] * inv_m + k.dt * k.gravity[2],
+                        ];
+                        if !colliders.is_empty() {
+                            let x = spec.node_position(i, j, kk);
+                            for c in colliders {
+                                v = collide(c, &x, v, k.softness);
+                            }
+                        }
+                        let idx = [i, j, kk];
+                        for a in 0..2 {
+                            if idx[a] < bound && v[a] < 0.0 || idx[a] + bound > n && v[a] > 0.0 {
+                                v[a] = 0.0;
+                            }
+                        }
+                        if kk < bound {
+                            match table {
+                                TableContact::Sticky => v = [0.0; 3],
+                                TableContact::Friction(mu) => {
+                                    if v[2] < 0.0 {
+                                        let vt = (v[0] * v[0] + v[1] * v[1]).sqrt();
+                                        let scale = if vt > 0.0 {
+                                            (1.0 + mu * v[2] / vt).max(0.0)
+                                        } else {
+                                            0.0
+                                        };
+                                        v = [v[0] * scale, v[1] * scale, 0.0];
+                                    }
+                                }
+                            }
+                        }
+                        if kk + bound > n && v[2] > 0.0 {
+                            v[2] = 0.0;
+                        }
+                        node[0] = v[0];
+                        node[1] = v[1];
+                        node[2] = v[2];
+                    }
+                }
+            });
+    }
+
+    fn grid_to_particle(&mut self, k: &StepConstants) {
+        let spec = self.grid_spec;
+        let n = spec.cells;
+        let grid = &self.grid;
+        let (lo, hi) = spec.particle_bounds();
+        self.particles
+            .par_iter_mut()
+            .zip(self.base.par_iter())
+            .with_min_len(512)
+            .for_each(|(p, b)| {
+                let mut fx = [0.0f32; 3];
+                let mut w = [[0.0f32; 3]; 3];
+                for a in 0..3 {
+                    fx[a] = (p.x[a] - spec.lower[a]) * k.inv_dx - b[a] as f32;
+                    w[a] = weights(fx[a]);
+                }
+                // Accumulated as 4-wide columns (x, y, z, unused) so each node is a few
+                // vector operations: v = Σ w g, B[:, c] = Σ w g d_c.
+                let mut v4 = [0.0f32; 4];
+                let mut b4 = [[0.0f32; 4]; 3];
+                let (bi, bj, bk) = (b[0] as usize, b[1] as usize, b[2] as usize);
+                for oi in 0..3 {
+                    let di = oi as f32 - fx[0];
+                    for oj in 0..3 {
+                        let dj = oj as f32 - fx[1];
+                        let wij = w[0][oi] * w[1][oj];
+                        let row = ((bi + oi) * n + bj + oj) * n + bk;
+                        for ok in 0..3 {
+                            let dk = ok as f32 - fx[2];
+                            let g = grid[row + ok];
+                            let wt = wij * w[2][ok];
+                            let d = [di, dj, dk];
+                            for a in 0..4 {
+                                let wg = wt * g[a];
+                                v4[a] += wg;
+                                for (c, col) in b4.iter_mut().enumerate() {
+                                    col[a] += wg * d[c];
+                                }
+                            }
+                        }
+                    }
+                }
+                let scale = 4.0 * k.inv_dx;
+                let v = [v4[0], v4[1], v4[2]];
+                let mut bmat = [[0.0f32; 3]; 3];
+                for a in 0..3 {
+                    for c in 0..3 {
+                        bmat[a][c] = b4[c][a] * scale;
+                    }
+                }
+                p.v = v;
+                p.c = bmat;
+                for a in 0..3 {
+                    p.x[a] = (p.x[a] + k.dt * v[a]).clamp(lo[a], hi[a]);
+                }
+            });
+    }
+
+    /// Whether every particle's state is finite; the first offender otherwise.
+    pub fn check_finite(&self) -> Option<String> {
+        self.particles.iter().enumerate().find_map(|(i, p)| {
+            let ok = p.x.iter().chain(&p.v).chain(p.f.iter().flatten()).all(|v| v.is_finite());
+            (!ok).then(|| format!("particle {i} has position {:?}, velocity {:?}", p.x, p.v))
+        })
+    }
+}
+
+/// Quadratic B-spline weights of the three nodes from the base cell, `fx` in [0.5, 1.5).
+#[inline(always)]
+fn weights(fx: f32) -> [f32; 3] {
+    let a = 1.5 - fx;
+    let b = fx - 1.0;
+    let c = fx - 0.5;
+    [0.5 * a * a, 0.75 - b * b, 0.5 * c * c]
+}
+
+/// Plasticity and stress of up to [`LANES`] particles at once, then their APIC scatter in order.
+///
+/// # Safety
+/// `particles` and `grid` (`n³` nodes) must be valid, the particles' base cells must satisfy
+/// `b + 2 < n` on every axis, and no other thread may access these particles or their nodes.
+#[inline(always)]
+unsafe fn scatter_chunk(
+    chunk: &[u32],
+    particles: SyncPtr<Particle>,
+    base: &[[i32; 3]],
+    lower: [f32; 3],
+    n: usize,
+    grid: SyncPtr<[f32; 4]>,
+    k: &StepConstants,
+) {
+    // Unused lanes hold an undeformed particle at rest, which is harmless to compute.
+    let mut c = [[L::splat(0.0); 3]; 3];
+    let mut f = lanes::identity();
+    for (l, &pi) in chunk.iter().enumerate() {
+        let p = &*particles.get().add(pi as usize);
+        for i in 0..3 {
+            for j in 0..3 {
+                c[i][j].0[l] = p.c[i][j];
+                f[i][j].0[l] = p.f[i][j];
+            }
+        }
+    }
+    let (f_new, affine) = constitutive(&c, &f, k);
+    for (l, &pi) in chunk.iter().enumerate() {
+        let p = &mut *particles.get().add(pi as usize);
+        let mut a = [[0.0f32; 3]; 3];
+        for i in 0..3 {
+            for j in 0..3 {
+                p.f[i][j] = f_new[i][j].0[l];
+                a[i][j] = affine[i][j].0[l];
+            }
+        }
+        scatter_particle(p, &a, base[pi as usize], lower, n, grid.get(), k);
+    }
+}
+
+/// `F ← (I + dt C) F`, the von Mises return mapping on the log strain, and the APIC affine
+/// momentum `−dt V₀ (4/dx²) τ + m C` with `τ` the fixed-corotated Kirchhoff stress.
+#[inline(always)]
+fn constitutive(c: &lanes::M3, f: &lanes::M3, k: &StepConstants) -> (lanes::M3, lanes::M3) {
+    let dt = L::splat(k.dt);
+    let mut step = *c;
+    for (i, row) in step.iter_mut().enumerate() {
+        for e in row.iter_mut() {
+            *e = *e * dt;
+        }
+        row[i] = row[i] + L::splat(1.0);
+    }
+    let f_trial = lanes::mul(&step, f);
+    let svd = svd3_lanes(&f_trial);
+    let min_sigma = L::splat(k.min_sigma);
+    let sig = svd.sigma.map(|s| s.max(min_sigma));
+    let mut eps = [L::splat(0.0); 3];
+    for a in 0..3 {
+        for l in 0..LANES {
+            eps[a].0[l] = sig[a].0[l].ln();
+        }
+    }
+    let mean = (eps[0] + eps[1] + eps[2]) * L::splat(1.0 / 3.0);
+    let dev = eps.map(|e| e - mean);
+    let dev_norm = (dev[0] * dev[0] + dev[1] * dev[1] + dev[2] * dev[2] + L::splat(1e-8)).sqrt();
+    let delta_gamma = dev_norm - L::splat(k.yield_strain);
+    let yielding = L::splat(0.0).lt(delta_gamma);
+    let scale = delta_gamma / dev_norm;
+    let mut e = [L::splat(1.0); 3];
+    for a in 0..3 {
+        let projected = eps[a] - scale * dev[a];
+        for l in 0..LANES {
+            if yielding.get(l) {
+                e[a].0[l] = projected.0[l].exp();
+            }
+        }
+    }
+    let mut us = svd.u;
+    for row in us.iter_mut() {
+        for (col, x) in row.iter_mut().enumerate() {
+            *x = *x * e[col];
+        }
+    }
+    let f_plastic = lanes::mul_transpose(&us, &svd.v);
+    let mut f_new = f_trial;
+    for i in 0..3 {
+        for j in 0..3 {
+            f_new[i][j] = yielding.select(f_plastic[i][j], f_trial[i][j]);
+        }
+    }
+    let j = lanes::det(&f_new);
+    let r = lanes::mul_transpose(&svd.u, &svd.v);
+    let mut diff = f_new;
+    for i in 0..3 {
+        for jj in 0..3 {
+            diff[i][jj] = diff[i][jj] - r[i][jj];
+        }
+    }
+    let stress = lanes::mul_transpose(&diff, &f_new);
+    let two_mu = L::splat(2.0 * k.mu);
+    let vol_term = L::splat(k.lambda) * j * (j - L::splat(1.0));
+    let stress_scale = L::splat(k.stress_scale);
+    let mass = L::splat(k.particle_mass);
+    let mut affine = [[L::splat(0.0); 3]; 3];
+    for i in 0..3 {
+        for jj in 0..3 {
+            let mut tau = two_mu * stress[i][jj];
+            if i == jj {
+                tau = tau + vol_term;
+            }
+            affine[i][jj] = stress_scale * tau + mass * c[i][jj];
+        }
+    }
+    (f_new, affine)
+}
+
+/// The APIC scatter of one particle with its affine momentum matrix.
+///
+/// # Safety
+/// `grid` must point at `n³` nodes, `b` must be a base cell with `b + 2 < n` on every axis, and
+/// no other thread may access the 27 nodes from `b` during the call.
+#[inline(always)]
+unsafe fn scatter_particle(
+    p: &Particle,
+    affine: &Mat3,
+    b: [i32; 3],
+    lower: [f32; 3],
+    n: usize,
+    grid: *mut [f32; 4],
+    k: &StepConstants,
+) {
+    let mut fx = [0.0f32; 3];
+    let mut w = [[0.0f32; 3]; 3];
+    for a in 0..3 {
+        fx[a] = (p.x[a] - lower[a]) * k.inv_dx - b[a] as f32;
+        w[a] = weights(fx[a]);
+    }
+    let m = k.particle_mass;
+    // Contribution to node (o − fx)·dx away: w · (m v + A (o − fx) dx), with the mass as a
+    // fourth component so each node update is one 4-wide operation.
+    let mut origin = [0.0f32, 0.0, 0.0, m];
+    for a in 0..3 {
+        origin[a] = m * p.v[a] - k.dx * (affine[a][0] * fx[0] + affine[a][1] * fx[1] + affine[a][2] * fx[2]);
+    }
+    let col = |c: usize| [affine[0][c] * k.dx, affine[1][c] * k.dx, affine[2][c] * k.dx, 0.0];
+    let (ax, ay, az) = (col(0), col(1), col(2));
+    let (bi, bj, bk) = (b[0] as usize, b[1] as usize, b[2] as usize);
+    for oi in 0..3 {
+        let mut at_i = [0.0f32; 4];
+        for a in 0..4 {
+            at_i[a] = origin[a] + oi as f32 * ax[a];
+        }
+        for oj in 0..3 {
+            let wij = w[0][oi] * w[1][oj];
+            let row = ((bi + oi) * n + bj + oj) * n + bk;
+            let mut at_j = [0.0f32; 4];
+            for a in 0..4 {
+                at_j[a] = at_i[a] + oj as f32 * ay[a];
+            }
+            for ok in 0..3 {
+                let wt = wij * w[2][ok];
+                let node = &mut *grid.add(row + ok);
+                for a in 0..4 {
+                    node[a] += wt * (at_j[a] + ok as f32 * az[a]);
+                }
+            }
+        }
+    }
+}
+
+/// PlasticineLab's soft collision of a grid velocity with a moving rigid collider.
+#[inline(always)]
+fn collide(c: &Collider, x: &[f32; 3], v: [f32; 3], softness: f32) -> [f32; 3] {
+    let p = nalgebra::Vector3::from(*x);
+    let (dist, normal) = c.shape.distance_and_gradient(&p);
+    let influence = (-dist * softness).exp().min(1.0);
+    if !((softness > 0.0 && influence > 0.1) || dist <= 0.0) {
+        return v;
+    }
+    let rel = [v[0] - c.velocity[0], v[1] - c.velocity[1], v[2] - c.velocity[2]];
+    let nc = rel[0] * normal[0] + rel[1] * normal[1] + rel[2] * normal[2];
+    // Remove the approaching normal component; Coulomb friction on what is left.
+    let approach = nc.min(0.0);
+    let mut tangential = [
+        rel[0] - approach * normal[0],
+        rel[1] - approach * normal[1],
+        rel[2] - approach * normal[2],
+    ];
+    let t_norm = (tangential[0] * tangential[0] + tangential[1] * tangential[1] + tangential[2] * tangential[2]).sqrt();
+    if nc < 0.0 && t_norm > 1e-30 {
+        let s = (t_norm + nc * c.friction).max(0.0) / t_norm;
+        for t in tangential.iter_mut() {
+            *t *= s;
+        }
+    }
+    let keep = 1.0 - influence;
+    [
+        c.velocity[0] + rel[0] * keep + tangential[0] * influence,
+        c.velocity[1] + rel[1] * keep + tangential[1] * influence,
+        c.velocity[2] + rel[2] * keep + tangential[2] * influence,
+    ]
+}
