@@ -8,7 +8,10 @@ use robocraft_sim::{Event, Grip, Scene, Simulator};
 
 fn strip_fraction(points: &[[f32; 3]]) -> f32 {
     let strip: Vec<_> = points.iter().filter(|p| p[1].abs() < 0.004).collect();
-    let inner = strip.iter().filter(|p| p[0].abs() > 0.013 && p[0].abs() < 0.027).count();
+    let inner = strip
+        .iter()
+        .filter(|p| p[0].abs() > 0.013 && p[0].abs() < 0.027)
+        .count();
     inner as f32 / strip.len().max(1) as f32
 }
 

@@ -59,7 +59,13 @@ impl GripList {
 impl Grip {
     /// Rejects a grip the gripper cannot execute in `scene`; `index` names it in the message.
     pub fn validate(&self, index: usize, scene: &Scene) -> Result<()> {
-        let err = |field: &'static str, reason: String| Err(SimError::Grip { index, field, reason });
+        let err = |field: &'static str, reason: String| {
+            Err(SimError::Grip {
+                index,
+                field,
+                reason,
+            })
+        };
         let fields = [
             ("x", self.x),
             ("y", self.y),
@@ -76,17 +82,38 @@ impl Grip {
         }
         let opening = scene.gripper.opening;
         if self.d < 0.0 || self.d > opening {
-            return err("d", format!("= {} m must lie between 0 and the opening {opening} m", self.d));
+            return err(
+                "d",
+                format!(
+                    "= {} m must lie between 0 and the opening {opening} m",
+                    self.d
+                ),
+            );
         }
         let (lo, hi) = scene.domain.interior();
         if self.x < lo[0] || self.x > hi[0] {
-            return err("x", format!("= {} m is outside the domain [{}, {}] m", self.x, lo[0], hi[0]));
+            return err(
+                "x",
+                format!(
+                    "= {} m is outside the domain [{}, {}] m",
+                    self.x, lo[0], hi[0]
+                ),
+            );
         }
         if self.y < lo[1] || self.y > hi[1] {
-            return err("y", format!("= {} m is outside the domain [{}, {}] m", self.y, lo[1], hi[1]));
+            return err(
+                "y",
+                format!(
+                    "= {} m is outside the domain [{}, {}] m",
+                    self.y, lo[1], hi[1]
+                ),
+            );
         }
         if self.z < 0.0 || self.z > hi[2] {
-            return err("z", format!("= {} m is outside [0, {}] m above the table", self.z, hi[2]));
+            return err(
+                "z",
+                format!("= {} m is outside [0, {}] m above the table", self.z, hi[2]),
+            );
         }
         for (name, v) in [("rx", self.rx), ("ry", self.ry)] {
             if v.abs() > std::f32::consts::FRAC_PI_4 {
@@ -98,7 +125,10 @@ impl Grip {
         for (i, pose) in traj.finger_poses(opening).iter().enumerate() {
             let r = scene.fingers[i].radius;
             for end in finger_ends(pose, &scene.fingers[i]) {
-                let outside = end.x - r < lo[0] || end.x + r > hi[0] || end.y - r < lo[1] || end.y + r > hi[1];
+                let outside = end.x - r < lo[0]
+                    || end.x + r > hi[0]
+                    || end.y - r < lo[1]
+                    || end.y + r > hi[1];
                 if outside {
                     return err(
                         "x",
@@ -189,7 +219,11 @@ impl GripperTrajectory {
     }
 
     /// The motion of `grip` for an explicit gripper and fingers.
-    pub fn with_gripper(grip: &Grip, gripper: &GripperSpec, fingers: &[FingerSpec; 2]) -> GripperTrajectory {
+    pub fn with_gripper(
+        grip: &Grip,
+        gripper: &GripperSpec,
+        fingers: &[FingerSpec; 2],
+    ) -> GripperTrajectory {
         let rotation = UnitQuaternion::from_axis_angle(&Vector3::z_axis(), grip.rz)
             * UnitQuaternion::from_axis_angle(&Vector3::y_axis(), grip.ry)
             * UnitQuaternion::from_axis_angle(&Vector3::x_axis(), grip.rx);
@@ -240,7 +274,10 @@ impl GripperTrajectory {
         let offsets = [-(0.5 * gap + self.radii[0]), 0.5 * gap + self.radii[1]];
         [0, 1].map(|i| {
             let centre = Vector3::new(offsets[i], 0.0, self.half_lengths[i]);
-            Pose::new(self.world_from_grip.rotation, self.world_from_grip.transform_point(&centre))
+            Pose::new(
+                self.world_from_grip.rotation,
+                self.world_from_grip.transform_point(&centre),
+            )
         })
     }
 
@@ -262,10 +299,7 @@ impl GripperTrajectory {
             0.0
         };
         let axis = self.world_from_grip.transform_vector(&Vector3::x());
-        [
-            (axis * inward).into(),
-            (axis * -inward).into(),
-        ]
+        [(axis * inward).into(), (axis * -inward).into()]
     }
 }
 

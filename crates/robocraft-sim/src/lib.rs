@@ -4,6 +4,9 @@
 //! [`Simulator`] fills the object with particles and executes [`Grip`]s, reporting recorded
 //! frames; [`solver::Mpm`] is the solver underneath.
 
+// Index loops over 3×3 matrices and lanes read like the formulas they implement.
+#![allow(clippy::needless_range_loop)]
+
 pub mod error;
 pub mod grip;
 pub mod lanes;

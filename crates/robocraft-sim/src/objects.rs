@@ -21,9 +21,30 @@ impl FilledObject {
     }
 }
 
-/// A regular lattice of about `target` points with spacing chosen so the points fill
-/// `inside` over the box `[lo, hi]`. Cell-centred, so points sit half a spacing inside the box.
-fn lattice_fill(lo: [f32; 3], hi: [f32; 3], target: usize, inside: &dyn Fn(&[f32; 3]) -> bool) -> FilledObject {
+/// Seed of the stratified jitter: fixed, so a scene always fills the same way.
+const FILL_SEED: u64 = 0x5eed_0b1e;
+
+/// Moves each lattice point uniformly within its own lattice cell (`step` m per axis), so the
+/// points keep the lattice's uniform density but lose its regularity, which otherwise aliases
+/// with the grid and with any voxel measure of the shape. Points stay inside `[lo, hi]`.
+fn jitter(points: &mut [[f32; 3]], step: [f32; 3]) {
+    use rand::{Rng, SeedableRng};
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(FILL_SEED);
+    for p in points.iter_mut() {
+        for a in 0..3 {
+            p[a] += (rng.random::<f32>() - 0.5) * step[a];
+        }
+    }
+}
+
+/// A lattice of about `target` points with spacing chosen so the points fill `inside` over the
+/// box `[lo, hi]`, one point jittered within each lattice cell.
+fn lattice_fill(
+    lo: [f32; 3],
+    hi: [f32; 3],
+    target: usize,
+    inside: &dyn Fn(&[f32; 3]) -> bool,
+) -> FilledObject {
     let fill = |s: f32| -> Vec<[f32; 3]> {
         let n = [0, 1, 2].map(|a| (((hi[a] - lo[a]) / s).ceil() as usize).max(1));
         let mut pts = Vec::new();
@@ -51,7 +72,15 @@ fn lattice_fill(lo: [f32; 3], hi: [f32; 3], target: usize, inside: &dyn Fn(&[f32
         let volume = count as f32 * s * s * s;
         s = (volume / target as f32).cbrt();
     }
-    let positions = fill(s);
+    let mut positions = fill(s);
+    // Jitter only where the shape test says the moved point is still inside.
+    let kept = positions.clone();
+    jitter(&mut positions, [s; 3]);
+    for (p, k) in positions.iter_mut().zip(&kept) {
+        if !inside(p) {
+            *p = *k;
+        }
+    }
     FilledObject {
         positions,
         particle_volume: s * s * s,
@@ -78,6 +107,7 @@ pub fn fill_object(shape: &ObjectShape, target: usize) -> Result<FilledObject> {
                     }
                 }
             }
+            jitter(&mut positions, step);
             Ok(FilledObject {
                 positions,
                 particle_volume: step[0] * step[1] * step[2],
@@ -103,14 +133,19 @@ pub fn fill_object(shape: &ObjectShape, target: usize) -> Result<FilledObject> {
             if cloud.len() < 4 {
                 return Err(SimError::File {
                     path: path.clone(),
-                    reason: format!("{} points cannot enclose a solid (need at least 4)", cloud.len()),
+                    reason: format!(
+                        "{} points cannot enclose a solid (need at least 4)",
+                        cloud.len()
+                    ),
                 });
             }
             let filled = match fill {
-                CloudFill::ConvexHull => fill_hull(&cloud, target).map_err(|reason| SimError::File {
-                    path: path.clone(),
-                    reason,
-                })?,
+                CloudFill::ConvexHull => {
+                    fill_hull(&cloud, target).map_err(|reason| SimError::File {
+                        path: path.clone(),
+                        reason,
+                    })?
+                }
                 CloudFill::Balls => fill_balls(&cloud, target)?,
             };
             if filled.positions.is_empty() {
@@ -125,12 +160,17 @@ pub fn fill_object(shape: &ObjectShape, target: usize) -> Result<FilledObject> {
 }
 
 fn fill_hull(cloud: &Points, target: usize) -> std::result::Result<FilledObject, String> {
-    let pts: Vec<Vec<f64>> = cloud.iter().map(|p| p.iter().map(|&v| v as f64).collect()).collect();
+    let pts: Vec<Vec<f64>> = cloud
+        .iter()
+        .map(|p| p.iter().map(|&v| v as f64).collect())
+        .collect();
     let hull = chull::ConvexHullWrapper::try_new(&pts, None)
         .map_err(|e| format!("its points have no convex hull with volume ({e:?})"))?;
     let (verts, idx) = hull.vertices_indices();
     let n = verts.len() as f64;
-    let centroid: Vec<f64> = (0..3).map(|a| verts.iter().map(|v| v[a]).sum::<f64>() / n).collect();
+    let centroid: Vec<f64> = (0..3)
+        .map(|a| verts.iter().map(|v| v[a]).sum::<f64>() / n)
+        .collect();
     // Facet planes (normal, offset) oriented outward from the hull's vertex centroid.
     let planes: Vec<([f64; 3], f64)> = idx
         .chunks(3)
@@ -138,7 +178,11 @@ fn fill_hull(cloud: &Points, target: usize) -> std::result::Result<FilledObject,
             let (a, b, c) = (&verts[t[0]], &verts[t[1]], &verts[t[2]]);
             let u = [b[0] - a[0], b[1] - a[1], b[2] - a[2]];
             let v = [c[0] - a[0], c[1] - a[1], c[2] - a[2]];
-            let mut nrm = [u[1] * v[2] - u[2] * v[1], u[2] * v[0] - u[0] * v[2], u[0] * v[1] - u[1] * v[0]];
+            let mut nrm = [
+                u[1] * v[2] - u[2] * v[1],
+                u[2] * v[0] - u[0] * v[2],
+                u[0] * v[1] - u[1] * v[0],
+            ];
             let len = (nrm[0] * nrm[0] + nrm[1] * nrm[1] + nrm[2] * nrm[2]).sqrt();
             if len < 1e-18 {
                 return None;
@@ -166,7 +210,12 @@ fn fill_balls(cloud: &Points, target: usize) -> Result<FilledObject> {
     let tree = KdTree::build(cloud)?;
     let mut nn: Vec<f32> = cloud
         .iter()
-        .map(|p| tree.knn(p, 2).get(1).map(|&(_, d2)| d2.sqrt()).unwrap_or(0.0))
+        .map(|p| {
+            tree.knn(p, 2)
+                .get(1)
+                .map(|&(_, d2)| d2.sqrt())
+                .unwrap_or(0.0)
+        })
         .collect();
     nn.sort_by(|a, b| a.total_cmp(b));
     let radius = 1.5 * nn[nn.len() / 2];
@@ -198,7 +247,7 @@ mod tests {
         assert!((f.volume() - 0.06 * 0.06 * 0.025).abs() < 1e-9);
         assert!((f.positions.len() as f32 / 12_000.0 - 1.0).abs() < 0.1);
         let (lo, hi) = robocraft_geom::points::bounds(&f.positions).unwrap();
-        assert!(lo[2] > 0.0 && hi[2] < 0.025 && lo[0] > -0.03 && hi[0] < 0.03);
+        assert!(lo[2] >= 0.0 && hi[2] <= 0.025 && lo[0] >= -0.03 && hi[0] <= 0.03);
     }
 
     #[test]

@@ -74,7 +74,11 @@ impl MpmParams {
     /// to `max_speed` (m/s): the elastic-wave bound `dx / c` and the CFL bound `dx / v`.
     pub fn max_stable_dt(&self, dx: f32, max_speed: f32) -> f32 {
         let elastic = dx / self.wave_speed();
-        let cfl = if max_speed > 0.0 { dx / max_speed } else { f32::INFINITY };
+        let cfl = if max_speed > 0.0 {
+            dx / max_speed
+        } else {
+            f32::INFINITY
+        };
         STABILITY_SAFETY * elastic.min(cfl)
     }
 
@@ -99,16 +103,28 @@ impl MpmParams {
             return bad("gravity", format!("{:?} is not finite", self.gravity));
         }
         if self.youngs_modulus <= 0.0 {
-            return bad("youngs_modulus", format!("{} Pa must be positive", self.youngs_modulus));
+            return bad(
+                "youngs_modulus",
+                format!("{} Pa must be positive", self.youngs_modulus),
+            );
         }
         if !(0.0..0.5).contains(&self.poisson_ratio) {
-            return bad("poisson_ratio", format!("{} must lie in [0, 0.5)", self.poisson_ratio));
+            return bad(
+                "poisson_ratio",
+                format!("{} must lie in [0, 0.5)", self.poisson_ratio),
+            );
         }
         if self.yield_stress <= 0.0 {
-            return bad("yield_stress", format!("{} Pa must be positive", self.yield_stress));
+            return bad(
+                "yield_stress",
+                format!("{} Pa must be positive", self.yield_stress),
+            );
         }
         if self.density <= 0.0 {
-            return bad("density", format!("{} kg/m³ must be positive", self.density));
+            return bad(
+                "density",
+                format!("{} kg/m³ must be positive", self.density),
+            );
         }
         if !(self.min_singular_value > 0.0 && self.min_singular_value < 1.0) {
             return bad(
@@ -117,7 +133,10 @@ impl MpmParams {
             );
         }
         if self.collider_softness < 0.0 {
-            return bad("collider_softness", format!("{} must not be negative", self.collider_softness));
+            return bad(
+                "collider_softness",
+                format!("{} must not be negative", self.collider_softness),
+            );
         }
         let limit = self.max_stable_dt(dx, max_speed);
         if !(self.dt > 0.0 && self.dt <= limit) {
@@ -131,7 +150,11 @@ impl MpmParams {
                 self.wave_speed(),
                 dx / self.wave_speed(),
                 max_speed,
-                if max_speed > 0.0 { dx / max_speed } else { f32::INFINITY },
+                if max_speed > 0.0 {
+                    dx / max_speed
+                } else {
+                    f32::INFINITY
+                },
             )));
         }
         Ok(())
@@ -149,7 +172,11 @@ mod tests {
         let plb = 50.0 / (2.0 * (5e3 / (2.0 * 1.2)));
         assert!((p.yield_stress / (2.0 * p.mu()) - plb).abs() < 1e-6);
         let dx = 0.25 / 64.0;
-        assert!((dx / p.wave_speed() - 2.0e-4).abs() < 0.3e-4, "{}", dx / p.wave_speed());
+        assert!(
+            (dx / p.wave_speed() - 2.0e-4).abs() < 0.3e-4,
+            "{}",
+            dx / p.wave_speed()
+        );
         p.validate(dx, 1.0).unwrap();
     }
 
@@ -170,6 +197,10 @@ mod tests {
             poisson_ratio: 0.5,
             ..MpmParams::default()
         };
-        assert!(bad.validate(0.25 / 64.0, 0.3).unwrap_err().to_string().contains("poisson_ratio"));
+        assert!(bad
+            .validate(0.25 / 64.0, 0.3)
+            .unwrap_err()
+            .to_string()
+            .contains("poisson_ratio"));
     }
 }

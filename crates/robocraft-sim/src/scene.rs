@@ -379,7 +379,11 @@ impl Scene {
                 return bad(format!("{name} {v} must be positive"));
             }
         }
-        if !(g.clearance.is_finite() && g.clearance >= 0.0) || !(g.settle_time.is_finite() && g.settle_time >= 0.0) {
+        if !(g.clearance.is_finite()
+            && g.clearance >= 0.0
+            && g.settle_time.is_finite()
+            && g.settle_time >= 0.0)
+        {
             return bad("gripper.clearance and gripper.settle_time must not be negative".into());
         }
         if g.close_frames == 0 {
@@ -402,7 +406,10 @@ impl Scene {
         }
         let o = &self.object;
         if o.particles == 0 || o.particles > 10_000_000 {
-            return bad(format!("object.particles {} must lie in 1..=10,000,000", o.particles));
+            return bad(format!(
+                "object.particles {} must lie in 1..=10,000,000",
+                o.particles
+            ));
         }
         if !(o.table_friction.is_finite() && o.table_friction >= 0.0) {
             return bad("object.table_friction must not be negative".into());
@@ -422,8 +429,12 @@ impl Scene {
         };
         match &o.shape {
             ObjectShape::Cuboid { size, center } => {
-                if size.iter().chain(center).any(|v| !v.is_finite()) || size.iter().any(|&s| s <= 0.0) {
-                    return bad(format!("object cuboid size {size:?} must be positive and finite"));
+                if size.iter().chain(center).any(|v| !v.is_finite())
+                    || size.iter().any(|&s| s <= 0.0)
+                {
+                    return bad(format!(
+                        "object cuboid size {size:?} must be positive and finite"
+                    ));
                 }
                 check_box(
                     [0, 1, 2].map(|a| center[a] - 0.5 * size[a]),
@@ -441,8 +452,16 @@ impl Scene {
                     return bad("object cylinder radius and height must be positive".into());
                 }
                 check_box(
-                    [center[0] - radius, center[1] - radius, center[2] - 0.5 * height],
-                    [center[0] + radius, center[1] + radius, center[2] + 0.5 * height],
+                    [
+                        center[0] - radius,
+                        center[1] - radius,
+                        center[2] - 0.5 * height,
+                    ],
+                    [
+                        center[0] + radius,
+                        center[1] + radius,
+                        center[2] + 0.5 * height,
+                    ],
                 )?;
             }
             ObjectShape::Cloud { .. } => {}
@@ -483,6 +502,10 @@ mod tests {
             size: [0.06, 0.06, 0.025],
             center: [0.11, 0.0, 0.0125],
         };
-        assert!(s.validate().unwrap_err().to_string().contains("does not fit"));
+        assert!(s
+            .validate()
+            .unwrap_err()
+            .to_string()
+            .contains("does not fit"));
     }
 }

@@ -121,8 +121,9 @@ impl Simulator {
 
     /// Whether both fingers are at least the clearance away from every particle.
     fn clear(&self, poses: &[Pose; 2]) -> bool {
-        let shapes: Vec<ColliderShape> =
-            (0..2).map(|i| finger_shape(&poses[i], &self.scene.fingers[i])).collect();
+        let shapes: Vec<ColliderShape> = (0..2)
+            .map(|i| finger_shape(&poses[i], &self.scene.fingers[i]))
+            .collect();
         let clearance = self.scene.gripper.clearance;
         self.mpm
             .particles()
@@ -131,7 +132,10 @@ impl Simulator {
     }
 
     fn top(&self) -> f32 {
-        self.mpm.particles().iter().fold(0.0f32, |m, p| m.max(p.x[2]))
+        self.mpm
+            .particles()
+            .iter()
+            .fold(0.0f32, |m, p| m.max(p.x[2]))
     }
 
     /// Brings the open fingers to the grip pose, from above if the material is in the way.
@@ -145,6 +149,7 @@ impl Simulator {
         let tip_z = traj.world_from_grip.translation.z;
         let rise = (self.top() + self.scene.gripper.clearance - tip_z).max(0.0);
         let steps = (rise / (speed * dt)).ceil() as usize;
+        tracing::debug!(substeps = steps, rise, "approaching from above");
         for s in 0..steps {
             let h = rise - s as f32 * speed * dt;
             let poses = target.map(|p| lifted(&p, h));
@@ -162,7 +167,9 @@ impl Simulator {
         let mut t = (traj.frames() * spf) as f32 * dt;
         let t_end = t + 0.5 * (traj.opening - traj.closed) / traj.finger_speed().max(1e-6);
         let mut poses = traj.poses_at(t);
-        let axis = traj.world_from_grip.transform_vector(&nalgebra::Vector3::x());
+        let axis = traj
+            .world_from_grip
+            .transform_vector(&nalgebra::Vector3::x());
         let v = traj.finger_speed();
         while !self.clear(&poses) && t < t_end && traj.gap_at(t) < traj.opening {
             let vel = [(axis * -v).into(), (axis * v).into()];
@@ -171,9 +178,11 @@ impl Simulator {
             t += dt;
             poses = traj.poses_at(t);
         }
+        let opened = ((t - (traj.frames() * spf) as f32 * dt) / dt).round() as usize;
         let speed = self.scene.gripper.travel_speed;
         let mut h = 0.0f32;
-        let lift_limit = self.top() + self.scene.gripper.clearance - traj.world_from_grip.translation.z
+        let lift_limit = self.top() + self.scene.gripper.clearance
+            - traj.world_from_grip.translation.z
             + 2.0 * traj.half_lengths[0];
         let open_poses = poses;
         while !self.clear(&poses) && h < lift_limit {
@@ -182,6 +191,7 @@ impl Simulator {
             h += speed * dt;
             poses = open_poses.map(|p| lifted(&p, h));
         }
+        tracing::debug!(opening_substeps = opened, lift_m = h, "withdrew");
         let settle = (self.scene.gripper.settle_time / dt).round() as usize;
         self.step(settle, &[])
     }
@@ -236,5 +246,8 @@ impl Simulator {
 }
 
 fn lifted(p: &Pose, h: f32) -> Pose {
-    Pose::new(p.rotation, p.translation + nalgebra::Vector3::new(0.0, 0.0, h))
+    Pose::new(
+        p.rotation,
+        p.translation + nalgebra::Vector3::new(0.0, 0.0, h),
+    )
 }

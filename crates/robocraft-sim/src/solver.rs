@@ -13,8 +13,8 @@
 use rayon::prelude::*;
 use robocraft_geom::{Capsule, Cylinder, Sdf};
 
-use crate::params::MpmParams;
 use crate::lanes::{self, L, LANES};
+use crate::params::MpmParams;
 use crate::svd::{identity, svd3_lanes, Mat3};
 
 /// Width, in cells, of a scatter column along x and y. Two is the smallest width for which
@@ -541,7 +541,11 @@ impl Mpm {
     /// Whether every particle's state is finite; the first offender otherwise.
     pub fn check_finite(&self) -> Option<String> {
         self.particles.iter().enumerate().find_map(|(i, p)| {
-            let ok = p.x.iter().chain(&p.v).chain(p.f.iter().flatten()).all(|v| v.is_finite());
+            let ok =
+                p.x.iter()
+                    .chain(&p.v)
+                    .chain(p.f.iter().flatten())
+                    .all(|v| v.is_finite());
             (!ok).then(|| format!("particle {i} has position {:?}, velocity {:?}", p.x, p.v))
         })
     }
@@ -699,9 +703,17 @@ unsafe fn scatter_particle(
     // fourth component so each node update is one 4-wide operation.
     let mut origin = [0.0f32, 0.0, 0.0, m];
     for a in 0..3 {
-        origin[a] = m * p.v[a] - k.dx * (affine[a][0] * fx[0] + affine[a][1] * fx[1] + affine[a][2] * fx[2]);
+        origin[a] = m * p.v[a]
+            - k.dx * (affine[a][0] * fx[0] + affine[a][1] * fx[1] + affine[a][2] * fx[2]);
     }
-    let col = |c: usize| [affine[0][c] * k.dx, affine[1][c] * k.dx, affine[2][c] * k.dx, 0.0];
+    let col = |c: usize| {
+        [
+            affine[0][c] * k.dx,
+            affine[1][c] * k.dx,
+            affine[2][c] * k.dx,
+            0.0,
+        ]
+    };
     let (ax, ay, az) = (col(0), col(1), col(2));
     let (bi, bj, bk) = (b[0] as usize, b[1] as usize, b[2] as usize);
     for oi in 0..3 {
@@ -736,7 +748,11 @@ fn collide(c: &Collider, x: &[f32; 3], v: [f32; 3], softness: f32) -> [f32; 3] {
     if !((softness > 0.0 && influence > 0.1) || dist <= 0.0) {
         return v;
     }
-    let rel = [v[0] - c.velocity[0], v[1] - c.velocity[1], v[2] - c.velocity[2]];
+    let rel = [
+        v[0] - c.velocity[0],
+        v[1] - c.velocity[1],
+        v[2] - c.velocity[2],
+    ];
     let nc = rel[0] * normal[0] + rel[1] * normal[1] + rel[2] * normal[2];
     // Remove the approaching normal component; Coulomb friction on what is left.
     let approach = nc.min(0.0);
@@ -745,7 +761,10 @@ fn collide(c: &Collider, x: &[f32; 3], v: [f32; 3], softness: f32) -> [f32; 3] {
         rel[1] - approach * normal[1],
         rel[2] - approach * normal[2],
     ];
-    let t_norm = (tangential[0] * tangential[0] + tangential[1] * tangential[1] + tangential[2] * tangential[2]).sqrt();
+    let t_norm = (tangential[0] * tangential[0]
+        + tangential[1] * tangential[1]
+        + tangential[2] * tangential[2])
+        .sqrt();
     if nc < 0.0 && t_norm > 1e-30 {
         let s = (t_norm + nc * c.friction).max(0.0) / t_norm;
         for t in tangential.iter_mut() {

@@ -76,7 +76,8 @@ pub fn mul_transpose(a: &Mat3, b: &Mat3) -> Mat3 {
 /// Determinant.
 #[inline(always)]
 pub fn det(a: &Mat3) -> f32 {
-    a[0][0] * (a[1][1] * a[2][2] - a[1][2] * a[2][1]) - a[0][1] * (a[1][0] * a[2][2] - a[1][2] * a[2][0])
+    a[0][0] * (a[1][1] * a[2][2] - a[1][2] * a[2][1])
+        - a[0][1] * (a[1][0] * a[2][2] - a[1][2] * a[2][0])
         + a[0][2] * (a[1][0] * a[2][1] - a[1][1] * a[2][0])
 }
 
@@ -99,7 +100,10 @@ fn jacobi_rotate_lanes(s: &mut lanes::M3, v: &mut lanes::M3, p: usize, q: usize)
     let safe = tiny.select(L::splat(1.0), spq);
     let theta = (s[q][q] - s[p][p]) / (safe + safe);
     let one = L::splat(1.0);
-    let t = tiny.select(L::splat(0.0), one.with_sign_of(theta) / (theta.abs() + (theta * theta + one).sqrt()));
+    let t = tiny.select(
+        L::splat(0.0),
+        one.with_sign_of(theta) / (theta.abs() + (theta * theta + one).sqrt()),
+    );
     let c = one / (t * t + one).sqrt();
     let sn = t * c;
     let k = 3 - p - q;
@@ -219,7 +223,11 @@ mod tests {
     fn check(f: &Mat3) {
         let s = svd3(f);
         let r = reconstruct(&s);
-        let scale = f.iter().flatten().fold(0.0f32, |m, x| m.max(x.abs())).max(1e-6);
+        let scale = f
+            .iter()
+            .flatten()
+            .fold(0.0f32, |m, x| m.max(x.abs()))
+            .max(1e-6);
         for i in 0..3 {
             for j in 0..3 {
                 assert!((r[i][j] - f[i][j]).abs() < 2e-5 * scale, "{f:?} -> {r:?}");
@@ -238,7 +246,12 @@ mod tests {
         assert!(s.sigma[0] >= s.sigma[1] - 1e-6 && s.sigma[1] >= s.sigma[2].abs() - 1e-6);
         // Singular values against nalgebra's independent implementation.
         let m = nalgebra::Matrix3::from_fn(|i, j| f[i][j] as f64);
-        let mut want: Vec<f64> = m.svd(false, false).singular_values.iter().copied().collect();
+        let mut want: Vec<f64> = m
+            .svd(false, false)
+            .singular_values
+            .iter()
+            .copied()
+            .collect();
         want.sort_by(|a, b| b.partial_cmp(a).unwrap());
         for k in 0..3 {
             assert!(

@@ -2,6 +2,8 @@
 //! reports. The data flow, stage by stage, reads from here down (DESIGN.md).
 
 mod metrics;
+mod plot;
+mod simulate;
 
 use std::process::ExitCode;
 
@@ -19,6 +21,8 @@ struct Cli {
 enum Command {
     /// Chamfer, Earth Mover's and Hausdorff distances between two point clouds (.npy or .ply).
     Metrics(metrics::MetricsArgs),
+    /// Run grips in the MPM simulator and write an episode (gt.npy, tools.npy, episode.json).
+    Simulate(simulate::SimulateArgs),
 }
 
 fn main() -> ExitCode {
@@ -32,6 +36,7 @@ fn main() -> ExitCode {
     let cli = Cli::parse();
     let result = match cli.command {
         Command::Metrics(args) => metrics::run(&args),
+        Command::Simulate(args) => simulate::run(&args),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

@@ -1,0 +1,169 @@
+//! Small raster pictures of particles and fingers, written as PNG.
+
+use std::path::Path;
+
+use anyhow::{Context, Result};
+use robocraft_geom::io::write_atomic;
+
+/// An RGB image.
+pub struct Canvas {
+    width: usize,
+    height: usize,
+    pixels: Vec<[u8; 3]>,
+}
+
+/// A projection of world space onto one panel of a canvas.
+#[derive(Clone, Copy)]
+pub struct Panel {
+    /// Pixel origin of the panel (left, top).
+    pub origin: (usize, usize),
+    /// Panel size, pixels.
+    pub size: usize,
+    /// World axes shown horizontally and vertically (0 = x, 1 = y, 2 = z).
+    pub axes: (usize, usize),
+    /// World coordinates of the panel centre on those axes, m.
+    pub center: (f32, f32),
+    /// Width of the panel in world units, m.
+    pub extent: f32,
+}
+
+impl Panel {
+    fn pixel_of(&self, p: &[f32; 3]) -> (f32, f32) {
+        let s = self.size as f32 / self.extent;
+        let u = (p[self.axes.0] - self.center.0) * s + 0.5 * self.size as f32;
+        let v = 0.5 * self.size as f32 - (p[self.axes.1] - self.center.1) * s;
+        (u + self.origin.0 as f32, v + self.origin.1 as f32)
+    }
+}
+
+impl Canvas {
+    /// A canvas filled with `background`.
+    pub fn new(width: usize, height: usize, background: [u8; 3]) -> Canvas {
+        Canvas {
+            width,
+            height,
+            pixels: vec![background; width * height],
+        }
+    }
+
+    fn blend(&mut self, x: i64, y: i64, color: [u8; 3], alpha: f32) {
+        if x < 0 || y < 0 || x >= self.width as i64 || y >= self.height as i64 {
+            return;
+        }
+        let px = &mut self.pixels[y as usize * self.width + x as usize];
+        for c in 0..3 {
+            px[c] = (px[c] as f32 * (1.0 - alpha) + color[c] as f32 * alpha).round() as u8;
+        }
+    }
+
+    /// Fills a rectangle, pixels.
+    pub fn rect(&mut self, x0: usize, y0: usize, w: usize, h: usize, color: [u8; 3]) {
+        for y in y0..(y0 + h).min(self.height) {
+            for x in x0..(x0 + w).min(self.width) {
+                self.pixels[y * self.width + x] = color;
+            }
+        }
+    }
+
+    /// Particles as dots coloured by their coordinate along the panel's depth axis, nearest on
+    /// top.
+    pub fn particles(
+        &mut self,
+        panel: &Panel,
+        points: &[[f32; 3]],
+        depth_axis: usize,
+        toward_viewer: bool,
+    ) {
+        let mut order: Vec<usize> = (0..points.len()).collect();
+        let key = |i: usize| {
+            if toward_viewer {
+                points[i][depth_axis]
+            } else {
+                -points[i][depth_axis]
+            }
+        };
+        order.sort_by(|&a, &b| key(a).total_cmp(&key(b)));
+        let (lo, hi) = points
+            .iter()
+            .fold((f32::INFINITY, f32::NEG_INFINITY), |(l, h), p| {
+                (l.min(p[depth_axis]), h.max(p[depth_axis]))
+            });
+        let span = (hi - lo).max(1e-6);
+        let radius = (panel.size as f32 / 400.0 * 1.6).max(1.0);
+        for i in order {
+            let (u, v) = panel.pixel_of(&points[i]);
+            let mut t = (points[i][depth_axis] - lo) / span;
+            if !toward_viewer {
+                t = 1.0 - t;
+            }
+            // Dark to light blue: nearer is lighter.
+            let color = [
+                (20.0 + 110.0 * t) as u8,
+                (60.0 + 130.0 * t) as u8,
+                (140.0 + 115.0 * t) as u8,
+            ];
+            let r = radius.ceil() as i64;
+            for dy in -r..=r {
+                for dx in -r..=r {
+                    if (dx * dx + dy * dy) as f32 <= radius * radius {
+                        self.blend(u as i64 + dx, v as i64 + dy, color, 1.0);
+                    }
+                }
+            }
+        }
+    }
+
+    /// A finger: the points within `radius` of the projected axis segment `a`–`b`; with
+    /// `flat` ends (a cylinder) only those beside the segment.
+    pub fn finger(&mut self, panel: &Panel, a: &[f32; 3], b: &[f32; 3], radius: f32, flat: bool) {
+        let (ua, va) = panel.pixel_of(a);
+        let (ub, vb) = panel.pixel_of(b);
+        let r = radius * panel.size as f32 / panel.extent;
+        let (x0, x1) = (ua.min(ub) - r, ua.max(ub) + r);
+        let (y0, y1) = (va.min(vb) - r, va.max(vb) + r);
+        let (dx, dy) = (ub - ua, vb - va);
+        let len2 = dx * dx + dy * dy;
+        for y in y0.floor() as i64..=y1.ceil() as i64 {
+            for x in x0.floor() as i64..=x1.ceil() as i64 {
+                let (px, py) = (x as f32 - ua, y as f32 - va);
+                let raw = if len2 > 0.0 {
+                    (px * dx + py * dy) / len2
+                } else {
+                    0.0
+                };
+                // Seen end-on (top view) a flat end is a disc, so only clip a visible length.
+                if flat && len2 > 4.0 && !(0.0..=1.0).contains(&raw) {
+                    continue;
+                }
+                let t = raw.clamp(0.0, 1.0);
+                let (ex, ey) = (px - t * dx, py - t * dy);
+                if ex * ex + ey * ey <= r * r {
+                    self.blend(x, y, [215, 40, 40], 0.55);
+                }
+            }
+        }
+    }
+
+    /// A scale bar of `length` m at the panel's lower left corner.
+    pub fn scale_bar(&mut self, panel: &Panel, length: f32) {
+        let px = (length * panel.size as f32 / panel.extent).round() as usize;
+        let x0 = panel.origin.0 + 10;
+        let y0 = panel.origin.1 + panel.size - 14;
+        self.rect(x0, y0, px, 3, [30, 30, 30]);
+    }
+
+    /// Writes the canvas as an 8-bit RGB PNG, atomically.
+    pub fn write_png(&self, path: &Path) -> Result<()> {
+        let mut bytes = Vec::new();
+        {
+            let mut enc = png::Encoder::new(&mut bytes, self.width as u32, self.height as u32);
+            enc.set_color(png::ColorType::Rgb);
+            enc.set_depth(png::BitDepth::Eight);
+            let mut writer = enc.write_header().context("encoding a PNG")?;
+            let flat: Vec<u8> = self.pixels.iter().flatten().copied().collect();
+            writer.write_image_data(&flat).context("encoding a PNG")?;
+        }
+        write_atomic(path, &bytes).with_context(|| format!("writing {}", path.display()))?;
+        Ok(())
+    }
+}

@@ -1,0 +1,259 @@
+//! `robocraft simulate --grips G.json --out DIR [--scene S] [--particles N] [--png] [--json]`.
+
+use std::path::PathBuf;
+use std::time::Instant;
+
+use anyhow::{bail, Context, Result};
+use clap::Args;
+use indicatif::{ProgressBar, ProgressStyle};
+use robocraft_data::{Episode, EpisodeMeta, FrameMeta, EPISODE_FORMAT};
+use robocraft_geom::ops::farthest_point_sampling;
+use robocraft_sim::grip::finger_shape;
+use robocraft_sim::{ColliderShape, Event, GripList, GripPhase, Scene, Simulator};
+
+use crate::plot::{Canvas, Panel};
+
+/// Particles tracked in `gt.npy`, as the paper's 300.
+pub const TRACKED: usize = 300;
+
+/// Arguments of `robocraft simulate`.
+#[derive(Args)]
+pub struct SimulateArgs {
+    /// Grip sequence, `{"grips": [{"x", "y", "z", "rz", "d"}, ...]}` (world frame, m, rad).
+    #[arg(long)]
+    pub grips: PathBuf,
+    /// Episode folder to write.
+    #[arg(long)]
+    pub out: PathBuf,
+    /// A preset (default, plasticinelab) or a scene JSON file.
+    #[arg(long, default_value = "default")]
+    pub scene: String,
+    /// Material points to fill the object with (the scene's count otherwise).
+    #[arg(long)]
+    pub particles: Option<usize>,
+    /// Write a top and a side view after each grip to DIR/png/.
+    #[arg(long)]
+    pub png: bool,
+    /// Print {"particles", "substeps", "frames", "sim_seconds", "wall_seconds"} on stdout.
+    #[arg(long)]
+    pub json: bool,
+}
+
+/// Runs the grips and writes the episode.
+pub fn run(args: &SimulateArgs) -> Result<()> {
+    let mut scene = Scene::resolve(&args.scene)
+        .with_context(|| format!("loading the scene `{}`", args.scene))?;
+    if let Some(n) = args.particles {
+        if n == 0 {
+            bail!("--particles must be at least 1");
+        }
+        scene.object.particles = n;
+    }
+    let grips = GripList::load(&args.grips)?.grips;
+    if grips.is_empty() {
+        bail!("{}: the grip list is empty", args.grips.display());
+    }
+    for (i, g) in grips.iter().enumerate() {
+        g.validate(i, &scene)
+            .with_context(|| format!("checking {}", args.grips.display()))?;
+    }
+    let mut sim = Simulator::new(&scene).context("building the simulation")?;
+    let n_all = sim.mpm().particles().len();
+    let per_grip = scene.gripper.close_frames + scene.gripper.open_frames;
+    let total_frames = 1 + per_grip * grips.len();
+    tracing::info!(
+        particles = n_all,
+        grips = grips.len(),
+        frames = total_frames,
+        "simulating"
+    );
+
+    let bar = ProgressBar::new(total_frames as u64);
+    bar.set_style(
+        ProgressStyle::with_template(
+            "{spinner} simulate [{bar:30}] {pos}/{len} frames {per_sec} eta {eta}",
+        )
+        .expect("a valid template")
+        .progress_chars("=> "),
+    );
+    if args.json {
+        bar.set_draw_target(indicatif::ProgressDrawTarget::hidden());
+    }
+    let png_dir = args.out.join("png");
+    if args.png {
+        std::fs::create_dir_all(&png_dir)
+            .with_context(|| format!("creating {}", png_dir.display()))?;
+    }
+
+    let mut tracked: Vec<usize> = Vec::new();
+    let mut gt: Vec<f32> = Vec::with_capacity(total_frames * TRACKED * 3);
+    let mut tools: Vec<f32> = Vec::with_capacity(total_frames * 14);
+    let mut gt_full: Vec<f32> = Vec::with_capacity(grips.len() * n_all * 3);
+    let mut frames: Vec<FrameMeta> = Vec::with_capacity(total_frames);
+    let mut view: Option<View> = None;
+    let mut closed_fingers = None;
+    let mut failure: Option<anyhow::Error> = None;
+    let start = Instant::now();
+    sim.run_grips(&grips, &mut |event| match event {
+        Event::Frame(info, mpm) => {
+            let particles = mpm.particles();
+            if tracked.is_empty() {
+                let positions = mpm.positions();
+                match farthest_point_sampling(&positions, TRACKED.min(positions.len()), 0) {
+                    Ok(idx) => tracked = idx,
+                    Err(e) => failure = Some(e.into()),
+                }
+                view = Some(View::around(&positions));
+            }
+            for &i in &tracked {
+                gt.extend_from_slice(&particles[i].x);
+            }
+            let poses: Vec<[f32; 7]> = info.fingers.iter().map(|p| p.to_array7()).collect();
+            for p in &poses {
+                tools.extend_from_slice(p);
+            }
+            frames.push(FrameMeta {
+                time: info.time,
+                grip: info.grip,
+                phase: info.phase,
+                tools: poses,
+            });
+            // The pictures show the fingers where they closed most, over the material after.
+            if info.phase == GripPhase::Close {
+                closed_fingers = Some(info.fingers);
+            }
+            bar.inc(1);
+        }
+        Event::GripEnd { grip, mpm } => {
+            let positions = mpm.positions();
+            for p in &positions {
+                gt_full.extend_from_slice(p);
+            }
+            if args.png && failure.is_none() {
+                let path = png_dir.join(format!("grip_{grip:02}.png"));
+                let fingers =
+                    closed_fingers.map(|f| [0, 1].map(|i| finger_shape(&f[i], &scene.fingers[i])));
+                let v = view.expect("frame 0 precedes the first grip's end");
+                if let Err(e) = v.draw(&positions, fingers.as_ref()).write_png(&path) {
+                    failure = Some(e);
+                }
+            }
+        }
+    })
+    .context("simulating")?;
+    bar.finish_and_clear();
+    if let Some(e) = failure {
+        return Err(e);
+    }
+    let wall = start.elapsed().as_secs_f64();
+    let meta = EpisodeMeta {
+        format: EPISODE_FORMAT,
+        scene: scene.clone(),
+        seed: None,
+        grips,
+        particles: n_all,
+        tracked,
+        frames,
+        substeps: sim.mpm().substeps(),
+        sim_seconds: sim.time(),
+        wall_seconds: wall,
+    };
+    let episode = Episode {
+        meta,
+        gt,
+        tools,
+        gt_full,
+    };
+    episode
+        .write(&args.out)
+        .with_context(|| format!("writing the episode to {}", args.out.display()))?;
+    let summary = serde_json::json!({
+        "particles": n_all,
+        "substeps": sim.mpm().substeps(),
+        "frames": episode.frames(),
+        "sim_seconds": sim.time(),
+        "wall_seconds": wall,
+    });
+    if args.json {
+        println!("{summary}");
+    } else {
+        eprintln!(
+            "{} frames of {} particles ({} substeps, {:.3} s simulated) in {:.1} s -> {}",
+            episode.frames(),
+            n_all,
+            sim.mpm().substeps(),
+            sim.time(),
+            wall,
+            args.out.display()
+        );
+    }
+    Ok(())
+}
+
+/// A fixed framing for all pictures of an episode: the initial object with a margin.
+#[derive(Clone, Copy)]
+struct View {
+    center: [f32; 3],
+    extent: f32,
+}
+
+impl View {
+    fn around(points: &[[f32; 3]]) -> View {
+        let (lo, hi) = robocraft_geom::points::bounds(points).unwrap_or(([0.0; 3], [0.0; 3]));
+        let center = [0, 1, 2].map(|a| 0.5 * (lo[a] + hi[a]));
+        let extent = (0..3).map(|a| hi[a] - lo[a]).fold(0.0f32, f32::max) + 0.05;
+        View { center, extent }
+    }
+
+    fn draw(&self, points: &[[f32; 3]], fingers: Option<&[ColliderShape; 2]>) -> Canvas {
+        const SIZE: usize = 420;
+        let mut canvas = Canvas::new(2 * SIZE + 10, SIZE, [238, 238, 238]);
+        canvas.rect(SIZE, 0, 10, SIZE, [255, 255, 255]);
+        let top = Panel {
+            origin: (0, 0),
+            size: SIZE,
+            axes: (0, 1),
+            center: (self.center[0], self.center[1]),
+            extent: self.extent,
+        };
+        // The side view looks along +y with the table a little above the bottom edge.
+        let side = Panel {
+            origin: (SIZE + 10, 0),
+            size: SIZE,
+            axes: (0, 2),
+            center: (self.center[0], 0.4 * self.extent),
+            extent: self.extent,
+        };
+        let table_v = side_table_row(&side);
+        canvas.rect(
+            side.origin.0,
+            table_v,
+            SIZE,
+            SIZE.saturating_sub(table_v),
+            [190, 190, 190],
+        );
+        canvas.particles(&top, points, 2, true);
+        canvas.particles(&side, points, 1, false);
+        if let Some(fingers) = fingers {
+            for f in fingers {
+                let (a, b, r, flat) = match f {
+                    ColliderShape::Capsule(c) => (c.a, c.b, c.radius, false),
+                    ColliderShape::Cylinder(c) => (c.a, c.b, c.radius, true),
+                };
+                let (a, b) = (a.into(), b.into());
+                canvas.finger(&top, &a, &b, r, flat);
+                canvas.finger(&side, &a, &b, r, flat);
+            }
+        }
+        canvas.scale_bar(&top, 0.01);
+        canvas.scale_bar(&side, 0.01);
+        canvas
+    }
+}
+
+fn side_table_row(panel: &Panel) -> usize {
+    let s = panel.size as f32 / panel.extent;
+    (0.5 * panel.size as f32 + panel.center.1 * s)
+        .round()
+        .clamp(0.0, panel.size as f32) as usize
+}
