@@ -264,4 +264,106 @@ mod tests {
         let v = std::f32::consts::PI * 0.03 * 0.03 * 0.03;
         assert!((f.volume() / v - 1.0).abs() < 0.05, "{} vs {v}", f.volume());
     }
+
+    fn write_cloud(name: &str, points: &[[f32; 3]]) -> std::path::PathBuf {
+        let path =
+            std::env::temp_dir().join(format!("robocraft-fill-{}-{name}.npy", std::process::id()));
+        Points::new(points.to_vec()).write(&path).unwrap();
+        path
+    }
+
+    #[test]
+    fn convex_hull_of_a_cloud_is_filled() {
+        // The eight corners and some interior points of a 4 × 4 × 2 cm box.
+        let mut pts = Vec::new();
+        for i in 0..2 {
+            for j in 0..2 {
+                for k in 0..2 {
+                    pts.push([
+                        -0.02 + 0.04 * i as f32,
+                        -0.02 + 0.04 * j as f32,
+                        0.02 * k as f32,
+                    ]);
+                }
+            }
+        }
+        pts.push([0.0, 0.0, 0.01]);
+        let path = write_cloud("hull", &pts);
+        let shape = ObjectShape::Cloud {
+            path: path.clone(),
+            fill: CloudFill::ConvexHull,
+        };
+        let f = fill_object(&shape, 4000).unwrap();
+        let _ = std::fs::remove_file(&path);
+        let v = 0.04 * 0.04 * 0.02;
+        assert!((f.volume() / v - 1.0).abs() < 0.05, "{} vs {v}", f.volume());
+        assert!(f
+            .positions
+            .iter()
+            .all(|p| p[0].abs() <= 0.02 && p[2] >= 0.0 && p[2] <= 0.02));
+    }
+
+    #[test]
+    fn balls_fill_keeps_a_non_convex_shape() {
+        // An L of dense samples: the notch must stay empty, which a convex hull would fill.
+        let mut pts = Vec::new();
+        let s = 0.002;
+        for i in 0..20 {
+            for j in 0..20 {
+                for k in 0..5 {
+                    let (x, y) = (i as f32 * s, j as f32 * s);
+                    if x < 0.012 || y < 0.012 {
+                        pts.push([x, y, 0.001 + k as f32 * s]);
+                    }
+                }
+            }
+        }
+        let path = write_cloud("balls", &pts);
+        let shape = ObjectShape::Cloud {
+            path: path.clone(),
+            fill: CloudFill::Balls,
+        };
+        let f = fill_object(&shape, 3000).unwrap();
+        let _ = std::fs::remove_file(&path);
+        let in_notch = f
+            .positions
+            .iter()
+            .filter(|p| p[0] > 0.02 && p[1] > 0.02)
+            .count();
+        assert_eq!(in_notch, 0);
+        assert!(
+            (f.positions.len() as f32 / 3000.0 - 1.0).abs() < 0.15,
+            "{}",
+            f.positions.len()
+        );
+    }
+
+    #[test]
+    fn a_missing_or_bad_cloud_names_the_file() {
+        let shape = ObjectShape::Cloud {
+            path: "/nonexistent/object.npy".into(),
+            fill: CloudFill::ConvexHull,
+        };
+        let msg = fill_object(&shape, 100).unwrap_err().to_string();
+        assert!(msg.contains("/nonexistent/object.npy"), "{msg}");
+        let path = write_cloud(
+            "flat",
+            &[
+                [0.0, 0.0, 0.0],
+                [0.01, 0.0, 0.0],
+                [0.0, 0.01, 0.0],
+                [0.01, 0.01, 0.0],
+            ],
+        );
+        let shape = ObjectShape::Cloud {
+            path: path.clone(),
+            fill: CloudFill::ConvexHull,
+        };
+        let msg = fill_object(&shape, 100).unwrap_err().to_string();
+        let _ = std::fs::remove_file(&path);
+        assert!(
+            msg.contains("robocraft-fill") && msg.contains("hull"),
+            "{msg}"
+        );
+    }
 }
