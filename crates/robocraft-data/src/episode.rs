@@ -174,6 +174,15 @@ impl Episode {
             path: dir.to_path_buf(),
             reason: format!("cannot create the episode folder: {e}"),
         })?;
+        // Overwriting an episode: take its completion mark away before touching its arrays, so
+        // a crash in between leaves it incomplete, not complete with mixed files.
+        let meta_path = dir.join("episode.json");
+        if meta_path.exists() {
+            std::fs::remove_file(&meta_path).map_err(|e| DataError::File {
+                path: meta_path.clone(),
+                reason: format!("cannot replace the previous episode: {e}"),
+            })?;
+        }
         let (t, n, f) = (self.frames(), self.tracked(), self.fingers());
         write_npy(&dir.join("gt.npy"), &[t, n, 3], &self.gt)?;
         write_npy(&dir.join("tools.npy"), &[t, f, 7], &self.tools)?;
@@ -183,7 +192,7 @@ impl Episode {
             &self.gt_full,
         )?;
         let json = serde_json::to_string_pretty(&self.meta).expect("episode metadata serialises");
-        write_atomic(&dir.join("episode.json"), json.as_bytes())?;
+        write_atomic(&meta_path, json.as_bytes())?;
         Ok(())
     }
 
@@ -273,15 +282,7 @@ mod tests {
                 tools: vec![[0.0, 0.0, 0.04, 1.0, 0.0, 0.0, 0.0]; 2],
             })
             .collect();
-        let grip = Grip {
-            x: 0.0,
-            y: 0.0,
-            z: 0.002,
-            rz: 0.0,
-            d: 0.02,
-            rx: 0.0,
-            ry: 0.0,
-        };
+        let grip = Grip::new(0.0, 0.0, 0.002, 0.0, 0.02);
         Episode {
             meta: EpisodeMeta {
                 format: EPISODE_FORMAT,

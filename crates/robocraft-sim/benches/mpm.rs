@@ -25,15 +25,7 @@ fn main() {
         scene.object.particles = target;
         let mut sim = Simulator::new(&scene).expect("the default scene is valid");
         let n = sim.mpm().particles().len();
-        let grip = Grip {
-            x: 0.0,
-            y: 0.0,
-            z: 0.002,
-            rz: 0.0,
-            d: 0.02,
-            rx: 0.0,
-            ry: 0.0,
-        };
+        let grip = Grip::new(0.0, 0.0, 0.002, 0.0, 0.02);
         let start = Instant::now();
         sim.run_grips(&[grip], &mut |_| {}).expect("the pinch runs");
         let wall = start.elapsed().as_secs_f64();

@@ -57,6 +57,19 @@ impl GripList {
 }
 
 impl Grip {
+    /// An upright grip (no tilt).
+    pub fn new(x: f32, y: f32, z: f32, rz: f32, d: f32) -> Grip {
+        Grip {
+            x,
+            y,
+            z,
+            rz,
+            d,
+            rx: 0.0,
+            ry: 0.0,
+        }
+    }
+
     /// Rejects a grip the gripper cannot execute in `scene`; `index` names it in the message.
     pub fn validate(&self, index: usize, scene: &Scene) -> Result<()> {
         let err = |field: &'static str, reason: String| {
@@ -310,15 +323,7 @@ mod tests {
     #[test]
     fn fingers_close_to_d_and_reopen() {
         let scene = Scene::default();
-        let grip = Grip {
-            x: 0.01,
-            y: -0.005,
-            z: 0.002,
-            rz: 0.3,
-            d: 0.02,
-            rx: 0.0,
-            ry: 0.0,
-        };
+        let grip = Grip::new(0.01, -0.005, 0.002, 0.3, 0.02);
         grip.validate(0, &scene).unwrap();
         let t = GripperTrajectory::new(&grip, &scene);
         let dt = t.frame_dt;
@@ -344,15 +349,7 @@ mod tests {
     #[test]
     fn bad_grips_name_index_and_field() {
         let scene = Scene::default();
-        let ok = Grip {
-            x: 0.0,
-            y: 0.0,
-            z: 0.002,
-            rz: 0.0,
-            d: 0.02,
-            rx: 0.0,
-            ry: 0.0,
-        };
+        let ok = Grip::new(0.0, 0.0, 0.002, 0.0, 0.02);
         let cases = [
             (Grip { d: f32::NAN, ..ok }, "grip 3: d is NaN"),
             (Grip { d: -0.01, ..ok }, "grip 3: d = -0.01"),

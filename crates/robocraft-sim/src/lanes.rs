@@ -96,16 +96,6 @@ impl L {
         }
         M(r)
     }
-
-    /// Fused-free multiply-add `self * a + b`.
-    #[inline(always)]
-    pub fn mul_add(self, a: L, b: L) -> L {
-        let mut r = [0.0; LANES];
-        for i in 0..LANES {
-            r[i] = self.0[i] * a.0[i] + b.0[i];
-        }
-        L(r)
-    }
 }
 
 impl M {

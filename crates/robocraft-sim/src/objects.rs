@@ -121,7 +121,6 @@ pub fn fill_object(shape: &ObjectShape, target: usize) -> Result<FilledObject> {
             let (r, h, c) = (*radius, *height, *center);
             let lo = [c[0] - r, c[1] - r, c[2] - 0.5 * h];
             let hi = [c[0] + r, c[1] + r, c[2] + 0.5 * h];
-            // A lattice along z sized to the height exactly, as for the cuboid.
             let filled = lattice_fill(lo, hi, target, &|p| {
                 let (dx, dy) = (p[0] - c[0], p[1] - c[1]);
                 dx * dx + dy * dy <= r * r

@@ -121,9 +121,8 @@ impl Simulator {
 
     /// Whether both fingers are at least the clearance away from every particle.
     fn clear(&self, poses: &[Pose; 2]) -> bool {
-        let shapes: Vec<ColliderShape> = (0..2)
-            .map(|i| finger_shape(&poses[i], &self.scene.fingers[i]))
-            .collect();
+        let shapes: [ColliderShape; 2] =
+            [0, 1].map(|i| finger_shape(&poses[i], &self.scene.fingers[i]));
         let clearance = self.scene.gripper.clearance;
         self.mpm
             .particles()
@@ -165,13 +164,12 @@ impl Simulator {
         let dt = self.scene.material.dt;
         let spf = self.scene.substeps_per_frame();
         let mut t = (traj.frames() * spf) as f32 * dt;
-        let t_end = t + 0.5 * (traj.opening - traj.closed) / traj.finger_speed().max(1e-6);
         let mut poses = traj.poses_at(t);
         let axis = traj
             .world_from_grip
             .transform_vector(&nalgebra::Vector3::x());
         let v = traj.finger_speed();
-        while !self.clear(&poses) && t < t_end && traj.gap_at(t) < traj.opening {
+        while !self.clear(&poses) && traj.gap_at(t) < traj.opening {
             let vel = [(axis * -v).into(), (axis * v).into()];
             let colliders = self.colliders(&poses, vel);
             self.mpm.substep(&colliders, self.table);

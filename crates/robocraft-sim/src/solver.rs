@@ -189,6 +189,7 @@ pub struct Mpm {
     tile_of: Vec<u32>,
     order: Vec<u32>,
     tile_start: Vec<u32>,
+    tile_cursor: Vec<u32>,
     colour_tiles: [Vec<u32>; 4],
     substeps: u64,
 }
@@ -216,6 +217,7 @@ impl Mpm {
             tile_of: vec![0; positions.len()],
             order: vec![0; positions.len()],
             tile_start: vec![0; tiles_per_axis * tiles_per_axis + 1],
+            tile_cursor: vec![0; tiles_per_axis * tiles_per_axis],
             colour_tiles: Default::default(),
             substeps: 0,
         }
@@ -383,7 +385,8 @@ impl Mpm {
             }
             starts[t + 1] += starts[t];
         }
-        let mut cursor: Vec<u32> = starts[..starts.len() - 1].to_vec();
+        let cursor = &mut self.tile_cursor;
+        cursor.copy_from_slice(&starts[..starts.len() - 1]);
         for (i, &t) in self.tile_of.iter().enumerate() {
             let c = &mut cursor[t as usize];
             self.order[*c as usize] = i as u32;

@@ -49,38 +49,6 @@ pub fn identity() -> Mat3 {
     [[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]]
 }
 
-/// `a · b`.
-#[inline(always)]
-pub fn mul(a: &Mat3, b: &Mat3) -> Mat3 {
-    let mut r = [[0.0f32; 3]; 3];
-    for i in 0..3 {
-        for j in 0..3 {
-            r[i][j] = a[i][0] * b[0][j] + a[i][1] * b[1][j] + a[i][2] * b[2][j];
-        }
-    }
-    r
-}
-
-/// `a · bᵀ`.
-#[inline(always)]
-pub fn mul_transpose(a: &Mat3, b: &Mat3) -> Mat3 {
-    let mut r = [[0.0f32; 3]; 3];
-    for i in 0..3 {
-        for j in 0..3 {
-            r[i][j] = a[i][0] * b[j][0] + a[i][1] * b[j][1] + a[i][2] * b[j][2];
-        }
-    }
-    r
-}
-
-/// Determinant.
-#[inline(always)]
-pub fn det(a: &Mat3) -> f32 {
-    a[0][0] * (a[1][1] * a[2][2] - a[1][2] * a[2][1])
-        - a[0][1] * (a[1][0] * a[2][2] - a[1][2] * a[2][0])
-        + a[0][2] * (a[1][0] * a[2][1] - a[1][1] * a[2][0])
-}
-
 /// `F = U · diag(sigma) · Vᵀ` for eight matrices at once; the same algorithm as [`svd3`],
 /// branch-free across lanes.
 #[derive(Clone, Copy, Debug)]
@@ -209,6 +177,24 @@ pub fn svd3_lanes(f: &lanes::M3) -> Svd3Lanes {
 mod tests {
     use super::*;
     use rand::{Rng, SeedableRng};
+
+    /// `a · bᵀ`.
+    fn mul_transpose(a: &Mat3, b: &Mat3) -> Mat3 {
+        let mut r = [[0.0f32; 3]; 3];
+        for i in 0..3 {
+            for j in 0..3 {
+                r[i][j] = a[i][0] * b[j][0] + a[i][1] * b[j][1] + a[i][2] * b[j][2];
+            }
+        }
+        r
+    }
+
+    /// Determinant.
+    fn det(a: &Mat3) -> f32 {
+        a[0][0] * (a[1][1] * a[2][2] - a[1][2] * a[2][1])
+            - a[0][1] * (a[1][0] * a[2][2] - a[1][2] * a[2][0])
+            + a[0][2] * (a[1][0] * a[2][1] - a[1][1] * a[2][0])
+    }
 
     fn reconstruct(s: &Svd3) -> Mat3 {
         let mut us = s.u;

@@ -19,15 +19,7 @@ fn testdata(name: &str) -> Option<Vec<[f32; 3]>> {
 }
 
 fn centre_pinch() -> Grip {
-    Grip {
-        x: 0.0,
-        y: 0.0,
-        z: 0.002,
-        rz: 0.0,
-        d: 0.02,
-        rx: 0.0,
-        ry: 0.0,
-    }
+    Grip::new(0.0, 0.0, 0.002, 0.0, 0.02)
 }
 
 fn occupied_voxels(points: &[[f32; 3]], size: f32) -> usize {

@@ -1,7 +1,10 @@
 //! `robocraft metrics` as a user runs it: output, exit codes and error messages.
 
-use std::path::{Path, PathBuf};
+use std::path::PathBuf;
 use std::process::{Command, Output};
+
+mod common;
+use common::repo;
 
 use robocraft_geom::io::write_npy;
 
@@ -10,14 +13,6 @@ fn robocraft(args: &[&str]) -> Output {
         .args(args)
         .output()
         .expect("run robocraft")
-}
-
-fn repo(path: &str) -> String {
-    Path::new(env!("CARGO_MANIFEST_DIR"))
-        .join("../..")
-        .join(path)
-        .display()
-        .to_string()
 }
 
 fn temp_dir() -> PathBuf {

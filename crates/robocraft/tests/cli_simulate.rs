@@ -1,7 +1,10 @@
 //! `robocraft simulate` as a user runs it: the episode it writes, its errors, determinism.
 
-use std::path::{Path, PathBuf};
+use std::path::PathBuf;
 use std::process::{Command, Output};
+
+mod common;
+use common::repo;
 
 use robocraft_geom::io::read_npy;
 
@@ -12,14 +15,6 @@ fn robocraft(args: &[&str], threads: Option<usize>) -> Output {
         cmd.env("RAYON_NUM_THREADS", t.to_string());
     }
     cmd.output().expect("run robocraft")
-}
-
-fn repo(path: &str) -> String {
-    Path::new(env!("CARGO_MANIFEST_DIR"))
-        .join("../..")
-        .join(path)
-        .display()
-        .to_string()
 }
 
 fn temp_dir(tag: &str) -> PathBuf {
