@@ -4,6 +4,7 @@
 mod metrics;
 mod plot;
 mod simulate;
+mod targets;
 
 use std::process::ExitCode;
 
@@ -23,6 +24,8 @@ enum Command {
     Metrics(metrics::MetricsArgs),
     /// Run grips in the MPM simulator and write an episode (gt.npy, tools.npy, episode.json).
     Simulate(simulate::SimulateArgs),
+    /// Write the benchmark's target clouds (26 letters, 5 shapes) and a contact sheet.
+    Targets(targets::TargetsArgs),
 }
 
 fn main() -> ExitCode {
@@ -37,6 +40,7 @@ fn main() -> ExitCode {
     let result = match cli.command {
         Command::Metrics(args) => metrics::run(&args),
         Command::Simulate(args) => simulate::run(&args),
+        Command::Targets(args) => targets::run(&args),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

@@ -167,3 +167,109 @@ impl Canvas {
         Ok(())
     }
 }
+
+/// Text in the capitals of the shipped letter font (other characters leave a space).
+pub struct Lettering {
+    /// Per letter: contours in font units, y up.
+    glyphs: Vec<Vec<Vec<[f64; 2]>>>,
+    /// Font units of a capital's height.
+    cap_height: f64,
+}
+
+impl Lettering {
+    /// Loads the 26 capitals.
+    pub fn new() -> Result<Lettering> {
+        let glyphs = ('A'..='Z')
+            .map(robocraft_shapes::letter_contours)
+            .collect::<Result<Vec<_>, _>>()
+            .context("loading the letter font")?;
+        let cap_height = glyphs[(b'H' - b'A') as usize]
+            .iter()
+            .flatten()
+            .map(|p| p[1])
+            .fold(0.0, f64::max);
+        Ok(Lettering { glyphs, cap_height })
+    }
+
+    /// Writes `text` upper-cased with its baseline at pixel row `baseline`, starting at column
+    /// `left`, capitals `height` px tall, filled even-odd so counters stay open.
+    pub fn draw(
+        &self,
+        canvas: &mut Canvas,
+        left: f64,
+        baseline: f64,
+        height: f64,
+        text: &str,
+        color: [u8; 3],
+    ) {
+        let s = height / self.cap_height;
+        let mut x = left;
+        for ch in text.chars().map(|c| c.to_ascii_uppercase()) {
+            if !ch.is_ascii_uppercase() {
+                x += 0.4 * height;
+                continue;
+            }
+            let contours = &self.glyphs[(ch as u8 - b'A') as usize];
+            let (lo, hi) = contours.iter().flatten().fold(
+                ([f64::INFINITY; 2], [f64::NEG_INFINITY; 2]),
+                |(lo, hi), p| {
+                    (
+                        [lo[0].min(p[0]), lo[1].min(p[1])],
+                        [hi[0].max(p[0]), hi[1].max(p[1])],
+                    )
+                },
+            );
+            for py in (baseline - hi[1] * s).floor() as i64..=(baseline - lo[1] * s).ceil() as i64 {
+                for px in (x + 0.0).floor() as i64..=(x + (hi[0] - lo[0]) * s).ceil() as i64 {
+                    // Pixel centre in font units.
+                    let fx = (px as f64 + 0.5 - x) / s + lo[0];
+                    let fy = (baseline - (py as f64 + 0.5)) / s;
+                    let mut inside = false;
+                    for c in contours {
+                        let n = c.len();
+                        let mut j = n - 1;
+                        for i in 0..n {
+                            let (a, b) = (c[i], c[j]);
+                            if (a[1] > fy) != (b[1] > fy)
+                                && fx < a[0] + (fy - a[1]) * (b[0] - a[0]) / (b[1] - a[1])
+                            {
+                                inside = !inside;
+                            }
+                            j = i;
+                        }
+                    }
+                    if inside {
+                        canvas.blend(px, py, color, 1.0);
+                    }
+                }
+            }
+            x += (hi[0] - lo[0]) * s + 0.15 * height;
+        }
+    }
+}
+
+impl Canvas {
+    /// Tints the cells of a top view: `view` cells are mapped through `panel` (top view axes).
+    pub fn top_view(
+        &mut self,
+        panel: &Panel,
+        view: &robocraft_shapes::TopView,
+        color: [u8; 3],
+        alpha: f32,
+    ) {
+        let s = panel.size as f32 / panel.extent;
+        let x0 = panel.origin.0 as i64;
+        let y0 = panel.origin.1 as i64;
+        for py in 0..panel.size as i64 {
+            for px in 0..panel.size as i64 {
+                let wx = panel.center.0 + (px as f32 + 0.5 - 0.5 * panel.size as f32) / s;
+                let wy = panel.center.1 - (py as f32 + 0.5 - 0.5 * panel.size as f32) / s;
+                if let Some((c, r)) = view.cell_of([wx as f64, wy as f64]) {
+                    if view.mask[r * view.width + c] {
+                        self.blend(x0 + px, y0 + py, color, alpha);
+                    }
+                }
+            }
+        }
+    }
+}

@@ -1,0 +1,208 @@
+//! `robocraft targets --out DIR [--particles N] [--scene NAME]`: the benchmark's target clouds.
+
+use std::path::PathBuf;
+
+use anyhow::{bail, Context, Result};
+use clap::Args;
+use robocraft_geom::io::write_atomic;
+use robocraft_shapes::{build_targets, canonical_name, target_names, Target, TargetParams};
+use robocraft_sim::objects::fill_object;
+use robocraft_sim::{ObjectShape, Scene};
+use serde::Serialize;
+
+use crate::plot::{Canvas, Lettering, Panel};
+
+/// Arguments of `robocraft targets`.
+#[derive(Args)]
+pub struct TargetsArgs {
+    /// Folder to write `<name>.npy`, `targets.json` and `contact_sheet.png` to.
+    #[arg(long)]
+    pub out: PathBuf,
+    /// Particles per target (the paper's 300).
+    #[arg(long, default_value_t = 300)]
+    pub particles: usize,
+    /// A preset or scene JSON whose object gives the targets' volume and centre.
+    #[arg(long, default_value = "default")]
+    pub scene: String,
+    /// Larger side of each outline, m.
+    #[arg(long, default_value_t = 0.065)]
+    pub size: f64,
+    /// Seed of the interior samples.
+    #[arg(long, default_value_t = 0)]
+    pub seed: u64,
+    /// Only these targets, comma-separated (all 31 otherwise).
+    #[arg(long, value_delimiter = ',')]
+    pub targets: Vec<String>,
+    /// Print the index (targets.json) on stdout.
+    #[arg(long)]
+    pub json: bool,
+}
+
+/// `targets.json`: what was built and from what.
+#[derive(Serialize)]
+struct Index {
+    scene: String,
+    /// Object volume every target has, m³.
+    volume: f64,
+    /// World xy of every target's area centroid, m.
+    center: [f64; 2],
+    size: f64,
+    particles: usize,
+    seed: u64,
+    targets: Vec<Entry>,
+}
+
+#[derive(Serialize)]
+struct Entry {
+    name: String,
+    file: String,
+    /// Extrusion height, m.
+    height: f64,
+    /// Outline area, m².
+    area: f64,
+}
+
+/// The parameters a scene's object implies: its volume (as the simulator fills it) and its
+/// centre (the given centre of a box or cylinder, the particles' centroid for a cloud).
+pub fn params_for_scene(
+    scene: &Scene,
+    particles: usize,
+    size: f64,
+    seed: u64,
+) -> Result<TargetParams> {
+    let filled = fill_object(&scene.object.shape, scene.object.particles)
+        .context("filling the scene's object to measure its volume")?;
+    let center = match &scene.object.shape {
+        ObjectShape::Cuboid { center, .. } | ObjectShape::Cylinder { center, .. } => {
+            [center[0] as f64, center[1] as f64]
+        }
+        ObjectShape::Cloud { .. } => {
+            let n = filled.positions.len() as f64;
+            let (sx, sy) = filled
+                .positions
+                .iter()
+                .fold((0.0, 0.0), |(x, y), p| (x + p[0] as f64, y + p[1] as f64));
+            [sx / n, sy / n]
+        }
+    };
+    Ok(TargetParams {
+        size,
+        volume: filled.volume() as f64,
+        center,
+        particles,
+        seed,
+        ..TargetParams::default()
+    })
+}
+
+/// Builds and writes the targets.
+pub fn run(args: &TargetsArgs) -> Result<()> {
+    let scene = Scene::resolve(&args.scene)
+        .with_context(|| format!("loading the scene `{}`", args.scene))?;
+    let params = params_for_scene(&scene, args.particles, args.size, args.seed)?;
+    let names = if args.targets.is_empty() {
+        target_names()
+    } else {
+        let mut names = Vec::new();
+        for n in &args.targets {
+            match canonical_name(n) {
+                Some(c) => names.push(c),
+                None => bail!(
+                    "`{n}` is not a target; valid names: {}",
+                    target_names().join(", ")
+                ),
+            }
+        }
+        names
+    };
+    let targets = build_targets(&names, &params).context("building the targets")?;
+    std::fs::create_dir_all(&args.out)
+        .with_context(|| format!("creating {}", args.out.display()))?;
+    let mut entries = Vec::new();
+    for t in &targets {
+        let file = format!("{}.npy", t.name);
+        t.points
+            .write(&args.out.join(&file))
+            .with_context(|| format!("writing target {}", t.name))?;
+        tracing::info!(target = %t.name, height = t.height, "wrote");
+        entries.push(Entry {
+            name: t.name.clone(),
+            file,
+            height: t.height,
+            area: t.outline.area(),
+        });
+    }
+    contact_sheet(&targets)?.write_png(&args.out.join("contact_sheet.png"))?;
+    let index = Index {
+        scene: scene.name.clone(),
+        volume: params.volume,
+        center: params.center,
+        size: params.size,
+        particles: params.particles,
+        seed: params.seed,
+        targets: entries,
+    };
+    let json = serde_json::to_string_pretty(&index)?;
+    let path = args.out.join("targets.json");
+    write_atomic(&path, json.as_bytes()).with_context(|| format!("writing {}", path.display()))?;
+    if args.json {
+        println!("{}", serde_json::to_string(&index)?);
+    } else {
+        eprintln!(
+            "wrote {} targets of {:.1} cm³ ({} particles each) to {}",
+            targets.len(),
+            params.volume * 1e6,
+            params.particles,
+            args.out.display()
+        );
+    }
+    Ok(())
+}
+
+/// Panel side, px, and world width a panel shows, m.
+const PANEL: usize = 180;
+const PANEL_EXTENT: f32 = 0.09;
+const LABEL: usize = 26;
+
+/// All targets from the top on one sheet: the surface their particles make (light) and the
+/// particles coloured by height (darker is lower), named, with the extrusion height.
+fn contact_sheet(targets: &[Target]) -> Result<Canvas> {
+    let cols = 8.min(targets.len()).max(1);
+    let rows = targets.len().div_ceil(cols);
+    let mut canvas = Canvas::new(cols * PANEL, rows * (PANEL + LABEL), [250, 250, 248]);
+    let letters = Lettering::new()?;
+    for (i, t) in targets.iter().enumerate() {
+        let (col, row) = (i % cols, i / cols);
+        let origin = (col * PANEL, row * (PANEL + LABEL));
+        let panel = Panel {
+            origin: (origin.0, origin.1 + LABEL),
+            size: PANEL,
+            axes: (0, 1),
+            center: {
+                let c = t.outline.centroid();
+                (c[0] as f32, c[1] as f32)
+            },
+            extent: PANEL_EXTENT,
+        };
+        canvas.rect(
+            origin.0 + 2,
+            origin.1 + LABEL,
+            PANEL - 4,
+            PANEL - 2,
+            [214, 214, 210],
+        );
+        let grid = t.view_grid(0.0004, 0.01);
+        canvas.top_view(&panel, &t.particle_view(&grid), [120, 160, 235], 0.6);
+        canvas.particles(&panel, &t.points, 2, true);
+        letters.draw(
+            &mut canvas,
+            origin.0 as f64 + 8.0,
+            origin.1 as f64 + 20.0,
+            14.0,
+            &t.name,
+            [40, 40, 40],
+        );
+        canvas.scale_bar(&panel, 0.01);
+    }
+    Ok(canvas)
+}

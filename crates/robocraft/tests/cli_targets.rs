@@ -1,0 +1,105 @@
+//! `robocraft targets` as a user runs it: the files it writes, their volume, its errors.
+
+use std::path::PathBuf;
+use std::process::{Command, Output};
+
+use robocraft_geom::io::read_npy;
+
+fn robocraft(args: &[&str]) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_robocraft"))
+        .args(args)
+        .output()
+        .expect("run robocraft")
+}
+
+fn temp_dir(tag: &str) -> PathBuf {
+    let dir = std::env::temp_dir().join(format!(
+        "robocraft-targets-cli-{}-{tag}",
+        std::process::id()
+    ));
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(&dir).unwrap();
+    dir
+}
+
+#[test]
+fn writes_every_target_a_contact_sheet_and_an_index() {
+    let dir = temp_dir("all");
+    let out = dir.join("targets");
+    let o = robocraft(&["targets", "--out", out.to_str().unwrap(), "--json"]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let index: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    let targets = index["targets"].as_array().unwrap();
+    assert_eq!(targets.len(), 31);
+    // The default object is the 6 × 6 × 2.5 cm block.
+    let volume = index["volume"].as_f64().unwrap();
+    assert!((volume - 9.0e-5).abs() < 1e-9, "{volume}");
+    for t in targets {
+        let name = t["name"].as_str().unwrap();
+        let npy = read_npy(&out.join(t["file"].as_str().unwrap())).unwrap();
+        let (shape, data) = (npy.shape, npy.data);
+        assert_eq!(shape, vec![300, 3], "{name}");
+        let height = t["height"].as_f64().unwrap();
+        let area = t["area"].as_f64().unwrap();
+        assert!((height * area - volume).abs() / volume < 1e-6, "{name}");
+        let top = data.chunks(3).map(|p| p[2]).fold(f32::MIN, f32::max);
+        assert!(
+            top as f64 <= height + 1e-6 && top as f64 > height - 0.003,
+            "{name}: top {top}, height {height}"
+        );
+    }
+    let sheet = std::fs::read(out.join("contact_sheet.png")).unwrap();
+    assert_eq!(&sheet[1..4], b"PNG");
+    let on_disk: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(out.join("targets.json")).unwrap()).unwrap();
+    assert_eq!(on_disk, index);
+    std::fs::remove_dir_all(dir).ok();
+}
+
+#[test]
+fn a_subset_is_bitwise_the_same_as_in_the_full_set_and_reruns_agree() {
+    let dir = temp_dir("subset");
+    let (a, b) = (dir.join("a"), dir.join("b"));
+    let run = |out: &PathBuf, extra: &[&str]| {
+        let mut args = vec![
+            "targets",
+            "--out",
+            out.to_str().unwrap(),
+            "--particles",
+            "120",
+        ];
+        args.extend_from_slice(extra);
+        let o = robocraft(&args);
+        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    };
+    run(&a, &[]);
+    run(&b, &["--targets", "r,star"]);
+    for name in ["R", "star"] {
+        let fa = std::fs::read(a.join(format!("{name}.npy"))).unwrap();
+        let fb = std::fs::read(b.join(format!("{name}.npy"))).unwrap();
+        assert_eq!(fa, fb, "{name}");
+    }
+    assert!(!b.join("A.npy").exists());
+    let shape = read_npy(&b.join("R.npy")).unwrap().shape;
+    assert_eq!(shape, vec![120, 3]);
+    std::fs::remove_dir_all(dir).ok();
+}
+
+#[test]
+fn an_unknown_target_lists_the_valid_names() {
+    let dir = temp_dir("unknown");
+    let o = robocraft(&[
+        "targets",
+        "--out",
+        dir.to_str().unwrap(),
+        "--targets",
+        "A,moon",
+    ]);
+    assert_eq!(o.status.code(), Some(1));
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(
+        err.contains("`moon` is not a target") && err.contains("crescent") && err.contains("Z"),
+        "{err}"
+    );
+    std::fs::remove_dir_all(dir).ok();
+}
