@@ -31,6 +31,15 @@ pub enum DataError {
     /// Writing failed.
     #[error(transparent)]
     Geom(#[from] robocraft_geom::GeomError),
+    /// The simulation failed or refused its input.
+    #[error(transparent)]
+    Sim(#[from] robocraft_sim::SimError),
+    /// A caller's per-frame work (rendering, writing pictures) failed.
+    #[error("{0}")]
+    Hook(Box<dyn std::error::Error + Send + Sync>),
+    /// A collection's settings are invalid or disagree with a folder's earlier run.
+    #[error("{0}")]
+    Config(String),
 }
 
 /// One recorded frame's metadata.
@@ -58,6 +67,12 @@ pub struct EpisodeMeta {
     pub scene: Scene,
     /// Seed of the policy that chose the grips, if one did.
     pub seed: Option<u64>,
+    /// Index of the episode in its collection, if `collect` made it.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub episode: Option<usize>,
+    /// Whether `frames/<t>/` holds an RGBD frame set for every frame.
+    #[serde(default)]
+    pub frame_sets: bool,
     /// The executed grips.
     pub grips: Vec<Grip>,
     /// Particles simulated (rows of `gt_full.npy`).
@@ -288,6 +303,8 @@ mod tests {
                 format: EPISODE_FORMAT,
                 scene: Scene::default(),
                 seed: Some(7),
+                episode: None,
+                frame_sets: false,
                 grips: vec![grip],
                 particles: 5,
                 tracked: vec![0, 3],

@@ -1,6 +1,7 @@
 //! `robocraft`: the command-line program. Thin: it parses arguments, calls the stage crates and
 //! reports. The data flow, stage by stage, reads from here down (DESIGN.md).
 
+mod collect;
 mod metrics;
 mod plot;
 mod simulate;
@@ -24,6 +25,8 @@ enum Command {
     Metrics(metrics::MetricsArgs),
     /// Run grips in the MPM simulator and write an episode (gt.npy, tools.npy, episode.json).
     Simulate(simulate::SimulateArgs),
+    /// Random-grip data collection: episodes of the paper's behaviour policy, optionally rendered.
+    Collect(collect::CollectArgs),
     /// Write the benchmark's target clouds (26 letters, 5 shapes) and a contact sheet.
     Targets(targets::TargetsArgs),
 }
@@ -41,6 +44,7 @@ fn main() -> ExitCode {
         Command::Metrics(args) => metrics::run(&args),
         Command::Simulate(args) => simulate::run(&args),
         Command::Targets(args) => targets::run(&args),
+        Command::Collect(args) => collect::run(&args),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

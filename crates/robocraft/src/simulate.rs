@@ -1,20 +1,15 @@
 //! `robocraft simulate --grips G.json --out DIR [--scene S] [--particles N] [--png] [--json]`.
 
 use std::path::PathBuf;
-use std::time::Instant;
 
 use anyhow::{bail, Context, Result};
 use clap::Args;
 use indicatif::{ProgressBar, ProgressStyle};
-use robocraft_data::{Episode, EpisodeMeta, FrameMeta, EPISODE_FORMAT};
-use robocraft_geom::ops::farthest_point_sampling;
+use robocraft_data::{record_episode, RecordEvent, RecordSpec, TRACKED};
 use robocraft_sim::grip::finger_shape;
-use robocraft_sim::{ColliderShape, Event, GripList, GripPhase, Scene, Simulator};
+use robocraft_sim::{ColliderShape, GripList, GripPhase, Scene};
 
 use crate::plot::{Canvas, Panel};
-
-/// Particles tracked in `gt.npy`, as the paper's 300.
-pub const TRACKED: usize = 300;
 
 /// Arguments of `robocraft simulate`.
 #[derive(Args)]
@@ -57,8 +52,10 @@ pub fn run(args: &SimulateArgs) -> Result<()> {
         g.validate(i, &scene)
             .with_context(|| format!("checking {}", args.grips.display()))?;
     }
-    let mut sim = Simulator::new(&scene).context("building the simulation")?;
-    let n_all = sim.mpm().particles().len();
+    let n_all = robocraft_sim::objects::fill_object(&scene.object.shape, scene.object.particles)
+        .context("filling the scene's object")?
+        .positions
+        .len();
     let per_grip = scene.gripper.close_frames + scene.gripper.open_frames;
     let total_frames = 1 + per_grip * grips.len();
     tracing::info!(
@@ -85,93 +82,53 @@ pub fn run(args: &SimulateArgs) -> Result<()> {
             .with_context(|| format!("creating {}", png_dir.display()))?;
     }
 
-    let mut tracked: Vec<usize> = Vec::new();
-    let mut gt: Vec<f32> = Vec::with_capacity(total_frames * TRACKED * 3);
-    let mut tools: Vec<f32> = Vec::with_capacity(total_frames * 14);
-    let mut gt_full: Vec<f32> = Vec::with_capacity(grips.len() * n_all * 3);
-    let mut frames: Vec<FrameMeta> = Vec::with_capacity(total_frames);
     let mut view: Option<View> = None;
     let mut closed_fingers = None;
-    let mut failure: Option<anyhow::Error> = None;
-    let start = Instant::now();
-    sim.run_grips(&grips, &mut |event| match event {
-        Event::Frame(info, mpm) => {
-            let particles = mpm.particles();
-            if tracked.is_empty() {
-                let positions = mpm.positions();
-                match farthest_point_sampling(&positions, TRACKED.min(positions.len()), 0) {
-                    Ok(idx) => tracked = idx,
-                    Err(e) => failure = Some(e.into()),
+    let spec = RecordSpec {
+        scene: &scene,
+        grips: &grips,
+        seed: None,
+        episode: None,
+        tracked: TRACKED,
+    };
+    let episode = record_episode(&spec, &mut |event| {
+        match event {
+            RecordEvent::Frame(info, mpm) => {
+                if view.is_none() {
+                    view = Some(View::around(&mpm.positions()));
                 }
-                view = Some(View::around(&positions));
+                // The pictures show the fingers where they closed most, over the material after.
+                if info.phase == GripPhase::Close {
+                    closed_fingers = Some(info.fingers);
+                }
+                bar.inc(1);
             }
-            for &i in &tracked {
-                gt.extend_from_slice(&particles[i].x);
-            }
-            let poses: Vec<[f32; 7]> = info.fingers.iter().map(|p| p.to_array7()).collect();
-            for p in &poses {
-                tools.extend_from_slice(p);
-            }
-            frames.push(FrameMeta {
-                time: info.time,
-                grip: info.grip,
-                phase: info.phase,
-                tools: poses,
-            });
-            // The pictures show the fingers where they closed most, over the material after.
-            if info.phase == GripPhase::Close {
-                closed_fingers = Some(info.fingers);
-            }
-            bar.inc(1);
-        }
-        Event::GripEnd { grip, mpm } => {
-            let positions = mpm.positions();
-            for p in &positions {
-                gt_full.extend_from_slice(p);
-            }
-            if args.png && failure.is_none() {
-                let path = png_dir.join(format!("grip_{grip:02}.png"));
-                let fingers =
-                    closed_fingers.map(|f| [0, 1].map(|i| finger_shape(&f[i], &scene.fingers[i])));
-                let v = view.expect("frame 0 precedes the first grip's end");
-                if let Err(e) = v.draw(&positions, fingers.as_ref()).write_png(&path) {
-                    failure = Some(e);
+            RecordEvent::GripEnd { grip, mpm } => {
+                if args.png {
+                    let path = png_dir.join(format!("grip_{grip:02}.png"));
+                    let fingers = closed_fingers
+                        .map(|f| [0, 1].map(|i| finger_shape(&f[i], &scene.fingers[i])));
+                    let v = view.expect("frame 0 precedes the first grip's end");
+                    v.draw(&mpm.positions(), fingers.as_ref())
+                        .write_png(&path)
+                        .map_err(|e| format!("{e:#}"))?;
                 }
             }
         }
+        Ok(())
     })
     .context("simulating")?;
     bar.finish_and_clear();
-    if let Some(e) = failure {
-        return Err(e);
-    }
-    let wall = start.elapsed().as_secs_f64();
-    let meta = EpisodeMeta {
-        format: EPISODE_FORMAT,
-        scene: scene.clone(),
-        seed: None,
-        grips,
-        particles: n_all,
-        tracked,
-        frames,
-        substeps: sim.mpm().substeps(),
-        sim_seconds: sim.time(),
-        wall_seconds: wall,
-    };
-    let episode = Episode {
-        meta,
-        gt,
-        tools,
-        gt_full,
-    };
+    let wall = episode.meta.wall_seconds;
+    let (substeps, sim_seconds) = (episode.meta.substeps, episode.meta.sim_seconds);
     episode
         .write(&args.out)
         .with_context(|| format!("writing the episode to {}", args.out.display()))?;
     let summary = serde_json::json!({
         "particles": n_all,
-        "substeps": sim.mpm().substeps(),
+        "substeps": substeps,
         "frames": episode.frames(),
-        "sim_seconds": sim.time(),
+        "sim_seconds": sim_seconds,
         "wall_seconds": wall,
     });
     if args.json {
@@ -181,8 +138,8 @@ pub fn run(args: &SimulateArgs) -> Result<()> {
             "{} frames of {} particles ({} substeps, {:.3} s simulated) in {:.1} s -> {}",
             episode.frames(),
             n_all,
-            sim.mpm().substeps(),
-            sim.time(),
+            substeps,
+            sim_seconds,
             wall,
             args.out.display()
         );

@@ -1,0 +1,199 @@
+//! `robocraft collect --episodes N --out DIR [--seed S] [--shard I/N] [--render]
+//! [--grips-per-episode K]`: the paper's random-grip data collection.
+
+use std::path::PathBuf;
+use std::time::Instant;
+
+use anyhow::{Context, Result};
+use clap::Args;
+use indicatif::{ProgressBar, ProgressStyle};
+use robocraft_data::{collect, frame_dir, CollectConfig, CollectEvent, Shard};
+use robocraft_render::noise::mix;
+use robocraft_render::{
+    default_rig, write_frame_set, RenderParams, Renderer, RigParams, SceneState, ToolState,
+};
+use robocraft_sim::grip::finger_shape;
+use robocraft_sim::Scene;
+
+/// Arguments of `robocraft collect`.
+#[derive(Args)]
+pub struct CollectArgs {
+    /// Episodes in the whole collection (the paper's 50: 6,000 frames).
+    #[arg(long, default_value_t = 50)]
+    pub episodes: usize,
+    /// Folder to write `episode_<i>/` folders and `collect.json` into.
+    #[arg(long)]
+    pub out: PathBuf,
+    /// Seed: episode i's grips come from (seed, i) alone.
+    #[arg(long, default_value_t = 0)]
+    pub seed: u64,
+    /// Run only episodes i with i % N == I (e.g. 0/4 … 3/4 on four machines).
+    #[arg(long, default_value = "0/1")]
+    pub shard: Shard,
+    /// Render each frame's four RGBD views to `episode_<i>/frames/<t>/`.
+    #[arg(long)]
+    pub render: bool,
+    /// Grips per episode.
+    #[arg(long, default_value_t = 3)]
+    pub grips_per_episode: usize,
+    /// A preset or scene JSON file.
+    #[arg(long, default_value = "default")]
+    pub scene: String,
+    /// Material points to fill the object with (the scene's count otherwise).
+    #[arg(long)]
+    pub particles: Option<usize>,
+    /// Print the run's totals as JSON on stdout.
+    #[arg(long)]
+    pub json: bool,
+}
+
+/// Times of the rendering hook, s.
+#[derive(Default)]
+struct RenderTimes {
+    render: f64,
+    encode: f64,
+}
+
+/// Runs the collection.
+pub fn run(args: &CollectArgs) -> Result<()> {
+    let mut scene = Scene::resolve(&args.scene)
+        .with_context(|| format!("loading the scene `{}`", args.scene))?;
+    if let Some(n) = args.particles {
+        anyhow::ensure!(n > 0, "--particles must be at least 1");
+        scene.object.particles = n;
+    }
+    let config = CollectConfig {
+        episodes: args.episodes,
+        seed: args.seed,
+        grips_per_episode: args.grips_per_episode,
+        render: args.render,
+        ..CollectConfig::paper(scene.clone())
+    };
+    config
+        .validate()
+        .context("checking the collection settings")?;
+    let mut renderer = if args.render {
+        let cameras = default_rig(&RigParams::default()).context("building the camera rig")?;
+        Some(Renderer::new(cameras, RenderParams::default()).context("building the renderer")?)
+    } else {
+        None
+    };
+    let rig = renderer
+        .as_ref()
+        .map(|r| r.cameras().to_vec())
+        .unwrap_or_default();
+    let mine = (0..args.episodes)
+        .filter(|&i| args.shard.contains(i))
+        .count();
+    let per_grip = scene.gripper.close_frames + scene.gripper.open_frames;
+    let frames_each = 1 + per_grip * args.grips_per_episode;
+    let bar = ProgressBar::new((mine * frames_each) as u64);
+    bar.set_style(
+        ProgressStyle::with_template(
+            "{spinner} collect [{bar:30}] {msg} · {pos}/{len} frames · {per_sec} · eta {eta}",
+        )
+        .expect("a valid template")
+        .progress_chars("=> "),
+    );
+    if args.json {
+        bar.set_draw_target(indicatif::ProgressDrawTarget::hidden());
+    }
+    let mut done = 0usize;
+    bar.set_message(format!("episodes 0/{mine}"));
+    let mut times = RenderTimes::default();
+    let start = Instant::now();
+    let summary = collect(&args.out, &config, args.shard, &mut |event| {
+        match event {
+            CollectEvent::Skipped { frames, .. } => {
+                done += 1;
+                // Skipped frames are not throughput: move the bar without counting them.
+                bar.set_length(bar.length().unwrap_or(0).saturating_sub(frames as u64));
+                bar.set_message(format!("episodes {done}/{mine}"));
+            }
+            CollectEvent::Started { episode, .. } => {
+                tracing::info!(episode, "recording");
+            }
+            CollectEvent::Frame {
+                episode,
+                dir,
+                info,
+                mpm,
+            } => {
+                if let Some(r) = renderer.as_mut() {
+                    let tools: Vec<ToolState> = info
+                        .fingers
+                        .iter()
+                        .zip(&scene.fingers)
+                        .enumerate()
+                        .map(|(k, (pose, spec))| ToolState {
+                            name: format!("finger_{k}"),
+                            shape: spec.shape,
+                            radius: spec.radius,
+                            length: spec.length,
+                            pose: pose.to_array7(),
+                        })
+                        .collect();
+                    let shapes: Vec<_> = info
+                        .fingers
+                        .iter()
+                        .zip(&scene.fingers)
+                        .map(|(pose, spec)| finger_shape(pose, spec))
+                        .collect();
+                    let positions = mpm.positions();
+                    let t0 = Instant::now();
+                    // Each frame's noise from (seed, episode, frame): shards render alike.
+                    let noise_seed = mix(mix(args.seed ^ mix(episode as u64)) ^ info.index as u64);
+                    let images = r.render(
+                        &SceneState {
+                            particles: &positions,
+                            particle_volume: mpm.particle_volume(),
+                            fingers: &shapes,
+                        },
+                        noise_seed,
+                    )?;
+                    let t1 = Instant::now();
+                    write_frame_set(&frame_dir(dir, info.index), &rig, &images, &tools)?;
+                    times.render += (t1 - t0).as_secs_f64();
+                    times.encode += t1.elapsed().as_secs_f64();
+                }
+                bar.inc(1);
+            }
+            CollectEvent::Finished {
+                episode, seconds, ..
+            } => {
+                done += 1;
+                bar.set_message(format!("episodes {done}/{mine}"));
+                tracing::info!(episode, seconds, "episode written");
+            }
+        }
+        Ok(())
+    })
+    .with_context(|| format!("collecting into {}", args.out.display()))?;
+    bar.finish_and_clear();
+    let wall = start.elapsed().as_secs_f64();
+    let report = serde_json::json!({
+        "recorded": summary.recorded,
+        "skipped": summary.skipped,
+        "frames": summary.frames,
+        "wall_seconds": wall,
+        "simulation_seconds": summary.simulation_seconds,
+        "render_seconds": times.render,
+        "encode_seconds": times.encode,
+    });
+    if args.json {
+        println!("{report}");
+    } else {
+        eprintln!(
+            "{} episodes recorded ({} frames), {} already complete, in {:.1} s: simulation {:.1} s, rendering {:.1} s, PNG encoding and writing {:.1} s -> {}",
+            summary.recorded,
+            summary.frames,
+            summary.skipped,
+            wall,
+            summary.simulation_seconds,
+            times.render,
+            times.encode,
+            args.out.display()
+        );
+    }
+    Ok(())
+}
