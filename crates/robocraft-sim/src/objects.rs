@@ -159,50 +159,9 @@ pub fn fill_object(shape: &ObjectShape, target: usize) -> Result<FilledObject> {
 }
 
 fn fill_hull(cloud: &Points, target: usize) -> std::result::Result<FilledObject, String> {
-    let pts: Vec<Vec<f64>> = cloud
-        .iter()
-        .map(|p| p.iter().map(|&v| v as f64).collect())
-        .collect();
-    let hull = chull::ConvexHullWrapper::try_new(&pts, None)
-        .map_err(|e| format!("its points have no convex hull with volume ({e:?})"))?;
-    let (verts, idx) = hull.vertices_indices();
-    let n = verts.len() as f64;
-    let centroid: Vec<f64> = (0..3)
-        .map(|a| verts.iter().map(|v| v[a]).sum::<f64>() / n)
-        .collect();
-    // Facet planes (normal, offset) oriented outward from the hull's vertex centroid.
-    let planes: Vec<([f64; 3], f64)> = idx
-        .chunks(3)
-        .filter_map(|t| {
-            let (a, b, c) = (&verts[t[0]], &verts[t[1]], &verts[t[2]]);
-            let u = [b[0] - a[0], b[1] - a[1], b[2] - a[2]];
-            let v = [c[0] - a[0], c[1] - a[1], c[2] - a[2]];
-            let mut nrm = [
-                u[1] * v[2] - u[2] * v[1],
-                u[2] * v[0] - u[0] * v[2],
-                u[0] * v[1] - u[1] * v[0],
-            ];
-            let len = (nrm[0] * nrm[0] + nrm[1] * nrm[1] + nrm[2] * nrm[2]).sqrt();
-            if len < 1e-18 {
-                return None;
-            }
-            nrm = nrm.map(|x| x / len);
-            let mut off = nrm[0] * a[0] + nrm[1] * a[1] + nrm[2] * a[2];
-            let side = nrm[0] * centroid[0] + nrm[1] * centroid[1] + nrm[2] * centroid[2] - off;
-            if side > 0.0 {
-                nrm = nrm.map(|x| -x);
-                off = -off;
-            }
-            Some((nrm, off))
-        })
-        .collect();
-    let (lo, hi) = cloud.bounds().expect("non-empty");
-    Ok(lattice_fill(lo, hi, target, &|p| {
-        let p = [p[0] as f64, p[1] as f64, p[2] as f64];
-        planes
-            .iter()
-            .all(|(nrm, off)| nrm[0] * p[0] + nrm[1] * p[1] + nrm[2] * p[2] - off <= 1e-9)
-    }))
+    let hull = robocraft_geom::ops::ConvexHull::new(cloud).map_err(|e| e.to_string())?;
+    let (lo, hi) = hull.bounds();
+    Ok(lattice_fill(lo, hi, target, &|p| hull.contains(p)))
 }
 
 fn fill_balls(cloud: &Points, target: usize) -> Result<FilledObject> {

@@ -3,6 +3,7 @@
 
 mod collect;
 mod metrics;
+mod perceive;
 mod plot;
 mod simulate;
 mod targets;
@@ -27,6 +28,10 @@ enum Command {
     Simulate(simulate::SimulateArgs),
     /// Random-grip data collection: episodes of the paper's behaviour policy, optionally rendered.
     Collect(collect::CollectArgs),
+    /// RGBD frame sets to 300 particles: one frame set, or every frame of a data root.
+    Perceive(perceive::PerceiveArgs),
+    /// Perceived against true particles, both methods (the paper's Table I).
+    EvalPerception(perceive::EvalPerceptionArgs),
     /// Write the benchmark's target clouds (26 letters, 5 shapes) and a contact sheet.
     Targets(targets::TargetsArgs),
 }
@@ -45,6 +50,8 @@ fn main() -> ExitCode {
         Command::Simulate(args) => simulate::run(&args),
         Command::Targets(args) => targets::run(&args),
         Command::Collect(args) => collect::run(&args),
+        Command::Perceive(args) => perceive::run(&args),
+        Command::EvalPerception(args) => perceive::eval(&args),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

@@ -273,3 +273,31 @@ impl Canvas {
         }
     }
 }
+
+impl Canvas {
+    /// Points drawn in their own colours, one pixel each, farthest first along the panel's
+    /// depth (the axis not shown), so nearer points cover farther ones.
+    pub fn colored_points(&mut self, panel: &Panel, points: &[[f32; 3]], colors: &[[u8; 3]]) {
+        let depth = 3 - panel.axes.0 - panel.axes.1;
+        let mut order: Vec<usize> = (0..points.len()).collect();
+        // Top view: higher is nearer; side view (looking along +y): smaller y is nearer.
+        if depth == 2 {
+            order.sort_by(|&a, &b| points[a][2].total_cmp(&points[b][2]));
+        } else {
+            order.sort_by(|&a, &b| points[b][depth].total_cmp(&points[a][depth]));
+        }
+        for i in order {
+            let (u, v) = panel.pixel_of(&points[i]);
+            let (x, y) = (u as i64, v as i64);
+            let inside = |x: i64, y: i64| {
+                x >= panel.origin.0 as i64
+                    && y >= panel.origin.1 as i64
+                    && x < (panel.origin.0 + panel.size) as i64
+                    && y < (panel.origin.1 + panel.size) as i64
+            };
+            if inside(x, y) {
+                self.blend(x, y, colors[i], 1.0);
+            }
+        }
+    }
+}

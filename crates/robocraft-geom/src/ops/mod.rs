@@ -5,6 +5,7 @@
 pub mod crop;
 pub mod fps;
 pub mod graph;
+pub mod hull;
 pub mod normals;
 pub mod outlier;
 pub mod ransac;
@@ -13,6 +14,7 @@ pub mod voxel;
 pub use crop::crop_box;
 pub use fps::farthest_point_sampling;
 pub use graph::{radius_graph, Edges};
+pub use hull::ConvexHull;
 pub use normals::{estimate_normals, orient_outward, orient_toward};
 pub use outlier::{statistical_outlier_removal, OutlierParams};
 pub use ransac::{segment_plane, PlaneFit, RansacParams};

@@ -1,0 +1,221 @@
+//! Known solids rendered through the real renderer (noise on), with fingers occluding them,
+//! perceived back to 300 particles and compared with the solids' own particles.
+//!
+//! The bound: two different 300-point farthest-point samplings of one solid are about one
+//! particle spacing apart in Chamfer distance even when both are exact (measured: a perfect
+//! uniform sampling of the default block, reduced by FPS, scores CD 1.02 s and EMD 0.56 s
+//! against the simulator's tracked particles). We allow 25 % over that for CD, and hold EMD to
+//! the 0.85 s.
+
+use nalgebra::Vector3;
+use robocraft_geom::metrics::{chamfer, emd};
+use robocraft_geom::ops::farthest_point_sampling;
+use robocraft_geom::{Points, Pose};
+use robocraft_perception::{Method, Perceiver, PerceptionParams};
+use robocraft_render::{
+    default_rig, FrameSet, RenderParams, Renderer, RgbdImage, RigParams, SceneState, ToolState,
+};
+use robocraft_sim::objects::fill_object;
+use robocraft_sim::scene::{FingerShape, ObjectShape};
+
+/// A solid's material points and the rest volume each stands for.
+struct Solid {
+    particles: Vec<[f32; 3]>,
+    volume: f32,
+}
+
+fn block() -> Solid {
+    let f = fill_object(
+        &ObjectShape::Cuboid {
+            size: [0.06, 0.06, 0.025],
+            center: [0.0, 0.0, 0.0125],
+        },
+        12_000,
+    )
+    .unwrap();
+    Solid {
+        particles: f.positions,
+        volume: f.particle_volume,
+    }
+}
+
+fn cylinder() -> Solid {
+    let f = fill_object(
+        &ObjectShape::Cylinder {
+            radius: 0.035,
+            height: 0.025,
+            center: [0.0, 0.0, 0.0125],
+        },
+        12_000,
+    )
+    .unwrap();
+    Solid {
+        particles: f.positions,
+        volume: f.particle_volume,
+    }
+}
+
+/// The block with a groove 2 cm wide and 1.2 cm deep across it along y, as a pinch leaves.
+fn grooved() -> Solid {
+    let mut b = block();
+    b.particles.retain(|p| !(p[0].abs() < 0.01 && p[2] > 0.013));
+    b
+}
+
+/// A vertical finger with its axis at (x, y), tip `tip` m above the table.
+fn finger(x: f32, y: f32, tip: f32) -> ToolState {
+    ToolState {
+        name: "finger".into(),
+        shape: FingerShape::Cylinder,
+        radius: 0.01,
+        length: 0.08,
+        pose: Pose::from_rz(0.0, Vector3::new(x, y, tip + 0.04)).to_array7(),
+    }
+}
+
+fn frame_set(solid: &Solid, tools: &[ToolState]) -> FrameSet {
+    let cameras = default_rig(&RigParams::default()).unwrap();
+    let mut r = Renderer::new(cameras.clone(), RenderParams::default()).unwrap();
+    let shapes: Vec<_> = tools.iter().map(|t| t.shape().unwrap()).collect();
+    let images: Vec<RgbdImage> = r
+        .render(
+            &SceneState {
+                particles: &solid.particles,
+                particle_volume: solid.volume,
+                fingers: &shapes,
+            },
+            11,
+        )
+        .unwrap()
+        .into_iter()
+        .cloned()
+        .collect();
+    FrameSet {
+        cameras,
+        images: images.into_iter().map(Ok).collect(),
+        tools: tools.to_vec(),
+    }
+}
+
+fn truth(solid: &Solid) -> Vec<[f32; 3]> {
+    let idx = farthest_point_sampling(&solid.particles, 300, 0).unwrap();
+    idx.iter().map(|&i| solid.particles[i]).collect()
+}
+
+fn score(solid: &Solid, tools: &[ToolState], method: Method) -> (f64, f64) {
+    let set = frame_set(solid, tools);
+    let got = Perceiver::default().perceive(&set, None, method).unwrap();
+    assert!(got.warnings.is_empty(), "{:?}", got.warnings);
+    assert_eq!(got.particles.len(), 300);
+    let t = truth(solid);
+    let s = (solid.volume * solid.particles.len() as f32 / 300.0).cbrt() as f64;
+    (
+        chamfer(&got.particles, &t).unwrap() / s,
+        emd(&got.particles, &t).unwrap().distance / s,
+    )
+}
+
+const CD_BOUND: f64 = 1.25;
+const EMD_BOUND: f64 = 0.85;
+
+#[test]
+fn a_block_with_a_finger_beside_it_and_one_in_front() {
+    // One finger touching the +x face, one standing between camera 0 and the block.
+    let tools = [finger(0.04, 0.0, 0.002), finger(0.05, 0.05, 0.002)];
+    let (cd, e) = score(&block(), &tools, Method::Crop);
+    eprintln!("block: CD {cd:.3} s, EMD {e:.3} s");
+    assert!(cd < CD_BOUND && e < EMD_BOUND, "CD {cd:.3} s, EMD {e:.3} s");
+}
+
+#[test]
+fn a_cylinder_with_fingers() {
+    let tools = [finger(0.0, 0.045, 0.002), finger(-0.05, -0.05, 0.002)];
+    let (cd, e) = score(&cylinder(), &tools, Method::Crop);
+    eprintln!("cylinder: CD {cd:.3} s, EMD {e:.3} s");
+    assert!(cd < CD_BOUND && e < EMD_BOUND, "CD {cd:.3} s, EMD {e:.3} s");
+}
+
+#[test]
+fn a_grooved_block_with_the_fingers_in_the_groove_beats_the_patch_baseline() {
+    // The fingers still stand in the groove they pressed, hiding it from the cameras.
+    let tools = [finger(0.0, 0.018, 0.014), finger(0.0, -0.018, 0.014)];
+    let solid = grooved();
+    let (cd, e) = score(&solid, &tools, Method::Crop);
+    let (pcd, pe) = score(&solid, &tools, Method::Patch);
+    eprintln!("grooved: CD {cd:.3} s, EMD {e:.3} s; patch CD {pcd:.3} s, EMD {pe:.3} s");
+    assert!(cd < CD_BOUND && e < EMD_BOUND, "CD {cd:.3} s, EMD {e:.3} s");
+    // The convex hull fills the groove; the crop method keeps it open.
+    assert!(e < pe, "crop EMD {e:.3} s vs patch {pe:.3} s");
+}
+
+#[test]
+fn a_missing_or_empty_camera_is_left_out_with_a_warning() {
+    let solid = block();
+    let mut set = frame_set(&solid, &[finger(0.05, 0.05, 0.002)]);
+    set.images[1] = Err(robocraft_render::RenderError::File {
+        path: "frames/0007/cam1_color.png".into(),
+        reason: "truncated or corrupt PNG".into(),
+    });
+    if let Ok(im) = &mut set.images[2] {
+        im.depth.iter_mut().for_each(|d| *d = 0);
+    }
+    let got = Perceiver::default()
+        .perceive(&set, None, Method::Crop)
+        .unwrap();
+    assert_eq!(got.warnings.len(), 2, "{:?}", got.warnings);
+    assert!(got.warnings[0].contains("cam1") && got.warnings[0].contains("cam1_color.png"));
+    assert!(got.warnings[1].contains("cam2") && got.warnings[1].contains("no reading"));
+    let t = truth(&solid);
+    let s = 0.0067;
+    assert!(
+        chamfer(&got.particles, &t).unwrap() / s < 1.5,
+        "two cameras still see the block"
+    );
+}
+
+#[test]
+fn no_object_colour_and_no_depth_are_errors_naming_the_stage() {
+    // Only the fingers are in view: nothing is blue.
+    let empty = Solid {
+        particles: vec![],
+        volume: 1e-9,
+    };
+    let set = frame_set(&empty, &[finger(0.0, 0.0, 0.002)]);
+    let e = Perceiver::default()
+        .perceive(&set, None, Method::Crop)
+        .unwrap_err()
+        .to_string();
+    assert!(e.starts_with("colour mask:"), "{e}");
+    // Every depth image empty.
+    let mut set = frame_set(&block(), &[]);
+    for im in set.images.iter_mut().flatten() {
+        im.depth.iter_mut().for_each(|d| *d = 0);
+    }
+    let e = Perceiver::default()
+        .perceive(&set, None, Method::Crop)
+        .unwrap_err()
+        .to_string();
+    assert!(
+        e.starts_with("back-projection:") && e.contains("no camera"),
+        "{e}"
+    );
+}
+
+#[test]
+fn the_physics_prior_fills_from_the_previous_frame_only_when_the_fingers_are_off() {
+    let solid = block();
+    let prev = Points::new(truth(&solid));
+    let far = [finger(0.09, 0.0, 0.002)];
+    let set = frame_set(&solid, &far);
+    let got = Perceiver::default()
+        .perceive(&set, Some(&prev), Method::Crop)
+        .unwrap();
+    assert!(got.used_previous);
+    let touching = [finger(0.04, 0.0, 0.002)];
+    let set = frame_set(&solid, &touching);
+    let got = Perceiver::default()
+        .perceive(&set, Some(&prev), Method::Crop)
+        .unwrap();
+    assert!(!got.used_previous);
+    let _ = PerceptionParams::default();
+}

@@ -1,0 +1,389 @@
+//! `robocraft perceive` (one frame set, or every frame of a data root) and
+//! `robocraft eval-perception` (the paper's Table I).
+
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+use anyhow::{bail, Context, Result};
+use clap::{Args, ValueEnum};
+use indicatif::{ProgressBar, ProgressStyle};
+use robocraft_data::{frame_dir, Dataset, Episode};
+use robocraft_geom::io::{read_npy, write_npy};
+use robocraft_geom::metrics::{chamfer, emd};
+use robocraft_geom::Points;
+use robocraft_perception::{Method, Perceiver, PerceptionParams};
+use robocraft_render::FrameSet;
+
+use crate::plot::{Canvas, Panel};
+
+/// Which particles to make.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
+pub enum MethodArg {
+    /// The paper's: surface of object and fingers, shape and physics priors.
+    Crop,
+    /// The paper's patch-based baseline.
+    Patch,
+}
+
+impl MethodArg {
+    fn method(self) -> Method {
+        match self {
+            MethodArg::Crop => Method::Crop,
+            MethodArg::Patch => Method::Patch,
+        }
+    }
+
+    /// The per-episode output file of this method.
+    fn file(self) -> &'static str {
+        match self {
+            MethodArg::Crop => "perceived.npy",
+            MethodArg::Patch => "perceived_patch.npy",
+        }
+    }
+}
+
+/// Arguments of `robocraft perceive`.
+#[derive(Args)]
+pub struct PerceiveArgs {
+    /// One RGBD frame set (cameras.json, <cam>_depth.png, <cam>_color.png, tools.json).
+    #[arg(required_unless_present = "data", conflicts_with = "data")]
+    pub frames: Option<PathBuf>,
+    /// Particles out (.npy, (300, 3), world frame, m); with a frame set only.
+    #[arg(long, requires = "frames")]
+    pub out: Option<PathBuf>,
+    /// The previous frame's particles, for the physics prior.
+    #[arg(long, requires = "frames")]
+    pub prev: Option<PathBuf>,
+    /// Write a picture of each stage's output (top and side views) to DIR.
+    #[arg(long, requires = "frames")]
+    pub png: Option<PathBuf>,
+    /// Every frame of every rendered episode under DIR, to perceived.npy (perceived_patch.npy).
+    #[arg(long)]
+    pub data: Option<PathBuf>,
+    /// The paper's method (crop) or its patch-based baseline.
+    #[arg(long, value_enum, default_value_t = MethodArg::Crop)]
+    pub method: MethodArg,
+    /// Print a JSON summary on stdout.
+    #[arg(long)]
+    pub json: bool,
+}
+
+/// Runs `perceive`.
+pub fn run(args: &PerceiveArgs) -> Result<()> {
+    let perceiver = Perceiver::new(PerceptionParams::default())?;
+    match (&args.frames, &args.data) {
+        (Some(frames), None) => one(args, &perceiver, frames),
+        (None, Some(data)) => all(args, &perceiver, data),
+        _ => bail!("give a frame set or --data DIR"),
+    }
+}
+
+fn one(args: &PerceiveArgs, perceiver: &Perceiver, frames: &Path) -> Result<()> {
+    let out = args
+        .out
+        .as_ref()
+        .context("--out P.npy is needed with a frame set")?;
+    let start = Instant::now();
+    let set = FrameSet::read(frames).with_context(|| format!("reading {}", frames.display()))?;
+    let prev = match &args.prev {
+        Some(p) => Some(Points::read(p).context("reading --prev")?),
+        None => None,
+    };
+    let result = perceiver
+        .perceive(&set, prev.as_ref(), args.method.method())
+        .with_context(|| format!("perceiving {}", frames.display()))?;
+    for w in &result.warnings {
+        tracing::warn!("{w}");
+        eprintln!("warning: {w}");
+    }
+    result
+        .particles
+        .write(out)
+        .with_context(|| format!("writing {}", out.display()))?;
+    let seconds = start.elapsed().as_secs_f64();
+    if let Some(dir) = &args.png {
+        stage_pictures(dir, &result)
+            .with_context(|| format!("writing pictures to {}", dir.display()))?;
+    }
+    if args.json {
+        println!(
+            "{}",
+            serde_json::json!({
+                "particles": result.particles.len(),
+                "object_points": result.stages.object.len(),
+                "finger_points": result.stages.finger_points.len(),
+                "used_previous": result.used_previous,
+                "warnings": result.warnings,
+                "seconds": seconds,
+                "stage_ms": result.stages.times_ms.iter().map(|(k, v)| serde_json::json!({"stage": k, "ms": v})).collect::<Vec<_>>(),
+            })
+        );
+    } else {
+        eprintln!(
+            "{} particles from {} object points in {:.0} ms -> {}",
+            result.particles.len(),
+            result.stages.object.len(),
+            seconds * 1e3,
+            out.display()
+        );
+    }
+    Ok(())
+}
+
+/// Top and side views of each stage.
+fn stage_pictures(dir: &Path, r: &robocraft_perception::Perception) -> Result<()> {
+    std::fs::create_dir_all(dir)?;
+    let s = &r.stages;
+    let (lo, hi) = s.object.bounds().unwrap_or(([0.0; 3], [0.0; 3]));
+    let center = [0, 1, 2].map(|a| 0.5 * (lo[a] + hi[a]));
+    let extent = (0..2).map(|a| hi[a] - lo[a]).fold(0.0f32, f32::max) + 0.08;
+    let draw = |name: &str, points: &[[f32; 3]], colors: Option<&[[u8; 3]]>| -> Result<()> {
+        const SIZE: usize = 420;
+        let mut canvas = Canvas::new(2 * SIZE + 10, SIZE, [238, 238, 238]);
+        canvas.rect(SIZE, 0, 10, SIZE, [255, 255, 255]);
+        let top = Panel {
+            origin: (0, 0),
+            size: SIZE,
+            axes: (0, 1),
+            center: (center[0], center[1]),
+            extent,
+        };
+        let side = Panel {
+            origin: (SIZE + 10, 0),
+            size: SIZE,
+            axes: (0, 2),
+            center: (center[0], 0.4 * extent),
+            extent,
+        };
+        match colors {
+            Some(c) => {
+                canvas.colored_points(&top, points, c);
+                canvas.colored_points(&side, points, c);
+            }
+            None => {
+                canvas.particles(&top, points, 2, true);
+                canvas.particles(&side, points, 1, false);
+            }
+        }
+        canvas.scale_bar(&top, 0.01);
+        canvas.write_png(&dir.join(name))
+    };
+    draw("1_merged.png", &s.merged.points, Some(&s.merged.colors))?;
+    draw(
+        "2_table_removed.png",
+        &s.cropped.points,
+        Some(&s.cropped.colors),
+    )?;
+    let mut seg: Vec<[f32; 3]> = s.object.to_vec();
+    let mut seg_c = vec![[40, 90, 215]; s.object.len()];
+    seg.extend(s.finger_points.iter());
+    seg_c.extend(std::iter::repeat_n([210, 40, 40], s.finger_points.len()));
+    draw("3_object_and_fingers.png", &seg, Some(&seg_c))?;
+    if !s.surface.is_empty() {
+        draw("4_surface.png", &s.surface, None)?;
+        draw("5_samples.png", &s.samples, None)?;
+    }
+    draw("6_particles.png", &r.particles, None)
+}
+
+fn rendered_episodes(data: &Path) -> Result<(Dataset, Vec<usize>)> {
+    let ds = Dataset::open(data).with_context(|| format!("opening {}", data.display()))?;
+    let rendered: Vec<usize> = (0..ds.len())
+        .filter(|&i| ds.episodes[i].meta.frame_sets)
+        .collect();
+    if rendered.is_empty() {
+        bail!(
+            "{}: no episode has rendered frame sets (collect with --render)",
+            data.display()
+        );
+    }
+    Ok((ds, rendered))
+}
+
+fn all(args: &PerceiveArgs, perceiver: &Perceiver, data: &Path) -> Result<()> {
+    let (ds, rendered) = rendered_episodes(data)?;
+    let file = args.method.file();
+    let todo: Vec<usize> = rendered
+        .iter()
+        .copied()
+        .filter(|&i| !ds.dirs[i].join(file).is_file())
+        .collect();
+    let frames: usize = todo.iter().map(|&i| ds.episodes[i].frames()).sum();
+    let bar = ProgressBar::new(frames as u64);
+    bar.set_style(
+        ProgressStyle::with_template(
+            "{spinner} perceive [{bar:30}] {msg} · {pos}/{len} frames · {per_sec} · eta {eta}",
+        )
+        .expect("a valid template")
+        .progress_chars("=> "),
+    );
+    if args.json {
+        bar.set_draw_target(indicatif::ProgressDrawTarget::hidden());
+    }
+    let mut warnings = 0usize;
+    let start = Instant::now();
+    for (n, &i) in todo.iter().enumerate() {
+        bar.set_message(format!(
+            "episodes {}/{}",
+            n + (rendered.len() - todo.len()),
+            rendered.len()
+        ));
+        let dir = &ds.dirs[i];
+        let ep = &ds.episodes[i];
+        let mut out: Vec<f32> = Vec::with_capacity(ep.frames() * 900);
+        let mut prev: Option<Points> = None;
+        for t in 0..ep.frames() {
+            let fdir = frame_dir(dir, t);
+            let set =
+                FrameSet::read(&fdir).with_context(|| format!("reading {}", fdir.display()))?;
+            let r = perceiver
+                .perceive(&set, prev.as_ref(), args.method.method())
+                .with_context(|| format!("perceiving {}", fdir.display()))?;
+            for w in &r.warnings {
+                bar.suspend(|| eprintln!("warning: {}: {w}", fdir.display()));
+                warnings += 1;
+            }
+            out.extend(r.particles.to_flat());
+            prev = Some(r.particles);
+            bar.inc(1);
+        }
+        let n_particles = out.len() / (3 * ep.frames());
+        write_npy(&dir.join(file), &[ep.frames(), n_particles, 3], &out)
+            .with_context(|| format!("writing {}", dir.join(file).display()))?;
+    }
+    bar.finish_and_clear();
+    let seconds = start.elapsed().as_secs_f64();
+    let report = serde_json::json!({
+        "episodes": todo.len(),
+        "skipped": rendered.len() - todo.len(),
+        "frames": frames,
+        "seconds": seconds,
+        "warnings": warnings,
+    });
+    if args.json {
+        println!("{report}");
+    } else {
+        eprintln!(
+            "perceived {frames} frames of {} episodes ({} already done) in {seconds:.1} s",
+            todo.len(),
+            rendered.len() - todo.len()
+        );
+    }
+    Ok(())
+}
+
+/// Arguments of `robocraft eval-perception`.
+#[derive(Args)]
+pub struct EvalPerceptionArgs {
+    /// A data root (or one episode) perceived with `robocraft perceive --data`.
+    #[arg(long)]
+    pub data: PathBuf,
+    /// Print one JSON object on stdout.
+    #[arg(long)]
+    pub json: bool,
+}
+
+#[derive(Default)]
+struct Acc {
+    cd: Vec<f64>,
+    emd: Vec<f64>,
+}
+
+fn mean_std(v: &[f64]) -> (f64, f64) {
+    let n = v.len().max(1) as f64;
+    let m = v.iter().sum::<f64>() / n;
+    let var = v.iter().map(|x| (x - m).powi(2)).sum::<f64>() / n;
+    (m, var.sqrt())
+}
+
+/// Runs `eval-perception`: CD and EMD between perceived and true particles, both methods.
+pub fn eval(args: &EvalPerceptionArgs) -> Result<()> {
+    let (ds, rendered) = rendered_episodes(&args.data)?;
+    let mut results = serde_json::Map::new();
+    let mut spacing = None;
+    for method in [MethodArg::Crop, MethodArg::Patch] {
+        let mut acc = Acc::default();
+        for &i in &rendered {
+            let path = ds.dirs[i].join(method.file());
+            if !path.is_file() {
+                continue;
+            }
+            let ep: &Episode = &ds.episodes[i];
+            let p = read_npy(&path)?;
+            if p.shape.len() != 3 || p.shape[0] != ep.frames() || p.shape[2] != 3 {
+                bail!(
+                    "{}: shape {:?}, expected ({}, N, 3)",
+                    path.display(),
+                    p.shape,
+                    ep.frames()
+                );
+            }
+            let n = p.shape[1];
+            if spacing.is_none() {
+                let filled = robocraft_sim::objects::fill_object(
+                    &ep.meta.scene.object.shape,
+                    ep.meta.scene.object.particles,
+                )?;
+                spacing = Some((filled.volume() as f64 / ep.tracked() as f64).cbrt());
+            }
+            for t in 0..ep.frames() {
+                let a: Vec<[f32; 3]> = p.data[t * n * 3..(t + 1) * n * 3]
+                    .chunks(3)
+                    .map(|c| [c[0], c[1], c[2]])
+                    .collect();
+                let b: Vec<[f32; 3]> = ep.frame(t).chunks(3).map(|c| [c[0], c[1], c[2]]).collect();
+                acc.cd.push(chamfer(&a, &b)?);
+                acc.emd.push(
+                    emd(&a, &b)
+                        .with_context(|| format!("{}: frame {t}", path.display()))?
+                        .distance,
+                );
+            }
+        }
+        if acc.cd.is_empty() {
+            continue;
+        }
+        let s = spacing.expect("set with the first episode");
+        let (cd, cd_std) = mean_std(&acc.cd);
+        let (e, e_std) = mean_std(&acc.emd);
+        results.insert(
+            format!("{method:?}").to_lowercase(),
+            serde_json::json!({
+                "cd": cd, "cd_std": cd_std, "emd": e, "emd_std": e_std,
+                "cd_s": cd / s, "cd_s_std": cd_std / s, "emd_s": e / s, "emd_s_std": e_std / s,
+                "frames": acc.cd.len(),
+            }),
+        );
+    }
+    if results.is_empty() {
+        bail!(
+            "{}: no perceived.npy or perceived_patch.npy (run robocraft perceive --data first)",
+            args.data.display()
+        );
+    }
+    let s = spacing.unwrap_or(0.0);
+    if args.json {
+        let mut obj = results.clone();
+        obj.insert("spacing".into(), serde_json::json!(s));
+        println!("{}", serde_json::Value::Object(obj));
+    } else {
+        println!("particle spacing s = {:.2} mm", s * 1e3);
+        println!("method  frames  CD (mm)          EMD (mm)         CD / s        EMD / s");
+        for (name, r) in &results {
+            let g = |k: &str| r[k].as_f64().unwrap_or(f64::NAN);
+            println!(
+                "{name:<7} {:>6}  {:.2} ± {:.2}      {:.2} ± {:.2}      {:.3} ± {:.3}  {:.3} ± {:.3}",
+                r["frames"],
+                g("cd") * 1e3,
+                g("cd_std") * 1e3,
+                g("emd") * 1e3,
+                g("emd_std") * 1e3,
+                g("cd_s"),
+                g("cd_s_std"),
+                g("emd_s"),
+                g("emd_s_std")
+            );
+        }
+    }
+    Ok(())
+}
