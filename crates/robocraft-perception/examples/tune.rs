@@ -9,8 +9,10 @@ use robocraft_render::FrameSet;
 type Tweak = fn(&mut PerceptionParams);
 
 fn carving(p: &mut PerceptionParams) -> &mut CarvingParams {
-    let SurfaceMethod::Carving(c) = &mut p.surface;
-    c
+    match &mut p.surface {
+        SurfaceMethod::Carving(c) => c,
+        _ => unreachable!(),
+    }
 }
 
 fn main() {
@@ -32,6 +34,9 @@ fn main() {
             carving(p).weak_margin = 0.0005
         }),
         ("voxel 1.5mm", Method::Crop, |p| carving(p).voxel = 0.0015),
+        ("poisson", Method::Crop, |p| {
+            p.surface = SurfaceMethod::Poisson(Default::default())
+        }),
         ("patch", Method::Patch, |_| {}),
     ];
     let sets: Vec<FrameSet> = frames

@@ -10,6 +10,7 @@ pub mod error;
 pub mod params;
 pub mod patch;
 pub mod pipeline;
+pub mod poisson;
 
 use robocraft_geom::Points;
 use robocraft_render::{FrameSet, RgbdImage};
@@ -137,10 +138,43 @@ impl Perceiver {
                 r
             }
             Method::Crop => {
-                let SurfaceMethod::Carving(carving) = &p.surface;
-                let occ =
-                    pipeline::carve(&frames.cameras, &images, &stages.object, &p.color, carving)?;
-                lap("surface (space carving)", &mut times);
+                let occ = match &p.surface {
+                    SurfaceMethod::Carving(carving) => {
+                        let occ = pipeline::carve(
+                            &frames.cameras,
+                            &images,
+                            &stages.object,
+                            &p.color,
+                            carving,
+                        )?;
+                        lap("surface (space carving)", &mut times);
+                        occ
+                    }
+                    SurfaceMethod::Poisson(poisson) => {
+                        let c = &stages.cropped;
+                        let ours: Vec<usize> = (0..c.points.len())
+                            .filter(|&i| {
+                                p.color.object.contains(c.colors[i])
+                                    || p.color.finger.contains(c.colors[i])
+                            })
+                            .collect();
+                        let pts = Points::new(ours.iter().map(|&i| c.points[i]).collect());
+                        let eyes: Vec<[f32; 3]> = ours
+                            .iter()
+                            .map(|&i| {
+                                frames.cameras[c.cameras[i] as usize]
+                                    .world_from_camera
+                                    .translation
+                                    .into()
+                            })
+                            .collect();
+                        let normals = poisson::oriented_normals(&pts, &eyes, poisson)?;
+                        lap("normals", &mut times);
+                        let occ = poisson::poisson_occupancy(&pts, &normals, poisson)?;
+                        lap("surface (Poisson)", &mut times);
+                        occ
+                    }
+                };
                 stages.surface = Points::new(occ.centers());
                 let mut samples = pipeline::sample_inside(&occ, &fingers, &p.sampling)?;
                 if let Some(prev) = previous {

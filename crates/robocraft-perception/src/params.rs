@@ -132,6 +132,8 @@ pub enum SurfaceMethod {
     /// Space carving of the depth images (default: it is exact where a camera sees free space
     /// and keeps what every camera's view is blocked from, which is what occlusion needs).
     Carving(CarvingParams),
+    /// The paper's choice: a Poisson indicator of the object's and fingers' oriented points.
+    Poisson(crate::poisson::PoissonParams),
 }
 
 impl Default for SurfaceMethod {
@@ -236,12 +238,24 @@ impl PerceptionParams {
         if (0..3).any(|a| !(w.lo[a] < w.hi[a] && w.lo[a].is_finite() && w.hi[a].is_finite())) {
             return bad("workspace", format!("{:?} is not below {:?}", w.lo, w.hi));
         }
-        let SurfaceMethod::Carving(c) = &self.surface;
-        if !(c.voxel > 0.0 && c.margin >= 0.0 && c.padding >= 0.0) {
-            return bad(
-                "carving",
-                "needs a positive voxel and non-negative margin and padding".into(),
-            );
+        match &self.surface {
+            SurfaceMethod::Carving(c) => {
+                if !(c.voxel > 0.0 && c.margin >= 0.0 && c.padding >= 0.0) {
+                    return bad(
+                        "carving",
+                        "needs a positive voxel and non-negative margin and padding".into(),
+                    );
+                }
+            }
+            SurfaceMethod::Poisson(c) => {
+                if !(c.voxel > 0.0 && c.padding >= 0.0 && c.normal_neighbors >= 3) {
+                    return bad(
+                        "poisson",
+                        "needs a positive voxel, non-negative padding and 3 or more neighbours"
+                            .into(),
+                    );
+                }
+            }
         }
         let s = &self.sampling;
         if s.particles == 0 || s.samples < s.particles {

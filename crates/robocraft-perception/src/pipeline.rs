@@ -21,6 +21,8 @@ pub struct ColoredCloud {
     pub points: Vec<[f32; 3]>,
     /// 8-bit RGB per point.
     pub colors: Vec<[u8; 3]>,
+    /// Index of the camera that saw each point.
+    pub cameras: Vec<u8>,
 }
 
 /// Stage 1: every camera's depth back-projected to world points with colour, merged. Cameras
@@ -32,7 +34,7 @@ pub fn back_project(
 ) -> Result<ColoredCloud> {
     let mut cloud = ColoredCloud::default();
     let mut used = 0;
-    for (camera, image) in cameras.iter().zip(images) {
+    for (ci, (camera, image)) in cameras.iter().zip(images).enumerate() {
         let Some(image) = image else { continue };
         let bp = camera.back_project_depth(&image.depth)?;
         if bp.pixels.is_empty() {
@@ -47,6 +49,9 @@ pub fn back_project(
         cloud
             .colors
             .extend(bp.pixels.iter().map(|&i| image.color[i as usize]));
+        cloud
+            .cameras
+            .extend(std::iter::repeat_n(ci as u8, bp.pixels.len()));
     }
     if used == 0 {
         return Err(PerceptionError::stage(
@@ -61,6 +66,7 @@ fn select(cloud: &ColoredCloud, idx: &[usize]) -> ColoredCloud {
     ColoredCloud {
         points: idx.iter().map(|&i| cloud.points[i]).collect(),
         colors: idx.iter().map(|&i| cloud.colors[i]).collect(),
+        cameras: idx.iter().map(|&i| cloud.cameras[i]).collect(),
     }
 }
 

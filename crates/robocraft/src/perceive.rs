@@ -11,7 +11,7 @@ use robocraft_data::{frame_dir, Dataset, Episode};
 use robocraft_geom::io::{read_npy, write_npy};
 use robocraft_geom::metrics::{chamfer, emd};
 use robocraft_geom::Points;
-use robocraft_perception::{Method, Perceiver, PerceptionParams};
+use robocraft_perception::{Method, Perceiver, PerceptionParams, SurfaceMethod};
 use robocraft_render::FrameSet;
 
 use crate::plot::{Canvas, Panel};
@@ -63,14 +63,31 @@ pub struct PerceiveArgs {
     /// The paper's method (crop) or its patch-based baseline.
     #[arg(long, value_enum, default_value_t = MethodArg::Crop)]
     pub method: MethodArg,
+    /// The surface of the crop method: space carving of the depth images (default, measured
+    /// the better) or the paper's Poisson reconstruction of the oriented points.
+    #[arg(long, value_enum, default_value_t = SurfaceArg::Carving)]
+    pub surface: SurfaceArg,
     /// Print a JSON summary on stdout.
     #[arg(long)]
     pub json: bool,
 }
 
+/// The crop method's surface.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
+pub enum SurfaceArg {
+    /// Space carving of the four depth images.
+    Carving,
+    /// Poisson indicator of the object's and fingers' oriented points.
+    Poisson,
+}
+
 /// Runs `perceive`.
 pub fn run(args: &PerceiveArgs) -> Result<()> {
-    let perceiver = Perceiver::new(PerceptionParams::default())?;
+    let mut params = PerceptionParams::default();
+    if args.surface == SurfaceArg::Poisson {
+        params.surface = SurfaceMethod::Poisson(Default::default());
+    }
+    let perceiver = Perceiver::new(params)?;
     match (&args.frames, &args.data) {
         (Some(frames), None) => one(args, &perceiver, frames),
         (None, Some(data)) => all(args, &perceiver, data),
@@ -179,6 +196,16 @@ fn stage_pictures(dir: &Path, r: &robocraft_perception::Perception) -> Result<()
     seg.extend(s.finger_points.iter());
     seg_c.extend(std::iter::repeat_n([210, 40, 40], s.finger_points.len()));
     draw("3_object_and_fingers.png", &seg, Some(&seg_c))?;
+    // The same points for a viewer (MeshLab, Open3D) or another surface reconstruction.
+    robocraft_geom::io::write_ply(
+        &dir.join("3_object_and_fingers.ply"),
+        &robocraft_geom::io::PlyCloud {
+            points: Points::new(seg.clone()),
+            colors: Some(seg_c.clone()),
+            normals: None,
+        },
+        robocraft_geom::io::PlyEncoding::BinaryLittleEndian,
+    )?;
     if !s.surface.is_empty() {
         draw("4_surface.png", &s.surface, None)?;
         draw("5_samples.png", &s.samples, None)?;
