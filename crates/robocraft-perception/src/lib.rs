@@ -152,6 +152,12 @@ impl Perceiver {
                     }
                     SurfaceMethod::Poisson(poisson) => {
                         let c = &stages.cropped;
+                        if c.cameras.len() != c.points.len() {
+                            return Err(PerceptionError::stage(
+                                "Poisson surface",
+                                "the points do not say which camera saw them",
+                            ));
+                        }
                         let ours: Vec<usize> = (0..c.points.len())
                             .filter(|&i| {
                                 p.color.object.contains(c.colors[i])

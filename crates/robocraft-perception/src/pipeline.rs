@@ -21,7 +21,7 @@ pub struct ColoredCloud {
     pub points: Vec<[f32; 3]>,
     /// 8-bit RGB per point.
     pub colors: Vec<[u8; 3]>,
-    /// Index of the camera that saw each point.
+    /// Index of the camera that saw each point (empty if unknown; the Poisson surface needs it).
     pub cameras: Vec<u8>,
 }
 
@@ -66,7 +66,12 @@ fn select(cloud: &ColoredCloud, idx: &[usize]) -> ColoredCloud {
     ColoredCloud {
         points: idx.iter().map(|&i| cloud.points[i]).collect(),
         colors: idx.iter().map(|&i| cloud.colors[i]).collect(),
-        cameras: idx.iter().map(|&i| cloud.cameras[i]).collect(),
+        // A cloud built by hand may not say which camera saw each point.
+        cameras: if cloud.cameras.len() == cloud.points.len() {
+            idx.iter().map(|&i| cloud.cameras[i]).collect()
+        } else {
+            Vec::new()
+        },
     }
 }
 
