@@ -219,3 +219,34 @@ fn the_physics_prior_fills_from_the_previous_frame_only_when_the_fingers_are_off
     assert!(!got.used_previous);
     let _ = PerceptionParams::default();
 }
+
+#[test]
+fn depth_that_sees_through_everything_encloses_nothing() {
+    // Every camera measures a surface 65 m away: each voxel is free space.
+    let solid = block();
+    let set = frame_set(&solid, &[]);
+    let images: Vec<RgbdImage> = set
+        .images
+        .iter()
+        .map(|im| {
+            let mut im = im.as_ref().unwrap().clone();
+            im.depth.iter_mut().for_each(|d| *d = u16::MAX);
+            im
+        })
+        .collect();
+    let refs: Vec<Option<&RgbdImage>> = images.iter().map(Some).collect();
+    let object = Points::new(truth(&solid));
+    let e = robocraft_perception::pipeline::carve(
+        &set.cameras,
+        &refs,
+        &object,
+        &robocraft_perception::ColorParams::default(),
+        &robocraft_perception::CarvingParams::default(),
+    )
+    .unwrap_err()
+    .to_string();
+    assert!(
+        e.starts_with("carving:") && e.contains("enclose no volume"),
+        "{e}"
+    );
+}
