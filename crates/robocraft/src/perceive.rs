@@ -14,7 +14,7 @@ use robocraft_geom::Points;
 use robocraft_perception::{Method, Perceiver, PerceptionParams, SurfaceMethod};
 use robocraft_render::FrameSet;
 
-use crate::plot::{Canvas, Panel};
+use crate::plot::TopSide;
 
 /// Which particles to make.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
@@ -155,35 +155,12 @@ fn stage_pictures(dir: &Path, r: &robocraft_perception::Perception) -> Result<()
     let center = [0, 1, 2].map(|a| 0.5 * (lo[a] + hi[a]));
     let extent = (0..2).map(|a| hi[a] - lo[a]).fold(0.0f32, f32::max) + 0.08;
     let draw = |name: &str, points: &[[f32; 3]], colors: Option<&[[u8; 3]]>| -> Result<()> {
-        const SIZE: usize = 420;
-        let mut canvas = Canvas::new(2 * SIZE + 10, SIZE, [238, 238, 238]);
-        canvas.rect(SIZE, 0, 10, SIZE, [255, 255, 255]);
-        let top = Panel {
-            origin: (0, 0),
-            size: SIZE,
-            axes: (0, 1),
-            center: (center[0], center[1]),
-            extent,
-        };
-        let side = Panel {
-            origin: (SIZE + 10, 0),
-            size: SIZE,
-            axes: (0, 2),
-            center: (center[0], 0.4 * extent),
-            extent,
-        };
+        let mut views = TopSide::new(center, extent);
         match colors {
-            Some(c) => {
-                canvas.colored_points(&top, points, c);
-                canvas.colored_points(&side, points, c);
-            }
-            None => {
-                canvas.particles(&top, points, 2, true);
-                canvas.particles(&side, points, 1, false);
-            }
+            Some(c) => views.colored_points(points, c),
+            None => views.particles(points),
         }
-        canvas.scale_bar(&top, 0.01);
-        canvas.write_png(&dir.join(name))
+        views.finish(0.01).write_png(&dir.join(name))
     };
     draw("1_merged.png", &s.merged.points, Some(&s.merged.colors))?;
     draw(

@@ -301,3 +301,71 @@ impl Canvas {
         }
     }
 }
+
+/// A top view and a side view (looking along +y, the table a little above the bottom edge)
+/// side by side, both of a world region of width `extent` about `center`.
+pub struct TopSide {
+    /// The picture.
+    pub canvas: Canvas,
+    /// The top view (x right, y up).
+    pub top: Panel,
+    /// The side view (x right, z up).
+    pub side: Panel,
+}
+
+impl TopSide {
+    /// Panel side, px.
+    const SIZE: usize = 420;
+
+    /// Empty views with the table drawn in the side view.
+    pub fn new(center: [f32; 3], extent: f32) -> TopSide {
+        let size = Self::SIZE;
+        let mut canvas = Canvas::new(2 * size + 10, size, [238, 238, 238]);
+        canvas.rect(size, 0, 10, size, [255, 255, 255]);
+        let top = Panel {
+            origin: (0, 0),
+            size,
+            axes: (0, 1),
+            center: (center[0], center[1]),
+            extent,
+        };
+        let side = Panel {
+            origin: (size + 10, 0),
+            size,
+            axes: (0, 2),
+            center: (center[0], 0.4 * extent),
+            extent,
+        };
+        let s = side.size as f32 / side.extent;
+        let table_row = (0.5 * side.size as f32 + side.center.1 * s)
+            .round()
+            .clamp(0.0, side.size as f32) as usize;
+        canvas.rect(
+            side.origin.0,
+            table_row,
+            size,
+            size.saturating_sub(table_row),
+            [190, 190, 190],
+        );
+        TopSide { canvas, top, side }
+    }
+
+    /// Particles in both views, coloured by depth.
+    pub fn particles(&mut self, points: &[[f32; 3]]) {
+        self.canvas.particles(&self.top, points, 2, true);
+        self.canvas.particles(&self.side, points, 1, false);
+    }
+
+    /// Points in their own colours in both views.
+    pub fn colored_points(&mut self, points: &[[f32; 3]], colors: &[[u8; 3]]) {
+        self.canvas.colored_points(&self.top, points, colors);
+        self.canvas.colored_points(&self.side, points, colors);
+    }
+
+    /// Scale bars of `length` m, and the finished picture.
+    pub fn finish(mut self, length: f32) -> Canvas {
+        self.canvas.scale_bar(&self.top, length);
+        self.canvas.scale_bar(&self.side, length);
+        self.canvas
+    }
+}

@@ -9,7 +9,7 @@ use robocraft_data::{record_episode, RecordEvent, RecordSpec, TRACKED};
 use robocraft_sim::grip::finger_shape;
 use robocraft_sim::{ColliderShape, GripList, GripPhase, Scene};
 
-use crate::plot::{Canvas, Panel};
+use crate::plot::{Canvas, TopSide};
 
 /// Arguments of `robocraft simulate`.
 #[derive(Args)]
@@ -163,34 +163,8 @@ impl View {
     }
 
     fn draw(&self, points: &[[f32; 3]], fingers: Option<&[ColliderShape; 2]>) -> Canvas {
-        const SIZE: usize = 420;
-        let mut canvas = Canvas::new(2 * SIZE + 10, SIZE, [238, 238, 238]);
-        canvas.rect(SIZE, 0, 10, SIZE, [255, 255, 255]);
-        let top = Panel {
-            origin: (0, 0),
-            size: SIZE,
-            axes: (0, 1),
-            center: (self.center[0], self.center[1]),
-            extent: self.extent,
-        };
-        // The side view looks along +y with the table a little above the bottom edge.
-        let side = Panel {
-            origin: (SIZE + 10, 0),
-            size: SIZE,
-            axes: (0, 2),
-            center: (self.center[0], 0.4 * self.extent),
-            extent: self.extent,
-        };
-        let table_v = side_table_row(&side);
-        canvas.rect(
-            side.origin.0,
-            table_v,
-            SIZE,
-            SIZE.saturating_sub(table_v),
-            [190, 190, 190],
-        );
-        canvas.particles(&top, points, 2, true);
-        canvas.particles(&side, points, 1, false);
+        let mut views = TopSide::new(self.center, self.extent);
+        views.particles(points);
         if let Some(fingers) = fingers {
             for f in fingers {
                 let (a, b, r, flat) = match f {
@@ -198,19 +172,10 @@ impl View {
                     ColliderShape::Cylinder(c) => (c.a, c.b, c.radius, true),
                 };
                 let (a, b) = (a.into(), b.into());
-                canvas.finger(&top, &a, &b, r, flat);
-                canvas.finger(&side, &a, &b, r, flat);
+                views.canvas.finger(&views.top, &a, &b, r, flat);
+                views.canvas.finger(&views.side, &a, &b, r, flat);
             }
         }
-        canvas.scale_bar(&top, 0.01);
-        canvas.scale_bar(&side, 0.01);
-        canvas
+        views.finish(0.01)
     }
-}
-
-fn side_table_row(panel: &Panel) -> usize {
-    let s = panel.size as f32 / panel.extent;
-    (0.5 * panel.size as f32 + panel.center.1 * s)
-        .round()
-        .clamp(0.0, panel.size as f32) as usize
 }

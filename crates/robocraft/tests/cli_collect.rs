@@ -1,28 +1,14 @@
 //! `robocraft collect` as a user runs it: shards equal one run, a killed run resumes to the
 //! same data, rendered frame sets, refused settings.
 
-use std::path::{Path, PathBuf};
+use std::path::Path;
 use std::process::{Command, Output, Stdio};
 use std::time::{Duration, Instant};
 
 use robocraft_render::FrameSet;
 
-fn robocraft(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_robocraft"))
-        .args(args)
-        .output()
-        .expect("run robocraft")
-}
-
-fn temp_dir(tag: &str) -> PathBuf {
-    let dir = std::env::temp_dir().join(format!(
-        "robocraft-collect-cli-{}-{tag}",
-        std::process::id()
-    ));
-    let _ = std::fs::remove_dir_all(&dir);
-    std::fs::create_dir_all(&dir).unwrap();
-    dir
-}
+mod common;
+use common::{robocraft, temp_dir};
 
 /// A small collection: 3 episodes of one grip on a 1,500-particle block.
 const SMALL: [&str; 6] = [
@@ -47,7 +33,7 @@ fn gt(dir: &Path, i: usize) -> Vec<u8> {
 
 #[test]
 fn shards_equal_one_run_and_a_killed_run_resumes_to_the_same_data() {
-    let root = temp_dir("shards");
+    let root = temp_dir("collect-shards");
     let (whole, sharded, killed) = (
         root.join("whole"),
         root.join("sharded"),
@@ -140,7 +126,7 @@ fn shards_equal_one_run_and_a_killed_run_resumes_to_the_same_data() {
 
 #[test]
 fn rendered_frame_sets_read_back_with_the_episode_tool_poses() {
-    let root = temp_dir("render");
+    let root = temp_dir("collect-render");
     let out = root.join("data");
     let o = robocraft(&[
         "collect",

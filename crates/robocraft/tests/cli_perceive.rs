@@ -1,26 +1,11 @@
 //! `robocraft perceive` and `robocraft eval-perception` on a small rendered collection.
 
-use std::path::PathBuf;
-use std::process::{Command, Output};
+use std::process::Output;
 
 use robocraft_geom::io::read_npy;
 
-fn robocraft(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_robocraft"))
-        .args(args)
-        .output()
-        .expect("run robocraft")
-}
-
-fn temp_dir(tag: &str) -> PathBuf {
-    let dir = std::env::temp_dir().join(format!(
-        "robocraft-perceive-cli-{}-{tag}",
-        std::process::id()
-    ));
-    let _ = std::fs::remove_dir_all(&dir);
-    std::fs::create_dir_all(&dir).unwrap();
-    dir
-}
+mod common;
+use common::{robocraft, temp_dir};
 
 fn ok(o: &Output) {
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
@@ -28,7 +13,7 @@ fn ok(o: &Output) {
 
 #[test]
 fn perceive_a_collection_then_evaluate_both_methods() {
-    let root = temp_dir("data");
+    let root = temp_dir("perceive-data");
     let data = root.join("data");
     let d = data.to_str().unwrap();
     ok(&robocraft(&[
@@ -120,7 +105,7 @@ fn perceive_a_collection_then_evaluate_both_methods() {
 
 #[test]
 fn a_folder_that_is_not_a_frame_set_is_named() {
-    let root = temp_dir("bad");
+    let root = temp_dir("perceive-bad");
     let o = robocraft(&[
         "perceive",
         root.to_str().unwrap(),

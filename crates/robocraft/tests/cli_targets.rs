@@ -1,30 +1,15 @@
 //! `robocraft targets` as a user runs it: the files it writes, their volume, its errors.
 
 use std::path::PathBuf;
-use std::process::{Command, Output};
 
 use robocraft_geom::io::read_npy;
 
-fn robocraft(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_robocraft"))
-        .args(args)
-        .output()
-        .expect("run robocraft")
-}
-
-fn temp_dir(tag: &str) -> PathBuf {
-    let dir = std::env::temp_dir().join(format!(
-        "robocraft-targets-cli-{}-{tag}",
-        std::process::id()
-    ));
-    let _ = std::fs::remove_dir_all(&dir);
-    std::fs::create_dir_all(&dir).unwrap();
-    dir
-}
+mod common;
+use common::{robocraft, temp_dir};
 
 #[test]
 fn writes_every_target_a_contact_sheet_and_an_index() {
-    let dir = temp_dir("all");
+    let dir = temp_dir("targets-all");
     let out = dir.join("targets");
     let o = robocraft(&["targets", "--out", out.to_str().unwrap(), "--json"]);
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
@@ -58,7 +43,7 @@ fn writes_every_target_a_contact_sheet_and_an_index() {
 
 #[test]
 fn a_subset_is_bitwise_the_same_as_in_the_full_set_and_reruns_agree() {
-    let dir = temp_dir("subset");
+    let dir = temp_dir("targets-subset");
     let (a, b) = (dir.join("a"), dir.join("b"));
     let run = |out: &PathBuf, extra: &[&str]| {
         let mut args = vec![
@@ -87,7 +72,7 @@ fn a_subset_is_bitwise_the_same_as_in_the_full_set_and_reruns_agree() {
 
 #[test]
 fn an_unknown_target_lists_the_valid_names() {
-    let dir = temp_dir("unknown");
+    let dir = temp_dir("targets-unknown");
     let o = robocraft(&[
         "targets",
         "--out",
