@@ -138,6 +138,13 @@ pub enum CollectEvent<'a> {
         /// The solver at that instant.
         mpm: &'a Mpm,
     },
+    /// The episode's frames are all recorded and its arrays are about to be written, with
+    /// `episode.json` (its completion mark) last: a hook that writes frame sets in the
+    /// background must have them on disk when it returns from this.
+    Recorded {
+        /// Its index.
+        episode: usize,
+    },
     /// An episode is on disk.
     Finished {
         /// Its index.
@@ -243,6 +250,9 @@ pub fn collect(
             Ok(())
         })?;
         ep.meta.frame_sets = config.render;
+        let t = Instant::now();
+        hook(CollectEvent::Recorded { episode }).map_err(DataError::Hook)?;
+        hook_seconds += t.elapsed().as_secs_f64();
         ep.write(&dir)?;
         let seconds = start.elapsed().as_secs_f64();
         summary.recorded += 1;

@@ -7,12 +7,11 @@ use std::time::Instant;
 use anyhow::{Context, Result};
 use clap::Args;
 use indicatif::{ProgressBar, ProgressStyle};
-use robocraft_data::{collect, frame_dir, CollectConfig, CollectEvent, Shard};
+use robocraft_data::{collect, frame_dir, CollectConfig, CollectEvent, HookError, Shard};
 use robocraft_render::noise::mix;
 use robocraft_render::{
     default_rig, write_frame_set, RenderParams, Renderer, RigParams, SceneState, ToolState,
 };
-use robocraft_sim::grip::finger_shape;
 use robocraft_sim::Scene;
 
 /// Arguments of `robocraft collect`.
@@ -47,11 +46,75 @@ pub struct CollectArgs {
     pub json: bool,
 }
 
-/// Times of the rendering hook, s.
+/// Times of the rendering thread, s.
 #[derive(Default)]
 struct RenderTimes {
     render: f64,
     encode: f64,
+}
+
+/// Work for the rendering thread.
+enum Job {
+    /// Render one frame and write its frame set to `dir`.
+    Frame {
+        dir: PathBuf,
+        positions: Vec<[f32; 3]>,
+        particle_volume: f32,
+        tools: Vec<ToolState>,
+        noise_seed: u64,
+    },
+    /// Answer once every earlier frame is on disk, with the first error if one failed.
+    Flush(std::sync::mpsc::Sender<Result<(), HookError>>),
+}
+
+/// Renders and writes frames until the channel closes. After a failure it skips frames and
+/// reports the failure at the next flush.
+fn render_worker(mut renderer: Renderer, inbox: std::sync::mpsc::Receiver<Job>) -> RenderTimes {
+    let rig = renderer.cameras().to_vec();
+    let mut times = RenderTimes::default();
+    let mut failure: Option<HookError> = None;
+    for job in inbox {
+        match job {
+            Job::Frame {
+                dir,
+                positions,
+                particle_volume,
+                tools,
+                noise_seed,
+            } => {
+                if failure.is_some() {
+                    continue;
+                }
+                let result = (|| -> Result<(), HookError> {
+                    let shapes = tools
+                        .iter()
+                        .map(|t| t.shape())
+                        .collect::<Result<Vec<_>, _>>()?;
+                    let t0 = Instant::now();
+                    let images = renderer.render(
+                        &SceneState {
+                            particles: &positions,
+                            particle_volume,
+                            fingers: &shapes,
+                        },
+                        noise_seed,
+                    )?;
+                    let t1 = Instant::now();
+                    write_frame_set(&dir, &rig, &images, &tools)?;
+                    times.render += (t1 - t0).as_secs_f64();
+                    times.encode += t1.elapsed().as_secs_f64();
+                    Ok(())
+                })();
+                if let Err(e) = result {
+                    failure = Some(e);
+                }
+            }
+            Job::Flush(reply) => {
+                let _ = reply.send(failure.take().map_or(Ok(()), Err));
+            }
+        }
+    }
+    times
 }
 
 /// Runs the collection.
@@ -72,16 +135,12 @@ pub fn run(args: &CollectArgs) -> Result<()> {
     config
         .validate()
         .context("checking the collection settings")?;
-    let mut renderer = if args.render {
+    let renderer = if args.render {
         let cameras = default_rig(&RigParams::default()).context("building the camera rig")?;
         Some(Renderer::new(cameras, RenderParams::default()).context("building the renderer")?)
     } else {
         None
     };
-    let rig = renderer
-        .as_ref()
-        .map(|r| r.cameras().to_vec())
-        .unwrap_or_default();
     let mine = (0..args.episodes)
         .filter(|&i| args.shard.contains(i))
         .count();
@@ -100,75 +159,88 @@ pub fn run(args: &CollectArgs) -> Result<()> {
     }
     let mut done = 0usize;
     bar.set_message(format!("episodes 0/{mine}"));
-    let mut times = RenderTimes::default();
     let start = Instant::now();
-    let summary = collect(&args.out, &config, args.shard, &mut |event| {
-        match event {
-            CollectEvent::Skipped { frames, .. } => {
-                done += 1;
-                // Skipped frames are not throughput: move the bar without counting them.
-                bar.set_length(bar.length().unwrap_or(0).saturating_sub(frames as u64));
-                bar.set_message(format!("episodes {done}/{mine}"));
-            }
-            CollectEvent::Started { episode, .. } => {
-                tracing::info!(episode, "recording");
-            }
-            CollectEvent::Frame {
-                episode,
-                dir,
-                info,
-                mpm,
-            } => {
-                if let Some(r) = renderer.as_mut() {
-                    let tools: Vec<ToolState> = info
-                        .fingers
-                        .iter()
-                        .zip(&scene.fingers)
-                        .enumerate()
-                        .map(|(k, (pose, spec))| ToolState {
-                            name: format!("finger_{k}"),
-                            shape: spec.shape,
-                            radius: spec.radius,
-                            length: spec.length,
-                            pose: pose.to_array7(),
-                        })
-                        .collect();
-                    let shapes: Vec<_> = info
-                        .fingers
-                        .iter()
-                        .zip(&scene.fingers)
-                        .map(|(pose, spec)| finger_shape(pose, spec))
-                        .collect();
-                    let positions = mpm.positions();
-                    let t0 = Instant::now();
-                    // Each frame's noise from (seed, episode, frame): shards render alike.
-                    let noise_seed = mix(mix(args.seed ^ mix(episode as u64)) ^ info.index as u64);
-                    let images = r.render(
-                        &SceneState {
-                            particles: &positions,
-                            particle_volume: mpm.particle_volume(),
-                            fingers: &shapes,
-                        },
-                        noise_seed,
-                    )?;
-                    let t1 = Instant::now();
-                    write_frame_set(&frame_dir(dir, info.index), &rig, &images, &tools)?;
-                    times.render += (t1 - t0).as_secs_f64();
-                    times.encode += t1.elapsed().as_secs_f64();
+    // Frames are rendered and written on a worker thread while the simulator runs on: the
+    // simulation leaves part of the second core idle (binning, grid update), which rendering
+    // fills. The channel is short, so a slow disk holds the simulation back instead of memory
+    // filling up.
+    let (jobs, inbox) = std::sync::mpsc::sync_channel::<Job>(4);
+    let (summary, times) = std::thread::scope(|scope| -> Result<_> {
+        let worker = renderer.map(|r| scope.spawn(move || render_worker(r, inbox)));
+        let summary = collect(&args.out, &config, args.shard, &mut |event| {
+            match event {
+                CollectEvent::Skipped { frames, .. } => {
+                    done += 1;
+                    // Skipped frames are not throughput: move the bar without counting them.
+                    bar.set_length(bar.length().unwrap_or(0).saturating_sub(frames as u64));
+                    bar.set_message(format!("episodes {done}/{mine}"));
                 }
-                bar.inc(1);
+                CollectEvent::Started { episode, .. } => {
+                    tracing::info!(episode, "recording");
+                }
+                CollectEvent::Frame {
+                    episode,
+                    dir,
+                    info,
+                    mpm,
+                } => {
+                    if args.render {
+                        let tools: Vec<ToolState> = info
+                            .fingers
+                            .iter()
+                            .zip(&scene.fingers)
+                            .enumerate()
+                            .map(|(k, (pose, spec))| ToolState {
+                                name: format!("finger_{k}"),
+                                shape: spec.shape,
+                                radius: spec.radius,
+                                length: spec.length,
+                                pose: pose.to_array7(),
+                            })
+                            .collect();
+                        // Each frame's noise from (seed, episode, frame): shards render alike.
+                        let noise_seed =
+                            mix(mix(args.seed ^ mix(episode as u64)) ^ info.index as u64);
+                        jobs.send(Job::Frame {
+                            dir: frame_dir(dir, info.index),
+                            positions: mpm.positions(),
+                            particle_volume: mpm.particle_volume(),
+                            tools,
+                            noise_seed,
+                        })
+                        .map_err(|_| "the rendering thread stopped")?;
+                    }
+                    bar.inc(1);
+                }
+                CollectEvent::Recorded { .. } => {
+                    if args.render {
+                        // The episode's completion mark must follow its frame sets.
+                        let (reply, answer) = std::sync::mpsc::channel();
+                        jobs.send(Job::Flush(reply))
+                            .map_err(|_| "the rendering thread stopped")?;
+                        answer
+                            .recv()
+                            .map_err(|_| "the rendering thread stopped")??;
+                    }
+                }
+                CollectEvent::Finished {
+                    episode, seconds, ..
+                } => {
+                    done += 1;
+                    bar.set_message(format!("episodes {done}/{mine}"));
+                    tracing::info!(episode, seconds, "episode written");
+                }
             }
-            CollectEvent::Finished {
-                episode, seconds, ..
-            } => {
-                done += 1;
-                bar.set_message(format!("episodes {done}/{mine}"));
-                tracing::info!(episode, seconds, "episode written");
-            }
-        }
-        Ok(())
-    })
-    .with_context(|| format!("collecting into {}", args.out.display()))?;
+            Ok(())
+        });
+        drop(jobs);
+        let times = match worker {
+            Some(w) => w.join().expect("the rendering thread does not panic"),
+            None => RenderTimes::default(),
+        };
+        Ok((summary, times))
+    })?;
+    let summary = summary.with_context(|| format!("collecting into {}", args.out.display()))?;
     bar.finish_and_clear();
     let wall = start.elapsed().as_secs_f64();
     let report = serde_json::json!({
