@@ -35,7 +35,7 @@ pub enum Method {
 /// What each stage produced, for pictures and debugging.
 #[derive(Clone, Debug, Default)]
 pub struct Stages {
-    /// Stage 1: every camera's points, merged.
+    /// Stage 1: every camera's points inside the workspace, merged.
     pub merged: ColoredCloud,
     /// Stage 2: table removed, cropped.
     pub cropped: ColoredCloud,
@@ -112,7 +112,7 @@ impl Perceiver {
             times.push((name, (now - clock).as_secs_f64() * 1e3));
             clock = now;
         };
-        let merged = pipeline::back_project(&frames.cameras, &images, &mut warnings)?;
+        let merged = pipeline::back_project(&frames.cameras, &images, &p.workspace, &mut warnings)?;
         lap("back-projection", &mut times);
         let cropped = pipeline::remove_table(&merged, &p.workspace, &p.plane)?;
         lap("table removal and crop", &mut times);

@@ -25,19 +25,53 @@ pub struct ColoredCloud {
     pub cameras: Vec<u8>,
 }
 
-/// Stage 1: every camera's depth back-projected to world points with colour, merged. Cameras
-/// without images, or whose depth has no reading, are skipped with a warning naming them.
+/// Stage 1: every camera's depth back-projected to world points with colour, merged, keeping
+/// only points inside `workspace` (the crop, done here so the table far away is never stored).
+/// Cameras without images, or whose depth has no reading, are skipped with a warning naming
+/// them.
 pub fn back_project(
     cameras: &[Camera],
     images: &[Option<&RgbdImage>],
+    workspace: &Workspace,
     warnings: &mut Vec<String>,
 ) -> Result<ColoredCloud> {
     let mut cloud = ColoredCloud::default();
     let mut used = 0;
     for (ci, (camera, image)) in cameras.iter().zip(images).enumerate() {
         let Some(image) = image else { continue };
-        let bp = camera.back_project_depth(&image.depth)?;
-        if bp.pixels.is_empty() {
+        let (w, h) = (
+            camera.intrinsics.width as usize,
+            camera.intrinsics.height as usize,
+        );
+        if image.depth.len() != w * h || image.color.len() != w * h {
+            warnings.push(format!(
+                "back-projection: camera {}'s images are not {w}x{h}; it is left out",
+                camera.name
+            ));
+            continue;
+        }
+        let rows: Vec<(usize, Vec<([f32; 3], [u8; 3])>)> = image
+            .depth
+            .par_chunks(w)
+            .enumerate()
+            .map(|(v, row)| {
+                let mut readings = 0;
+                let mut out = Vec::new();
+                for (u, &d) in row.iter().enumerate() {
+                    if d == 0 {
+                        continue;
+                    }
+                    readings += 1;
+                    let p = camera.back_project(u as f32, v as f32, d as f32 / camera.depth_scale);
+                    let p = [p.x, p.y, p.z];
+                    if (0..3).all(|a| p[a] >= workspace.lo[a] && p[a] <= workspace.hi[a]) {
+                        out.push((p, image.color[v * w + u]));
+                    }
+                }
+                (readings, out)
+            })
+            .collect();
+        if rows.iter().all(|(r, _)| *r == 0) {
             warnings.push(format!(
                 "back-projection: camera {}'s depth image has no reading; it is left out",
                 camera.name
@@ -45,13 +79,13 @@ pub fn back_project(
             continue;
         }
         used += 1;
-        cloud.points.extend(bp.points_in_world.iter());
-        cloud
-            .colors
-            .extend(bp.pixels.iter().map(|&i| image.color[i as usize]));
-        cloud
-            .cameras
-            .extend(std::iter::repeat_n(ci as u8, bp.pixels.len()));
+        for (_, row) in rows {
+            for (p, c) in row {
+                cloud.points.push(p);
+                cloud.colors.push(c);
+                cloud.cameras.push(ci as u8);
+            }
+        }
     }
     if used == 0 {
         return Err(PerceptionError::stage(
