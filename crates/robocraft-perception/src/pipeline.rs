@@ -25,6 +25,9 @@ pub struct ColoredCloud {
     pub cameras: Vec<u8>,
 }
 
+/// One image row: its depth readings, and the points (with colour) inside the workspace.
+type RowReadings = (usize, Vec<([f32; 3], [u8; 3])>);
+
 /// Stage 1: every camera's depth back-projected to world points with colour, merged, keeping
 /// only points inside `workspace` (the crop, done here so the table far away is never stored).
 /// Cameras without images, or whose depth has no reading, are skipped with a warning naming
@@ -50,7 +53,7 @@ pub fn back_project(
             ));
             continue;
         }
-        let rows: Vec<(usize, Vec<([f32; 3], [u8; 3])>)> = image
+        let rows: Vec<RowReadings> = image
             .depth
             .par_chunks(w)
             .enumerate()
