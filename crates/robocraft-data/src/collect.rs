@@ -5,7 +5,7 @@ use std::time::Instant;
 
 use robocraft_geom::io::write_atomic;
 use robocraft_sim::objects::fill_object;
-use robocraft_sim::{FrameInfo, Mpm, ObjectShape, Scene};
+use robocraft_sim::{FrameInfo, Mpm, Scene};
 use serde::{Deserialize, Serialize};
 
 use crate::episode::{DataError, Episode};
@@ -173,21 +173,12 @@ pub struct CollectSummary {
     pub hook_seconds: f64,
 }
 
-/// The xy centre the policy grips around: a box's or cylinder's centre, a cloud's centroid.
+/// The xy centre the policy grips around (see [`FilledObject::center_xy`]).
+///
+/// [`FilledObject::center_xy`]: robocraft_sim::objects::FilledObject::center_xy
 pub fn object_center(scene: &Scene) -> Result<[f32; 2], DataError> {
-    Ok(match &scene.object.shape {
-        ObjectShape::Cuboid { center, .. } | ObjectShape::Cylinder { center, .. } => {
-            [center[0], center[1]]
-        }
-        ObjectShape::Cloud { .. } => {
-            let filled = fill_object(&scene.object.shape, scene.object.particles)?;
-            let n = filled.positions.len() as f64;
-            let (x, y) = filled.positions.iter().fold((0.0f64, 0.0f64), |(x, y), p| {
-                (x + p[0] as f64, y + p[1] as f64)
-            });
-            [(x / n) as f32, (y / n) as f32]
-        }
-    })
+    let filled = fill_object(&scene.object.shape, scene.object.particles)?;
+    Ok(filled.center_xy(&scene.object.shape))
 }
 
 /// Runs this shard's episodes of a collection into `root`. Complete episodes (their

@@ -250,14 +250,20 @@ pub fn carve(
         inside: vec![false; dims[0] * dims[1] * dims[2]],
     };
     let [nx, ny, _] = dims;
-    let grid = occ.clone();
+    let center = |i: usize, j: usize, k: usize| {
+        Vector3::new(
+            lo[0] + (i as f32 + 0.5) * params.voxel,
+            lo[1] + (j as f32 + 0.5) * params.voxel,
+            lo[2] + (k as f32 + 0.5) * params.voxel,
+        )
+    };
     occ.inside
         .par_chunks_mut(nx * ny)
         .enumerate()
         .for_each(|(k, layer)| {
             for j in 0..ny {
                 for i in 0..nx {
-                    let c = Vector3::from(grid.center(i, j, k));
+                    let c = center(i, j, k);
                     // Some camera must see object or finger colour where the voxel projects: the
                     // table's skirt around the object is as close to a surface as the object's
                     // own bottom layer, and only colour tells them apart.

@@ -24,35 +24,27 @@ struct Solid {
     volume: f32,
 }
 
-fn block() -> Solid {
-    let f = fill_object(
-        &ObjectShape::Cuboid {
-            size: [0.06, 0.06, 0.025],
-            center: [0.0, 0.0, 0.0125],
-        },
-        12_000,
-    )
-    .unwrap();
+fn filled(shape: ObjectShape) -> Solid {
+    let f = fill_object(&shape, 12_000).unwrap();
     Solid {
         particles: f.positions,
         volume: f.particle_volume,
     }
 }
 
+fn block() -> Solid {
+    filled(ObjectShape::Cuboid {
+        size: [0.06, 0.06, 0.025],
+        center: [0.0, 0.0, 0.0125],
+    })
+}
+
 fn cylinder() -> Solid {
-    let f = fill_object(
-        &ObjectShape::Cylinder {
-            radius: 0.035,
-            height: 0.025,
-            center: [0.0, 0.0, 0.0125],
-        },
-        12_000,
-    )
-    .unwrap();
-    Solid {
-        particles: f.positions,
-        volume: f.particle_volume,
-    }
+    filled(ObjectShape::Cylinder {
+        radius: 0.035,
+        height: 0.025,
+        center: [0.0, 0.0, 0.0125],
+    })
 }
 
 /// The block with a groove 2 cm wide and 1.2 cm deep across it along y, as a pinch leaves.

@@ -27,13 +27,7 @@ fn main() {
                 0.0,
                 Vector3::new(side * (0.02 + spec.radius), 0.0, 0.002 + spec.length / 2.0),
             );
-            ToolState {
-                name: format!("finger_{i}"),
-                shape: spec.shape,
-                radius: spec.radius,
-                length: spec.length,
-                pose: pose.to_array7(),
-            }
+            ToolState::finger(i, &pose, spec)
         })
         .collect();
     let fingers: Vec<_> = tools.iter().map(|t| t.shape().unwrap()).collect();

@@ -33,6 +33,17 @@ pub struct ToolState {
 }
 
 impl ToolState {
+    /// Finger `index` of a gripper (`finger_<index>`) at `world_from_finger`.
+    pub fn finger(index: usize, world_from_finger: &Pose, spec: &FingerSpec) -> ToolState {
+        ToolState {
+            name: format!("finger_{index}"),
+            shape: spec.shape,
+            radius: spec.radius,
+            length: spec.length,
+            pose: world_from_finger.to_array7(),
+        }
+    }
+
     /// The finger's collision shape.
     pub fn shape(&self) -> Result<ColliderShape> {
         let pose = Pose::from_array7(&self.pose)?;
@@ -199,16 +210,7 @@ fn read_images(dir: &Path, camera: &Camera) -> Result<RgbdImage> {
         camera.intrinsics.height as usize,
     );
     let depth_path = dir.join(format!("{}_depth.png", camera.name));
-    let (info, bytes) = decode_png(&depth_path)?;
-    if (info.width as usize, info.height as usize) != (w, h) {
-        return Err(RenderError::file(
-            &depth_path,
-            format!(
-                "is {}x{} but camera {} is {w}x{h}",
-                info.width, info.height, camera.name
-            ),
-        ));
-    }
+    let (info, bytes) = decode_camera_png(&depth_path, camera)?;
     if info.color_type != png::ColorType::Grayscale || info.bit_depth != png::BitDepth::Sixteen {
         return Err(RenderError::file(
             &depth_path,
@@ -223,16 +225,7 @@ fn read_images(dir: &Path, camera: &Camera) -> Result<RgbdImage> {
         .map(|b| u16::from_be_bytes([b[0], b[1]]))
         .collect();
     let color_path = dir.join(format!("{}_color.png", camera.name));
-    let (info, bytes) = decode_png(&color_path)?;
-    if (info.width as usize, info.height as usize) != (w, h) {
-        return Err(RenderError::file(
-            &color_path,
-            format!(
-                "is {}x{} but camera {} is {w}x{h}",
-                info.width, info.height, camera.name
-            ),
-        ));
-    }
+    let (info, bytes) = decode_camera_png(&color_path, camera)?;
     let channels = match (info.color_type, info.bit_depth) {
         (png::ColorType::Rgb, png::BitDepth::Eight) => 3,
         (png::ColorType::Rgba, png::BitDepth::Eight) => 4,
@@ -253,6 +246,22 @@ fn read_images(dir: &Path, camera: &Camera) -> Result<RgbdImage> {
         depth,
         color,
     })
+}
+
+/// A camera's image, decoded and checked to be the camera's size.
+fn decode_camera_png(path: &Path, camera: &Camera) -> Result<(png::OutputInfo, Vec<u8>)> {
+    let (w, h) = (camera.intrinsics.width, camera.intrinsics.height);
+    let (info, bytes) = decode_png(path)?;
+    if (info.width, info.height) != (w, h) {
+        return Err(RenderError::file(
+            path,
+            format!(
+                "is {}x{} but camera {} is {w}x{h}",
+                info.width, info.height, camera.name
+            ),
+        ));
+    }
+    Ok((info, bytes))
 }
 
 fn decode_png(path: &Path) -> Result<(png::OutputInfo, Vec<u8>)> {

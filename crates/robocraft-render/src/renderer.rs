@@ -101,6 +101,8 @@ struct View {
     normal: Vec<[f32; 3]>,
     material: Vec<u8>,
     image: RgbdImage,
+    /// Projected mesh vertices (u, v, depth), reused.
+    projected: Vec<[f32; 3]>,
 }
 
 /// What never changes for a camera: its unit pixel rays and the table it sees.
@@ -286,22 +288,20 @@ fn edge(a: [f32; 2], b: [f32; 2], p: [f32; 2]) -> f32 {
 
 fn rasterise(view: &mut View, proj: &Projector, mesh: &Mesh, material: u8) {
     // Project every vertex once: (u, v, depth).
-    let projected: Vec<[f32; 3]> = mesh
-        .positions
-        .iter()
-        .map(|p| {
-            let c = proj.camera_from_world * Vector3::from(*p) + proj.camera_t;
-            if c.z <= NEAR {
-                [0.0, 0.0, -1.0]
-            } else {
-                [
-                    proj.fx * c.x / c.z + proj.cx,
-                    proj.fy * c.y / c.z + proj.cy,
-                    c.z,
-                ]
-            }
-        })
-        .collect();
+    let mut projected = std::mem::take(&mut view.projected);
+    projected.clear();
+    projected.extend(mesh.positions.iter().map(|p| {
+        let c = proj.camera_from_world * Vector3::from(*p) + proj.camera_t;
+        if c.z <= NEAR {
+            [0.0, 0.0, -1.0]
+        } else {
+            [
+                proj.fx * c.x / c.z + proj.cx,
+                proj.fy * c.y / c.z + proj.cy,
+                c.z,
+            ]
+        }
+    }));
     let (w, h) = (proj.width as f32, proj.height as f32);
     for tri in &mesh.triangles {
         let [a, b, c] = tri.map(|i| projected[i as usize]);
@@ -345,6 +345,7 @@ fn rasterise(view: &mut View, proj: &Projector, mesh: &Mesh, material: u8) {
             }
         }
     }
+    view.projected = projected;
 }
 
 fn shade(view: &mut View, proj: &Projector, fixed: &Static, params: &RenderParams, seed: u64) {

@@ -57,6 +57,7 @@ impl SurfaceParams {
 #[derive(Default)]
 pub struct SurfaceBuilder {
     order: Vec<u32>,
+    zs: Vec<f32>,
     field: Vec<f32>,
     cell_vertex: Vec<u32>,
 }
@@ -126,11 +127,10 @@ impl SurfaceBuilder {
                 .total_cmp(&particles[b as usize][2])
                 .then(a.cmp(&b))
         });
-        let zs: Vec<f32> = self
-            .order
-            .iter()
-            .map(|&i| particles[i as usize][2])
-            .collect();
+        self.zs.clear();
+        self.zs
+            .extend(self.order.iter().map(|&i| particles[i as usize][2]));
+        let zs = &self.zs;
         let [nx, ny, nz] = grid.dims;
         self.field.clear();
         self.field.resize(nx * ny * nz, 0.0);

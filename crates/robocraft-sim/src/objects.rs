@@ -19,6 +19,23 @@ impl FilledObject {
     pub fn volume(&self) -> f32 {
         self.particle_volume * self.positions.len() as f32
     }
+
+    /// The object's xy centre: the given centre of a box or cylinder, the particles' centroid
+    /// for a cloud (`shape` is the one this object was filled from).
+    pub fn center_xy(&self, shape: &ObjectShape) -> [f32; 2] {
+        match shape {
+            ObjectShape::Cuboid { center, .. } | ObjectShape::Cylinder { center, .. } => {
+                [center[0], center[1]]
+            }
+            ObjectShape::Cloud { .. } => {
+                let n = self.positions.len().max(1) as f64;
+                let (x, y) = self.positions.iter().fold((0.0f64, 0.0f64), |(x, y), p| {
+                    (x + p[0] as f64, y + p[1] as f64)
+                });
+                [(x / n) as f32, (y / n) as f32]
+            }
+        }
+    }
 }
 
 /// Seed of the stratified jitter: fixed, so a scene always fills the same way.

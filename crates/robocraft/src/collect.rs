@@ -190,13 +190,7 @@ pub fn run(args: &CollectArgs) -> Result<()> {
                             .iter()
                             .zip(&scene.fingers)
                             .enumerate()
-                            .map(|(k, (pose, spec))| ToolState {
-                                name: format!("finger_{k}"),
-                                shape: spec.shape,
-                                radius: spec.radius,
-                                length: spec.length,
-                                pose: pose.to_array7(),
-                            })
+                            .map(|(k, (pose, spec))| ToolState::finger(k, pose, spec))
                             .collect();
                         // Each frame's noise from (seed, episode, frame): shards render alike.
                         let noise_seed =

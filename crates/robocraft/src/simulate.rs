@@ -52,18 +52,9 @@ pub fn run(args: &SimulateArgs) -> Result<()> {
         g.validate(i, &scene)
             .with_context(|| format!("checking {}", args.grips.display()))?;
     }
-    let n_all = robocraft_sim::objects::fill_object(&scene.object.shape, scene.object.particles)
-        .context("filling the scene's object")?
-        .positions
-        .len();
     let per_grip = scene.gripper.close_frames + scene.gripper.open_frames;
     let total_frames = 1 + per_grip * grips.len();
-    tracing::info!(
-        particles = n_all,
-        grips = grips.len(),
-        frames = total_frames,
-        "simulating"
-    );
+    tracing::info!(grips = grips.len(), frames = total_frames, "simulating");
 
     let bar = ProgressBar::new(total_frames as u64);
     bar.set_style(
@@ -121,6 +112,7 @@ pub fn run(args: &SimulateArgs) -> Result<()> {
     bar.finish_and_clear();
     let wall = episode.meta.wall_seconds;
     let (substeps, sim_seconds) = (episode.meta.substeps, episode.meta.sim_seconds);
+    let n_all = episode.meta.particles;
     episode
         .write(&args.out)
         .with_context(|| format!("writing the episode to {}", args.out.display()))?;

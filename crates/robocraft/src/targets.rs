@@ -7,7 +7,7 @@ use clap::Args;
 use robocraft_geom::io::write_atomic;
 use robocraft_shapes::{build_targets, canonical_name, target_names, Target, TargetParams};
 use robocraft_sim::objects::fill_object;
-use robocraft_sim::{ObjectShape, Scene};
+use robocraft_sim::Scene;
 use serde::Serialize;
 
 use crate::plot::{Canvas, Lettering, Panel};
@@ -72,23 +72,11 @@ pub fn params_for_scene(
 ) -> Result<TargetParams> {
     let filled = fill_object(&scene.object.shape, scene.object.particles)
         .context("filling the scene's object to measure its volume")?;
-    let center = match &scene.object.shape {
-        ObjectShape::Cuboid { center, .. } | ObjectShape::Cylinder { center, .. } => {
-            [center[0] as f64, center[1] as f64]
-        }
-        ObjectShape::Cloud { .. } => {
-            let n = filled.positions.len() as f64;
-            let (sx, sy) = filled
-                .positions
-                .iter()
-                .fold((0.0, 0.0), |(x, y), p| (x + p[0] as f64, y + p[1] as f64));
-            [sx / n, sy / n]
-        }
-    };
+    let [cx, cy] = filled.center_xy(&scene.object.shape);
     Ok(TargetParams {
         size,
         volume: filled.volume() as f64,
-        center,
+        center: [cx as f64, cy as f64],
         particles,
         seed,
         ..TargetParams::default()
