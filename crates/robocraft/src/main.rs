@@ -1,7 +1,9 @@
 //! `robocraft`: the command-line program. Thin: it parses arguments, calls the stage crates and
 //! reports. The data flow, stage by stage, reads from here down (DESIGN.md).
 
+mod chart;
 mod collect;
+mod dynamics;
 mod metrics;
 mod perceive;
 mod plot;
@@ -34,9 +36,29 @@ enum Command {
     EvalPerception(perceive::EvalPerceptionArgs),
     /// Write the benchmark's target clouds (26 letters, 5 shapes) and a contact sheet.
     Targets(targets::TargetsArgs),
+    /// Train the graph-network dynamics on episodes (no particle correspondence needed).
+    Train(dynamics::TrainArgs),
+    /// Open-loop rollout accuracy of a trained model (CD, EMD, HD over the horizon).
+    Eval(dynamics::EvalArgs),
 }
 
+/// Keeps glibc from handing freed memory back to the system: the dynamics model's tensors are
+/// allocated afresh every step, and pages touched for the first time cost more than the work.
+#[cfg(all(target_os = "linux", target_env = "gnu"))]
+fn keep_freed_memory() {
+    // SAFETY: mallopt only sets allocator tunables; called before any other thread exists.
+    unsafe {
+        libc::mallopt(libc::M_MMAP_MAX, 0);
+        libc::mallopt(libc::M_TRIM_THRESHOLD, i32::MAX);
+        libc::mallopt(libc::M_TOP_PAD, 256 << 20);
+    }
+}
+
+#[cfg(not(all(target_os = "linux", target_env = "gnu")))]
+fn keep_freed_memory() {}
+
 fn main() -> ExitCode {
+    keep_freed_memory();
     tracing_subscriber::fmt()
         .with_writer(std::io::stderr)
         .with_env_filter(
@@ -52,6 +74,8 @@ fn main() -> ExitCode {
         Command::Collect(args) => collect::run(&args),
         Command::Perceive(args) => perceive::run(&args),
         Command::EvalPerception(args) => perceive::eval(&args),
+        Command::Train(args) => dynamics::run_train(&args),
+        Command::Eval(args) => dynamics::run_eval(&args),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

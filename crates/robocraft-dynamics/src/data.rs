@@ -1,0 +1,330 @@
+//! Training samples from recorded episodes: an object's recent states, the tool particles over
+//! the steps to predict, and the observed states those steps should reach.
+
+use std::path::{Path, PathBuf};
+
+use burn::prelude::*;
+use robocraft_data::{Dataset, Episode};
+use robocraft_geom::io::read_npy;
+use robocraft_sim::FingerSpec;
+
+use crate::config::{GnnConfig, Normalization, Source};
+use crate::error::{DynamicsError, Result};
+use crate::tools::ToolPoints;
+
+/// One episode's particles and tool particles, per frame.
+#[derive(Clone, Debug)]
+pub struct EpisodeArrays {
+    /// Episode folder name.
+    pub name: String,
+    /// Object particles, `frames × N` points, m.
+    pub object: Vec<[f32; 3]>,
+    /// Tool particles, `frames × M` points, m.
+    pub tool: Vec<[f32; 3]>,
+    /// First frame of the grip each frame belongs to.
+    pub grip_start: Vec<usize>,
+    /// Last frame of the grip each frame belongs to.
+    pub grip_end: Vec<usize>,
+    /// Object particles per frame.
+    pub n: usize,
+    /// Tool particles per frame.
+    pub m: usize,
+}
+
+impl EpisodeArrays {
+    /// Frames.
+    pub fn frames(&self) -> usize {
+        self.grip_start.len()
+    }
+
+    /// Object particles of frame `t`.
+    pub fn object_at(&self, t: usize) -> &[[f32; 3]] {
+        &self.object[t * self.n..(t + 1) * self.n]
+    }
+
+    /// Tool particles of frame `t`.
+    pub fn tool_at(&self, t: usize) -> &[[f32; 3]] {
+        &self.tool[t * self.m..(t + 1) * self.m]
+    }
+
+    /// Reads the particles from `source` in `dir` and places `tools` on the recorded poses.
+    pub fn from_episode(
+        episode: &Episode,
+        dir: &Path,
+        source: Source,
+        tools: &ToolPoints,
+    ) -> Result<EpisodeArrays> {
+        let frames = episode.frames();
+        let (object, n) = match source {
+            Source::Gt => (episode.gt.clone(), episode.tracked()),
+            Source::Perceived => {
+                let path = dir.join(source.file());
+                if !path.exists() {
+                    return Err(DynamicsError::File {
+                        path,
+                        reason: "missing: run `robocraft perceive --data` on this data first, or \
+                                 train with --on gt"
+                            .into(),
+                    });
+                }
+                let a = read_npy(&path)?;
+                if a.shape.len() != 3 || a.shape[0] != frames || a.shape[2] != 3 {
+                    return Err(DynamicsError::File {
+                        path,
+                        reason: format!("shape {:?}, expected ({frames}, N, 3)", a.shape),
+                    });
+                }
+                let n = a.shape[1];
+                (a.data, n)
+            }
+        };
+        if let Some(bad) = object.iter().position(|v| !v.is_finite()) {
+            return Err(DynamicsError::File {
+                path: dir.join(source.file()),
+                reason: format!("non-finite coordinate at value {bad}"),
+            });
+        }
+        let object: Vec<[f32; 3]> = object.chunks_exact(3).map(|c| [c[0], c[1], c[2]]).collect();
+        let mut tool = Vec::with_capacity(frames * tools.len());
+        for f in &episode.meta.frames {
+            tool.extend(tools.place(&f.tools)?);
+        }
+        let mut grip_start = vec![0; frames];
+        let mut grip_end = vec![0; frames];
+        let mut start = 0;
+        for (t, s) in grip_start.iter_mut().enumerate() {
+            if t > 0 && episode.meta.frames[t].grip != episode.meta.frames[t - 1].grip {
+                start = t;
+            }
+            *s = start;
+        }
+        let mut end = frames.saturating_sub(1);
+        for (t, e) in grip_end.iter_mut().enumerate().rev() {
+            if t + 1 < frames && episode.meta.frames[t].grip != episode.meta.frames[t + 1].grip {
+                end = t;
+            }
+            *e = end;
+        }
+        Ok(EpisodeArrays {
+            name: dir
+                .file_name()
+                .map_or_else(|| dir.display().to_string(), |s| s.to_string_lossy().into()),
+            object,
+            tool,
+            grip_start,
+            grip_end,
+            n,
+            m: tools.len(),
+        })
+    }
+}
+
+/// Episodes loaded for training or evaluation, with the tool particles they were placed with.
+#[derive(Clone, Debug)]
+pub struct DynamicsData {
+    /// The episodes.
+    pub episodes: Vec<EpisodeArrays>,
+    /// The fingers of the episodes' scene.
+    pub fingers: [FingerSpec; 2],
+    /// Object particle spacing `(V/N)^(1/3)` of the scene's object, m.
+    pub spacing: f64,
+    /// Episode folders, in the order of `episodes`.
+    pub dirs: Vec<PathBuf>,
+}
+
+impl DynamicsData {
+    /// Reads every complete episode under each of `roots`. All episodes must share one scene's
+    /// fingers and particle count.
+    pub fn open(roots: &[PathBuf], source: Source, config: &GnnConfig) -> Result<DynamicsData> {
+        let mut episodes = Vec::new();
+        let mut dirs = Vec::new();
+        let mut fingers: Option<[FingerSpec; 2]> = None;
+        let mut spacing = None;
+        for root in roots {
+            let dataset = Dataset::open(root)?;
+            for (ep, dir) in dataset.episodes.iter().zip(&dataset.dirs) {
+                let f = &ep.meta.scene.fingers;
+                match &fingers {
+                    None => fingers = Some(f.clone()),
+                    Some(first) if first != f => {
+                        return Err(DynamicsError::Data(format!(
+                            "{}: its fingers differ from the first episode's; one model learns \
+                             one gripper",
+                            dir.display()
+                        )))
+                    }
+                    _ => {}
+                }
+                let tools = ToolPoints::new(config, f);
+                let arrays = EpisodeArrays::from_episode(ep, dir, source, &tools)?;
+                if arrays.n != config.particles {
+                    return Err(DynamicsError::Data(format!(
+                        "{}: {} particles a frame, but the model has {}",
+                        dir.join(source.file()).display(),
+                        arrays.n,
+                        config.particles
+                    )));
+                }
+                if spacing.is_none() {
+                    let filled = robocraft_sim::objects::fill_object(
+                        &ep.meta.scene.object.shape,
+                        ep.meta.scene.object.particles,
+                    )
+                    .map_err(|e| DynamicsError::Data(format!("{}: {e}", dir.display())))?;
+                    spacing = Some((filled.volume() as f64 / arrays.n as f64).cbrt());
+                }
+                episodes.push(arrays);
+                dirs.push(dir.clone());
+            }
+        }
+        Ok(DynamicsData {
+            episodes,
+            fingers: fingers.expect("Dataset::open finds at least one episode"),
+            spacing: spacing.expect("set with the first episode"),
+            dirs,
+        })
+    }
+
+    /// Episode names, in order.
+    pub fn names(&self) -> Vec<String> {
+        self.episodes.iter().map(|e| e.name.clone()).collect()
+    }
+
+    /// Displacement statistics of the given episodes' consecutive frames within a grip.
+    pub fn normalization(&self, episodes: &[usize]) -> Result<Normalization> {
+        let mut obj = Moments::default();
+        let mut tool = Moments::default();
+        for &i in episodes {
+            let ep = &self.episodes[i];
+            for t in 0..ep.frames().saturating_sub(1) {
+                if ep.grip_start[t + 1] != ep.grip_start[t] {
+                    continue;
+                }
+                for (a, b) in ep.object_at(t).iter().zip(ep.object_at(t + 1)) {
+                    obj.add(a, b);
+                }
+                for (a, b) in ep.tool_at(t).iter().zip(ep.tool_at(t + 1)) {
+                    tool.add(a, b);
+                }
+            }
+        }
+        if obj.count == 0 {
+            return Err(DynamicsError::Data(
+                "no two consecutive frames of one grip to take statistics from".into(),
+            ));
+        }
+        let (mean, std) = obj.finish();
+        let (_, tool_std) = tool.finish();
+        Ok(Normalization {
+            displacement_mean: mean,
+            displacement_std: std,
+            tool_displacement_std: tool_std,
+        })
+    }
+
+    /// Every `(episode, frame)` whose next `steps` frames are in the same grip.
+    pub fn samples(&self, episodes: &[usize], steps: usize) -> Vec<(usize, usize)> {
+        let mut out = Vec::new();
+        for &e in episodes {
+            let ep = &self.episodes[e];
+            for t in 0..ep.frames() {
+                if t + steps <= ep.grip_end[t] {
+                    out.push((e, t));
+                }
+            }
+        }
+        out
+    }
+
+    /// The tensors of a batch of samples: the object's last `n_his` states `[B, n_his, N, 3]`,
+    /// the tool particles `[B, n_his + steps, M, 3]` and the observed states `[B, steps, N, 3]`.
+    /// Frames before a grip's start repeat its first frame. `noise` (m, per axis) perturbs the
+    /// input states, drawn from `rng`.
+    pub fn batch(
+        &self,
+        samples: &[(usize, usize)],
+        n_his: usize,
+        steps: usize,
+        noise: Option<([f32; 3], &mut rand_chacha::ChaCha8Rng)>,
+        device: &Device,
+    ) -> (Tensor<4>, Tensor<4>, Tensor<4>) {
+        let b = samples.len();
+        let (n, m) = (self.episodes[0].n, self.episodes[0].m);
+        let mut past: Vec<f32> = Vec::with_capacity(b * n_his * n * 3);
+        let mut tool: Vec<f32> = Vec::with_capacity(b * (n_his + steps) * m * 3);
+        let mut target: Vec<f32> = Vec::with_capacity(b * steps * n * 3);
+        for &(e, t) in samples {
+            let ep = &self.episodes[e];
+            let frame =
+                |k: isize| -> usize { (t as isize + k).max(ep.grip_start[t] as isize) as usize };
+            for j in 0..n_his {
+                past.extend(
+                    ep.object_at(frame(j as isize + 1 - n_his as isize))
+                        .iter()
+                        .flatten(),
+                );
+            }
+            for j in 0..n_his + steps {
+                tool.extend(
+                    ep.tool_at(frame(j as isize + 1 - n_his as isize))
+                        .iter()
+                        .flatten(),
+                );
+            }
+            for k in 1..=steps {
+                target.extend(ep.object_at(t + k).iter().flatten());
+            }
+        }
+        if let Some((sigma, rng)) = noise {
+            use rand_distr_normal::sample_normal;
+            for (i, v) in past.iter_mut().enumerate() {
+                *v += sigma[i % 3] * sample_normal(rng);
+            }
+        }
+        (
+            Tensor::<1>::from_floats(past.as_slice(), device).reshape([b, n_his, n, 3]),
+            Tensor::<1>::from_floats(tool.as_slice(), device).reshape([b, n_his + steps, m, 3]),
+            Tensor::<1>::from_floats(target.as_slice(), device).reshape([b, steps, n, 3]),
+        )
+    }
+}
+
+/// A standard normal sample by Box–Muller, so the noise depends only on the seeded stream.
+mod rand_distr_normal {
+    use rand::Rng;
+
+    pub fn sample_normal(rng: &mut impl Rng) -> f32 {
+        let u1: f64 = rng.random::<f64>().max(1e-300);
+        let u2: f64 = rng.random::<f64>();
+        ((-2.0 * u1.ln()).sqrt() * (std::f64::consts::TAU * u2).cos()) as f32
+    }
+}
+
+#[derive(Default)]
+struct Moments {
+    count: u64,
+    sum: [f64; 3],
+    sum2: [f64; 3],
+}
+
+impl Moments {
+    fn add(&mut self, a: &[f32; 3], b: &[f32; 3]) {
+        self.count += 1;
+        for k in 0..3 {
+            let d = (b[k] - a[k]) as f64;
+            self.sum[k] += d;
+            self.sum2[k] += d * d;
+        }
+    }
+
+    fn finish(&self) -> ([f32; 3], [f32; 3]) {
+        let n = self.count.max(1) as f64;
+        let mean = self.sum.map(|s| s / n);
+        let mut std = [0.0f32; 3];
+        for k in 0..3 {
+            // A floor keeps a motionless axis from dividing by zero.
+            std[k] = ((self.sum2[k] / n - mean[k] * mean[k]).max(0.0).sqrt() as f32).max(1e-6);
+        }
+        (mean.map(|m| m as f32), std)
+    }
+}

@@ -1,0 +1,173 @@
+//! Open-loop rollouts over whole grips, scored against the observed particles step by step.
+
+use rayon::prelude::*;
+use robocraft_geom::metrics::{chamfer_and_hausdorff, EmdWorkspace};
+use serde::Serialize;
+
+use crate::data::DynamicsData;
+use crate::error::Result;
+use crate::model::{to_points, DynamicsModel};
+
+/// Mean metrics at one horizon (steps after the grip's first frame).
+#[derive(Clone, Debug, Serialize)]
+pub struct HorizonRow {
+    /// Steps predicted.
+    pub step: usize,
+    /// Mean Chamfer distance, m.
+    pub cd: f64,
+    /// Mean EMD, m.
+    pub emd: f64,
+    /// Mean Hausdorff distance, m.
+    pub hd: f64,
+    /// Frames averaged.
+    pub count: usize,
+}
+
+/// Predicted and observed particles of one frame, for pictures.
+#[derive(Clone, Debug)]
+pub struct Example {
+    /// Episode name.
+    pub episode: String,
+    /// Grip index within the episode.
+    pub grip: usize,
+    /// Steps predicted.
+    pub step: usize,
+    /// The model's particles, m.
+    pub predicted: Vec<[f32; 3]>,
+    /// The observed particles, m.
+    pub observed: Vec<[f32; 3]>,
+}
+
+/// Accuracy of open-loop rollouts over every grip of a set of episodes.
+#[derive(Clone, Debug, Serialize)]
+pub struct EvalReport {
+    /// Mean Chamfer distance over all predicted frames, m.
+    pub cd: f64,
+    /// Mean EMD, m.
+    pub emd: f64,
+    /// Mean Hausdorff distance, m.
+    pub hd: f64,
+    /// Standard deviation of the per-frame CD, m.
+    pub cd_std: f64,
+    /// Standard deviation of the per-frame EMD, m.
+    pub emd_std: f64,
+    /// Standard deviation of the per-frame HD, m.
+    pub hd_std: f64,
+    /// Predicted frames scored.
+    pub frames: usize,
+    /// Episodes rolled out.
+    pub episodes: usize,
+    /// Grips rolled out.
+    pub grips: usize,
+    /// Object particle spacing, m (the unit of the `_s` figures).
+    pub spacing: f64,
+    /// Means per horizon.
+    pub horizon: Vec<HorizonRow>,
+    /// A few frames of the first grip, for pictures.
+    #[serde(skip)]
+    pub examples: Vec<Example>,
+}
+
+/// Rolls `model` out over every grip of `episodes` of `data`, starting from each grip's first
+/// observed frame, and scores every predicted frame. `hook` hears each finished episode.
+pub fn evaluate(
+    model: &DynamicsModel,
+    data: &DynamicsData,
+    episodes: &[usize],
+    hook: &mut dyn FnMut(usize),
+) -> Result<EvalReport> {
+    let device = model.device();
+    let his = model.config.n_his;
+    let mut per_frame: Vec<(usize, [f64; 3])> = Vec::new();
+    let mut examples = Vec::new();
+    let mut grips = 0;
+    for (done, &e) in episodes.iter().enumerate() {
+        let ep = &data.episodes[e];
+        let mut starts: Vec<usize> = ep.grip_start.clone();
+        starts.dedup();
+        for (g, &s) in starts.iter().enumerate() {
+            let steps = ep.grip_end[s] - s;
+            if steps == 0 {
+                continue;
+            }
+            grips += 1;
+            let (past, tool, _) = data.batch(&[(e, s)], his, steps, None, &device);
+            let (pred, _) = model.rollout(past, tool, steps);
+            let pred: Vec<Vec<[f32; 3]>> = pred.iter().map(to_points).collect();
+            let scores: Vec<Result<[f64; 3]>> = pred
+                .par_iter()
+                .enumerate()
+                .map(|(k, p)| {
+                    let truth = ep.object_at(s + k + 1);
+                    let (cd, hd) = chamfer_and_hausdorff(p, truth)?;
+                    let emd = EmdWorkspace::new().emd(p, truth)?.distance;
+                    Ok([cd, emd, hd])
+                })
+                .collect();
+            for (k, sc) in scores.into_iter().enumerate() {
+                per_frame.push((k + 1, sc?));
+            }
+            if examples.is_empty() {
+                for k in [steps / 4, steps / 2, 3 * steps / 4, steps] {
+                    let k = k.max(1);
+                    examples.push(Example {
+                        episode: ep.name.clone(),
+                        grip: g,
+                        step: k,
+                        predicted: pred[k - 1].clone(),
+                        observed: ep.object_at(s + k).to_vec(),
+                    });
+                }
+            }
+        }
+        hook(done + 1);
+    }
+    let n = per_frame.len().max(1) as f64;
+    let mean = |i: usize| per_frame.iter().map(|(_, v)| v[i]).sum::<f64>() / n;
+    let std = |i: usize, m: f64| {
+        (per_frame
+            .iter()
+            .map(|(_, v)| (v[i] - m).powi(2))
+            .sum::<f64>()
+            / n)
+            .sqrt()
+    };
+    let (cd, emd, hd) = (mean(0), mean(1), mean(2));
+    let longest = per_frame.iter().map(|(k, _)| *k).max().unwrap_or(0);
+    let mut horizon: Vec<HorizonRow> = (1..=longest)
+        .map(|step| HorizonRow {
+            step,
+            cd: 0.0,
+            emd: 0.0,
+            hd: 0.0,
+            count: 0,
+        })
+        .collect();
+    for (k, v) in &per_frame {
+        let row = &mut horizon[k - 1];
+        row.cd += v[0];
+        row.emd += v[1];
+        row.hd += v[2];
+        row.count += 1;
+    }
+    for row in &mut horizon {
+        let c = row.count.max(1) as f64;
+        row.cd /= c;
+        row.emd /= c;
+        row.hd /= c;
+    }
+    Ok(EvalReport {
+        cd,
+        emd,
+        hd,
+        cd_std: std(0, cd),
+        emd_std: std(1, emd),
+        hd_std: std(2, hd),
+        frames: per_frame.len(),
+        episodes: episodes.len(),
+        grips,
+        spacing: data.spacing,
+        horizon,
+        examples,
+    })
+}

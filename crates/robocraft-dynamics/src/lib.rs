@@ -1,0 +1,36 @@
+//! `robocraft-dynamics`: the learned dynamics of RoboCraft's "simulate" stage.
+//!
+//! Object particles and tool particles on the fingers form a graph, rebuilt at every step from
+//! the positions; a DPI-Net style network predicts each object particle's motion. It trains on
+//! unordered particle sets (perceived ones, as the paper does) with Chamfer and exact EMD losses
+//! through the matched pairs, and rolls out differentiably for planning.
+//!
+//! - [`config`]: [`GnnConfig`], [`TrainConfig`] and the model folder's [`ModelConfig`].
+//! - [`tools`]: tool particles, placed on recorded finger poses or, differentiably, on a grip.
+//! - [`graph`]: relations by radius.
+//! - [`model`]: the network and [`DynamicsModel::rollout`].
+//! - [`loss`]: CD, EMD and HD as differentiable losses.
+//! - [`data`], [`train`], [`eval`], [`store`]: samples, training, evaluation, model folders.
+
+pub mod config;
+pub mod data;
+pub mod error;
+pub mod eval;
+pub mod graph;
+pub mod loss;
+pub mod model;
+pub mod store;
+pub mod tools;
+pub mod train;
+
+pub use config::{GnnConfig, LossKind, ModelConfig, Normalization, Source, TrainConfig};
+pub use data::DynamicsData;
+pub use error::{DynamicsError, Result};
+pub use eval::{evaluate, EvalReport};
+pub use model::{from_points, to_points, DynamicsModel, Gnn};
+pub use store::{load_model, save_model};
+pub use tools::{grip_tool_trajectory, ToolPoints};
+pub use train::{train, TrainEvent, TrainRun, TrainState};
+
+/// Re-exported so callers build tensors for [`DynamicsModel`] without naming burn themselves.
+pub use burn;

@@ -1,0 +1,557 @@
+//! Gradients against finite differences, learning a known motion, model folders, resume.
+
+use std::path::{Path, PathBuf};
+
+use burn::module::Param;
+use burn::optim::{AdamConfig, GradientsParams};
+use burn::prelude::*;
+use rand::{Rng, SeedableRng};
+use robocraft_data::{record_episode, Episode, RecordSpec};
+use robocraft_dynamics::config::{ModelConfig, Source};
+use robocraft_dynamics::graph::Relations;
+use robocraft_dynamics::loss::set_losses;
+use robocraft_dynamics::tools::{grip_tool_points, grip_tool_trajectory, ToolPoints};
+use robocraft_dynamics::{
+    from_points, load_model, save_model, to_points, train, DynamicsModel, Gnn, GnnConfig, LossKind,
+    Normalization, TrainConfig, TrainRun,
+};
+use robocraft_geom::ops::fps::farthest_point_sampling;
+use robocraft_sim::{FingerSpec, Grip, GripperSpec, Scene};
+
+/// 300 particles spread over the default 6 × 6 × 2.5 cm block, as perception gives them.
+fn block(seed: u64) -> Vec<[f32; 3]> {
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
+    let dense: Vec<[f32; 3]> = (0..6000)
+        .map(|_| {
+            [
+                rng.random_range(-0.03..0.03),
+                rng.random_range(-0.03..0.03),
+                rng.random_range(0.0..0.025),
+            ]
+        })
+        .collect();
+    farthest_point_sampling(&dense, 300, 0)
+        .unwrap()
+        .into_iter()
+        .map(|i| dense[i])
+        .collect()
+}
+
+fn fingers() -> [FingerSpec; 2] {
+    [FingerSpec::default(), FingerSpec::default()]
+}
+
+fn model(device: &Device, seed: u64) -> DynamicsModel {
+    device.seed(seed);
+    let config = GnnConfig::default();
+    DynamicsModel::new(Gnn::new(&config, device), config, Normalization::default())
+}
+
+/// A fresh model whose motions are large enough (millimetres) for a difference quotient in f32
+/// to resolve their derivatives.
+fn lively_model(device: &Device, seed: u64) -> DynamicsModel {
+    let mut m = model(device, seed);
+    m.normalization.displacement_std = [2e-2; 3];
+    m.config.motion_bound = 0.05;
+    m
+}
+
+/// A grip that pinches the block across x, its tool particles over the grip's frames.
+fn pinch() -> (Grip, Vec<Vec<[f32; 3]>>) {
+    let config = GnnConfig::default();
+    let tools = ToolPoints::new(&config, &fingers());
+    let grip = Grip::new(0.002, -0.001, 0.002, 0.2, 0.03);
+    let points = grip_tool_points(&grip, &tools, &GripperSpec::default(), &fingers()).unwrap();
+    (grip, points)
+}
+
+#[test]
+fn differentiable_trajectory_equals_the_simulators() {
+    let device = Device::flex();
+    let config = GnnConfig::default();
+    let tools = ToolPoints::new(&config, &fingers());
+    let (grip, reference) = pinch();
+    let params = Tensor::<1>::from_floats([grip.x, grip.y, grip.z, grip.rz, grip.d], &device)
+        .reshape([1, 5]);
+    let traj = grip_tool_trajectory(params, &tools, &GripperSpec::default(), &fingers());
+    let [_, frames, m, _] = traj.dims();
+    assert_eq!(frames, reference.len());
+    assert_eq!(m, tools.len());
+    let values: Vec<f32> = traj.into_data().try_to_vec::<f32>().unwrap();
+    let mut worst = 0.0f32;
+    for (j, frame) in reference.iter().enumerate() {
+        for (k, p) in frame.iter().enumerate() {
+            for a in 0..3 {
+                worst = worst.max((values[(j * m + k) * 3 + a] - p[a]).abs());
+            }
+        }
+    }
+    assert!(worst < 2e-6, "largest difference {worst} m");
+}
+
+/// [`probe`] summed on the host in f64, so the difference quotient resolves small changes.
+fn probe_host(states: &[Tensor<3>], weights: &[f32]) -> f64 {
+    states
+        .iter()
+        .flat_map(|s| {
+            to_points(s)
+                .into_iter()
+                .flatten()
+                .zip(weights.iter())
+                .map(|(p, w)| p as f64 * *w as f64)
+                .collect::<Vec<_>>()
+        })
+        .sum()
+}
+
+/// A smooth function of the predicted states: fixed random weights on every coordinate.
+fn probe(states: &[Tensor<3>], weights: &Tensor<3>) -> Tensor<1> {
+    let mut total = Tensor::<1>::zeros([1], &weights.device());
+    for s in states {
+        total = total + (s.clone() * weights.clone()).sum();
+    }
+    total
+}
+
+fn rollout_from_grip(
+    model: &DynamicsModel,
+    params: Tensor<2>,
+    object: &[[f32; 3]],
+) -> Vec<Tensor<3>> {
+    rollout_with_relations(model, params, object, 2, None).0
+}
+
+fn rollout_with_relations(
+    model: &DynamicsModel,
+    params: Tensor<2>,
+    object: &[[f32; 3]],
+    steps: usize,
+    given: Option<&[Relations]>,
+) -> (Vec<Tensor<3>>, Vec<Relations>) {
+    let device = params.device();
+    let config = &model.config;
+    let tools = ToolPoints::new(config, &fingers());
+    let traj = grip_tool_trajectory(params, &tools, &GripperSpec::default(), &fingers());
+    let [_, _, m, _] = traj.dims();
+    // Steps 20..23 of the closing, the fingers in the block; the history is the 4 frames before.
+    let his = config.n_his;
+    let start = 20 - his + 1;
+    let tool = traj.slice([0..1, start..start + his + steps, 0..m, 0..3]);
+    let obj = from_points(&[object], &device).reshape([1, 1, object.len(), 3]);
+    let past = Tensor::cat(vec![obj; his], 1);
+    model.rollout_with(past, tool, steps, given)
+}
+
+/// Central difference of `f` at steps `h`, `h/3`, `h/10`, the one closest to `analytic`: the
+/// largest step may bend over a ReLU kink, the smallest drowns in f32 rounding.
+fn central_difference(f: &dyn Fn(f32) -> f64, h: f32, analytic: f64) -> f64 {
+    [h, h / 3.0, h / 10.0]
+        .into_iter()
+        .map(|h| (f(h) - f(-h)) / (2.0 * h as f64))
+        .min_by(|x, y| (x - analytic).abs().total_cmp(&(y - analytic).abs()))
+        .unwrap()
+}
+
+/// Agreement to 6 %: the network is piecewise linear (ReLU) and evaluated in f32, so a
+/// difference quotient is only that good; a wrong or missing gradient term is off by far more.
+fn close(name: &str, analytic: f64, numeric: f64, floor: f64) {
+    let scale = analytic.abs().max(numeric.abs()).max(floor);
+    assert!(
+        (analytic - numeric).abs() / scale < 0.06,
+        "{name}: autodiff {analytic}, finite differences {numeric}"
+    );
+}
+
+#[test]
+fn grip_gradients_match_finite_differences() {
+    // Two rollout steps on the graph the analytic pass built, so the prediction is a smooth
+    // function of the grip; the graph's dependence on positions is discrete by design.
+    let device = Device::flex().autodiff();
+    let model = lively_model(&device, 3);
+    let object: Vec<[f32; 3]> = block(1).into_iter().take(100).collect();
+    let (grip, _) = pinch();
+    let base = [grip.x, grip.y, grip.z, grip.rz, grip.d];
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(9);
+    let w: Vec<f32> = (0..300).map(|_| rng.random_range(-1.0..1.0)).collect();
+    let weights = Tensor::<1>::from_floats(w.as_slice(), &device).reshape([1, 100, 3]);
+    let params = Tensor::<1>::from_floats(base, &device)
+        .reshape([1, 5])
+        .require_grad();
+    let (states, relations) = rollout_with_relations(&model, params.clone(), &object, 2, None);
+    let grads = probe(&states, &weights).backward();
+    let analytic: Vec<f32> = params
+        .grad(&grads)
+        .unwrap()
+        .into_data()
+        .try_to_vec::<f32>()
+        .unwrap();
+    let plain = model.valid();
+    let inner = device.clone().inner();
+    for (i, name, h) in [
+        (0, "x", 1e-4f32),
+        (1, "y", 1e-4),
+        (2, "z", 1e-4),
+        (3, "rz", 1e-3),
+        (4, "d", 1e-4),
+    ] {
+        let f = |delta: f32| {
+            let mut p = base;
+            p[i] += delta;
+            let t = Tensor::<1>::from_floats(p, &inner).reshape([1, 5]);
+            let (states, _) = rollout_with_relations(&plain, t, &object, 2, Some(&relations));
+            probe_host(&states, &w)
+        };
+        let a = analytic[i] as f64;
+        close(name, a, central_difference(&f, h, a), 1e-3);
+    }
+}
+
+#[test]
+fn parameter_gradients_match_finite_differences() {
+    let device = Device::flex().autodiff();
+    let model = lively_model(&device, 4);
+    let object: Vec<[f32; 3]> = block(2).into_iter().take(100).collect();
+    let (grip, _) = pinch();
+    let params = Tensor::<1>::from_floats([grip.x, grip.y, grip.z, grip.rz, grip.d], &device)
+        .reshape([1, 5]);
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(10);
+    let w: Vec<f32> = (0..300).map(|_| rng.random_range(-1.0..1.0)).collect();
+    let weights = Tensor::<1>::from_floats(w.as_slice(), &device).reshape([1, 100, 3]);
+    let (states, relations) = rollout_with_relations(&model, params.clone(), &object, 2, None);
+    let grads = probe(&states, &weights).backward();
+    let grad_of = |t: Tensor<2>| -> Vec<f32> {
+        t.grad(&grads)
+            .unwrap()
+            .into_data()
+            .try_to_vec::<f32>()
+            .unwrap()
+    };
+    let bias = model.gnn.predictor.layers[2].bias.as_ref().unwrap().val();
+    let g_bias: Vec<f32> = bias
+        .grad(&grads)
+        .unwrap()
+        .into_data()
+        .try_to_vec::<f32>()
+        .unwrap();
+    let g_enc = grad_of(model.gnn.node_encoder.layers[0].weight.val());
+    let g_rel = grad_of(model.gnn.relation_encoder.layers[0].weight.val());
+    let hidden = model.config.hidden;
+
+    let plain = model.valid();
+    let inner = device.clone().inner();
+    let inner_params = params.inner();
+    let value = |gnn: Gnn| -> f64 {
+        let m = DynamicsModel::new(gnn, plain.config.clone(), plain.normalization.clone());
+        let (states, _) =
+            rollout_with_relations(&m, inner_params.clone(), &object, 2, Some(&relations));
+        probe_host(&states, &w)
+    };
+    // The predictor's output bias, x component.
+    let f = |delta: f32| {
+        let mut g = plain.gnn.clone();
+        let b = g.predictor.layers[2].bias.as_ref().unwrap().val();
+        let bump = Tensor::<1>::from_floats([delta, 0.0, 0.0], &inner);
+        g.predictor.layers[2].bias = Some(Param::from_tensor(b + bump));
+        value(g)
+    };
+    let a = g_bias[0] as f64;
+    close("predictor bias", a, central_difference(&f, 1e-2, a), 1e-4);
+    // A weight of the node encoder (row 2: floor proximity) and of the relation encoder (row 3:
+    // the offset's x), each on hidden unit 5.
+    let weight_bump = |which: usize, row: usize, col: usize| {
+        let (plain, inner, value) = (&plain, &inner, &value);
+        move |delta: f32| {
+            let mut g = plain.gnn.clone();
+            let layer = if which == 0 {
+                &mut g.node_encoder.layers[0]
+            } else {
+                &mut g.relation_encoder.layers[0]
+            };
+            let wt = layer.weight.val();
+            let mut bump = vec![0.0f32; wt.dims()[0] * hidden];
+            bump[row * hidden + col] = delta;
+            let bump = Tensor::<1>::from_floats(bump.as_slice(), inner).reshape(wt.dims());
+            layer.weight = Param::from_tensor(wt + bump);
+            value(g)
+        }
+    };
+    let a = g_enc[2 * hidden + 5] as f64;
+    close(
+        "node encoder weight",
+        a,
+        central_difference(&weight_bump(0, 2, 5), 1e-2, a),
+        1e-4,
+    );
+    let a = g_rel[3 * hidden + 5] as f64;
+    close(
+        "relation encoder weight",
+        a,
+        central_difference(&weight_bump(1, 3, 5), 1e-2, a),
+        1e-4,
+    );
+}
+
+#[test]
+fn learns_a_rigid_translation_by_the_tool() {
+    // A small block (60 particles in 1.6 × 1.6 × 1.2 cm, within two relations of the finger everywhere) moves
+    // with finger 0, 0.8 mm a step along the finger's motion, +x or −x; finger 1 is far away.
+    let device = Device::flex().autodiff();
+    let config = GnnConfig::default();
+    let mut model = model(&device, 5);
+    let object: Vec<[f32; 3]> = block(3)
+        .iter()
+        .take(60)
+        .map(|p| [p[0] * 0.27, p[1] * 0.27, p[2] * 0.48])
+        .collect();
+    let tools = ToolPoints::new(&config, &fingers());
+    let his = config.n_his;
+    let step = 0.0008f32;
+    let mut optimizer = AdamConfig::new().init();
+    let half = 0.5 * FingerSpec::default().length;
+    let sample = |sign: f32| {
+        let tool: Vec<Vec<[f32; 3]>> = (0..=his)
+            .map(|j| {
+                let s = sign * step * (j as f32 - his as f32 + 1.0);
+                let near = [-0.0195 + s, 0.0, half + 0.001, 1.0, 0.0, 0.0, 0.0];
+                let far = [0.2, 0.0, half + 0.001, 1.0, 0.0, 0.0, 0.0];
+                tools.place(&[near, far]).unwrap()
+            })
+            .collect();
+        let target: Vec<[f32; 3]> = object
+            .iter()
+            .map(|p| [p[0] + sign * step, p[1], p[2]])
+            .collect();
+        (tool, target)
+    };
+    let batch = |dev: &Device| {
+        let (tp, tt) = sample(1.0);
+        let (tm, tn) = sample(-1.0);
+        let tool_sets: Vec<&[[f32; 3]]> =
+            tp.iter().chain(tm.iter()).map(|v| v.as_slice()).collect();
+        let m = tools.len();
+        let tool = from_points(&tool_sets, dev).reshape([2, his + 1, m, 3]);
+        let obj = from_points(&[&object], dev).reshape([1, 1, object.len(), 3]);
+        let past = Tensor::cat(vec![Tensor::cat(vec![obj; his], 1); 2], 0);
+        let target = from_points(&[&tt, &tn], dev);
+        (past, tool, target)
+    };
+    let (past, tool, target) = batch(&device);
+    let error = |m: &DynamicsModel| -> f64 {
+        let (pred, _) = m
+            .valid()
+            .rollout(past.clone().inner(), tool.clone().inner(), 1);
+        let p = to_points(&pred[0]);
+        let t = to_points(&target.clone().inner());
+        p.iter()
+            .zip(&t)
+            .map(|(a, b)| {
+                ((a[0] - b[0]).powi(2) + (a[1] - b[1]).powi(2) + (a[2] - b[2]).powi(2)).sqrt()
+                    as f64
+            })
+            .sum::<f64>()
+            / p.len() as f64
+    };
+    let before = error(&model);
+    for _ in 0..250 {
+        let (pred, _) = model.rollout(past.clone(), tool.clone(), 1);
+        let loss = set_losses(pred[0].clone(), target.clone(), true)
+            .unwrap()
+            .combined(LossKind::Mixed);
+        let grads = GradientsParams::from_grads(loss.backward(), &model.gnn);
+        model.gnn = optimizer.step(2e-3, model.gnn, grads);
+    }
+    let after = error(&model);
+    eprintln!("learn: before {before} after {after}");
+    assert!(
+        before > 5e-4,
+        "the untrained model is already right ({before} m)?"
+    );
+    assert!(
+        after < 1.5e-4,
+        "mean error after training {after} m (before {before} m)"
+    );
+}
+
+#[test]
+fn saved_model_predicts_identically() {
+    let device = Device::flex();
+    let model = model(&device, 6);
+    let dir = tempfile::tempdir().unwrap();
+    let config = ModelConfig {
+        format: robocraft_dynamics::config::MODEL_FORMAT,
+        gnn: model.config.clone(),
+        normalization: model.normalization.clone(),
+        train: TrainConfig::default(),
+        fingers: fingers(),
+        provenance: Default::default(),
+    };
+    save_model(dir.path(), &model, &config).unwrap();
+    let (loaded, loaded_config) = load_model(dir.path(), &device).unwrap();
+    assert_eq!(loaded_config, config);
+    let (grip, _) = pinch();
+    let params = Tensor::<1>::from_floats([grip.x, grip.y, grip.z, grip.rz, grip.d], &device)
+        .reshape([1, 5]);
+    let object = block(4);
+    let a: Vec<Vec<[f32; 3]>> = rollout_from_grip(&model, params.clone(), &object)
+        .iter()
+        .map(to_points)
+        .collect();
+    let b: Vec<Vec<[f32; 3]>> = rollout_from_grip(&loaded, params, &object)
+        .iter()
+        .map(to_points)
+        .collect();
+    assert_eq!(a, b);
+    assert!(a[0] != object, "the rollout moved nothing");
+}
+
+#[test]
+fn model_folder_errors_name_the_file() {
+    let device = Device::flex();
+    let model = model(&device, 7);
+    let dir = tempfile::tempdir().unwrap();
+    let err = load_model(dir.path(), &device).unwrap_err().to_string();
+    assert!(
+        err.contains("config.json") && err.contains("missing"),
+        "{err}"
+    );
+
+    let mut config = ModelConfig {
+        format: robocraft_dynamics::config::MODEL_FORMAT,
+        gnn: model.config.clone(),
+        normalization: model.normalization.clone(),
+        train: TrainConfig::default(),
+        fingers: fingers(),
+        provenance: Default::default(),
+    };
+    save_model(dir.path(), &model, &config).unwrap();
+    // A config whose network is another width than the weights.
+    config.gnn.hidden = 64;
+    config.write(&dir.path().join("config.json")).unwrap();
+    let err = load_model(dir.path(), &device).unwrap_err().to_string();
+    assert!(err.contains("model.safetensors"), "{err}");
+
+    std::fs::write(
+        dir.path().join("config.json"),
+        "{\"format\": 1, \"gnn\": {}}",
+    )
+    .unwrap();
+    let err = load_model(dir.path(), &device).unwrap_err().to_string();
+    assert!(
+        err.contains("config.json") && err.contains("not a model config"),
+        "{err}"
+    );
+
+    std::fs::remove_file(dir.path().join("model.safetensors")).unwrap();
+    config.gnn.hidden = 150;
+    config.write(&dir.path().join("config.json")).unwrap();
+    let err = load_model(dir.path(), &device).unwrap_err().to_string();
+    assert!(
+        err.contains("model.safetensors") && err.contains("missing"),
+        "{err}"
+    );
+}
+
+/// Three one-grip episodes of a small simulated block.
+fn tiny_dataset(root: &Path) {
+    let mut scene = Scene::default();
+    scene.object.particles = 1500;
+    for (i, rz) in [0.1f32, 1.0, 2.0].into_iter().enumerate() {
+        let grips = [Grip::new(0.0, 0.0, 0.002, rz, 0.035)];
+        let spec = RecordSpec {
+            scene: &scene,
+            grips: &grips,
+            seed: None,
+            episode: Some(i),
+            tracked: 300,
+        };
+        let ep: Episode = record_episode(&spec, &mut |_| Ok(())).unwrap();
+        ep.write(&root.join(format!("episode_{i:04}"))).unwrap();
+    }
+}
+
+fn run(data: &Path, out: &Path, epochs: usize, resume: bool) -> TrainRun {
+    TrainRun {
+        data: vec![data.to_path_buf()],
+        out: out.to_path_buf(),
+        gnn: GnnConfig::default(),
+        train: TrainConfig {
+            source: Source::Gt,
+            epochs,
+            max_samples_per_epoch: 8,
+            valid_fraction: 0.34,
+            test_fraction: 0.0,
+            ..TrainConfig::default()
+        },
+        resume,
+    }
+}
+
+#[test]
+fn resumed_training_equals_uninterrupted() {
+    let dir = tempfile::tempdir().unwrap();
+    let data: PathBuf = dir.path().join("data");
+    tiny_dataset(&data);
+    let whole = dir.path().join("whole");
+    let parts = dir.path().join("parts");
+    let a = train(&run(&data, &whole, 2, false), &mut |_| {}).unwrap();
+    train(&run(&data, &parts, 1, false), &mut |_| {}).unwrap();
+    let err = train(&run(&data, &parts, 2, false), &mut |_| {})
+        .unwrap_err()
+        .to_string();
+    assert!(err.contains("--resume"), "{err}");
+    let b = train(&run(&data, &parts, 2, true), &mut |_| {}).unwrap();
+    assert_eq!(a.epochs_done, 2);
+    assert_eq!(b.epochs_done, 2);
+    for (x, y) in a.log.iter().zip(&b.log) {
+        assert_eq!(x.train_loss, y.train_loss, "epoch {}", x.epoch);
+        assert_eq!(x.valid_loss, y.valid_loss, "epoch {}", x.epoch);
+    }
+    let w1 = std::fs::read(whole.join("checkpoint/epoch_0002.model.bpk")).unwrap();
+    let w2 = std::fs::read(parts.join("checkpoint/epoch_0002.model.bpk")).unwrap();
+    let device = Device::flex();
+    let load = |bytes: Vec<u8>| {
+        let record =
+            burn::store::ModuleRecord::from_bytes(burn::tensor::Bytes::from_bytes_vec(bytes))
+                .unwrap();
+        use burn::module::Module;
+        Gnn::new(&GnnConfig::default(), &device).load_record(record)
+    };
+    let (g1, g2) = (load(w1), load(w2));
+    let m1 = DynamicsModel::new(g1, GnnConfig::default(), Normalization::default());
+    let m2 = DynamicsModel::new(g2, GnnConfig::default(), Normalization::default());
+    let (grip, _) = pinch();
+    let params = Tensor::<1>::from_floats([grip.x, grip.y, grip.z, grip.rz, grip.d], &device)
+        .reshape([1, 5]);
+    let object = block(5);
+    let p1: Vec<Vec<[f32; 3]>> = rollout_from_grip(&m1, params.clone(), &object)
+        .iter()
+        .map(to_points)
+        .collect();
+    let p2: Vec<Vec<[f32; 3]>> = rollout_from_grip(&m2, params, &object)
+        .iter()
+        .map(to_points)
+        .collect();
+    assert_eq!(p1, p2);
+    // A different network cannot resume this run.
+    let mut other = run(&data, &parts, 3, true);
+    other.gnn.hidden = 64;
+    let err = train(&other, &mut |_| {}).unwrap_err().to_string();
+    assert!(
+        err.contains("cannot resume") && err.contains("gnn"),
+        "{err}"
+    );
+}
+
+#[test]
+fn training_on_perceived_particles_needs_them() {
+    let dir = tempfile::tempdir().unwrap();
+    let data = dir.path().join("data");
+    tiny_dataset(&data);
+    let mut r = run(&data, &dir.path().join("m"), 1, false);
+    r.train.source = Source::Perceived;
+    let err = train(&r, &mut |_| {}).unwrap_err().to_string();
+    assert!(
+        err.contains("perceived.npy") && err.contains("missing"),
+        "{err}"
+    );
+}

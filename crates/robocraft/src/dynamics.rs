@@ -1,0 +1,389 @@
+//! `robocraft train` and `robocraft eval`: the learned dynamics.
+
+use std::path::{Path, PathBuf};
+
+use anyhow::{bail, Context, Result};
+use clap::Args;
+use indicatif::{ProgressBar, ProgressStyle};
+use robocraft_dynamics::burn::prelude::Device;
+use robocraft_dynamics::config::Source;
+use robocraft_dynamics::train::{read_state, EpochRecord};
+use robocraft_dynamics::{
+    evaluate, load_model, train, DynamicsData, GnnConfig, LossKind, TrainConfig, TrainEvent,
+    TrainRun,
+};
+
+use crate::chart::{line_chart, Series};
+use crate::plot::TopSide;
+
+fn parse_loss(s: &str) -> Result<LossKind, String> {
+    LossKind::parse(s).ok_or_else(|| format!("`{s}` is not a loss (cd, emd, mixed, hd)"))
+}
+
+fn parse_source(s: &str) -> Result<Source, String> {
+    match s {
+        "gt" => Ok(Source::Gt),
+        "perceived" => Ok(Source::Perceived),
+        _ => Err(format!("`{s}` is neither gt nor perceived")),
+    }
+}
+
+/// Arguments of `robocraft train`.
+#[derive(Args)]
+pub struct TrainArgs {
+    /// Data roots (episode folders below them, at any depth); repeat for several.
+    #[arg(long, required = true, num_args = 1..)]
+    data: Vec<PathBuf>,
+    /// Model folder to write (config.json, model.safetensors, checkpoint/, train_log.csv).
+    #[arg(long)]
+    out: PathBuf,
+    /// Loss: cd, emd, mixed (0.9·EMD + 0.1·CD, the paper's) or hd.
+    #[arg(long, default_value = "mixed", value_parser = parse_loss)]
+    loss: LossKind,
+    /// Epochs.
+    #[arg(long, default_value_t = TrainConfig::default().epochs)]
+    epochs: usize,
+    /// Particles to learn from: perceived (the paper's setting) or gt.
+    #[arg(long = "on", default_value = "perceived", value_parser = parse_source)]
+    source: Source,
+    /// Continue the run in --out from its last checkpoint.
+    #[arg(long)]
+    resume: bool,
+    /// Seed of the weights, the split, the sample order and the noise.
+    #[arg(long, default_value_t = 0)]
+    seed: u64,
+    /// Samples per step.
+    #[arg(long, default_value_t = TrainConfig::default().batch)]
+    batch: usize,
+    /// Initial learning rate.
+    #[arg(long, default_value_t = TrainConfig::default().lr)]
+    lr: f64,
+    /// Steps predicted per sample.
+    #[arg(long, default_value_t = TrainConfig::default().seq_len)]
+    seq_len: usize,
+    /// At most this many training samples an epoch (0: all), for quick runs.
+    #[arg(long, default_value_t = 0)]
+    max_samples: usize,
+    /// Message-passing steps.
+    #[arg(long, default_value_t = GnnConfig::default().pstep)]
+    pstep: usize,
+    /// Print the final state as JSON instead of a progress bar.
+    #[arg(long)]
+    json: bool,
+}
+
+/// Runs `robocraft train`.
+pub fn run_train(args: &TrainArgs) -> Result<()> {
+    let run = TrainRun {
+        data: args.data.clone(),
+        out: args.out.clone(),
+        gnn: GnnConfig {
+            pstep: args.pstep,
+            ..GnnConfig::default()
+        },
+        train: TrainConfig {
+            loss: args.loss,
+            source: args.source,
+            epochs: args.epochs,
+            batch: args.batch,
+            lr: args.lr,
+            seq_len: args.seq_len,
+            max_samples_per_epoch: args.max_samples,
+            seed: args.seed,
+            ..TrainConfig::default()
+        },
+        resume: args.resume,
+    };
+    let bar = ProgressBar::new(0);
+    bar.set_style(
+        ProgressStyle::with_template(
+            "{spinner} train [{bar:30}] {msg} · {pos}/{len} steps · {per_sec} · eta {eta}",
+        )
+        .expect("a valid template")
+        .progress_chars("=> "),
+    );
+    if args.json {
+        bar.set_draw_target(indicatif::ProgressDrawTarget::hidden());
+    }
+    let mut epochs = 0;
+    let mut failure: Option<anyhow::Error> = None;
+    let out = args.out.clone();
+    let state = train(&run, &mut |event| match event {
+        TrainEvent::Start {
+            start_epoch,
+            epochs: total,
+            batches,
+            episodes,
+            degree,
+        } => {
+            epochs = total;
+            tracing::info!(
+                "train {} / valid {} / test {} episodes; {:.1} object and {:.2} tool relations a particle; from epoch {}",
+                episodes.0, episodes.1, episodes.2, degree.0, degree.1, start_epoch + 1
+            );
+            bar.set_length(batches as u64);
+            bar.set_message(format!("epoch {}/{total}", start_epoch + 1));
+        }
+        TrainEvent::Batch { epoch, done, loss } => {
+            bar.set_position(done as u64);
+            if done % 10 == 0 {
+                bar.set_message(format!("epoch {}/{epochs} loss {loss:.3e}", epoch + 1));
+            }
+        }
+        TrainEvent::Epoch(record) => {
+            let line = format!(
+                "epoch {:>3}: train {:.3e}  valid {:.3e} (cd {:.3e}, emd {:.3e}, hd {:.3e})  lr {:.2e}  {:.0} s{}",
+                record.epoch,
+                record.train_loss,
+                record.valid_loss,
+                record.valid_cd,
+                record.valid_emd,
+                record.valid_hd,
+                record.lr,
+                record.seconds,
+                if record.best { "  best" } else { "" }
+            );
+            // A bar that draws nowhere (no terminal) also drops printed lines.
+            if bar.is_hidden() {
+                eprintln!("{line}");
+            } else {
+                bar.println(line);
+            }
+            bar.reset();
+            if let Err(e) = loss_picture(&out, &read_log(&out)) {
+                failure.get_or_insert(e);
+            }
+        }
+    })
+    .with_context(|| format!("training into {}", args.out.display()))?;
+    bar.finish_and_clear();
+    if let Some(e) = failure {
+        return Err(e);
+    }
+    loss_picture(&args.out, &state.log)?;
+    if args.json {
+        println!("{}", serde_json::to_string(&state)?);
+    } else {
+        let best = state
+            .log
+            .iter()
+            .rev()
+            .find(|r| r.best)
+            .context("no epoch in the log")?;
+        println!(
+            "{}: best epoch {} of {} (valid loss {:.3e}); log {}, curves {}",
+            args.out.display(),
+            best.epoch,
+            state.epochs_done,
+            best.valid_loss,
+            args.out.join("train_log.csv").display(),
+            args.out.join("loss.png").display()
+        );
+    }
+    Ok(())
+}
+
+fn read_log(out: &Path) -> Vec<EpochRecord> {
+    read_state(out)
+        .ok()
+        .flatten()
+        .map(|s| s.log)
+        .unwrap_or_default()
+}
+
+fn loss_picture(out: &Path, log: &[EpochRecord]) -> Result<()> {
+    if log.is_empty() {
+        return Ok(());
+    }
+    let mm = |f: &dyn Fn(&EpochRecord) -> f64| -> Vec<(f64, f64)> {
+        log.iter().map(|r| (r.epoch as f64, 1e3 * f(r))).collect()
+    };
+    let train = mm(&|r| r.train_loss);
+    let valid = mm(&|r| r.valid_loss);
+    line_chart(
+        &out.join("loss.png"),
+        "Training",
+        "Epoch",
+        "Loss MM",
+        &[
+            Series {
+                points: &train,
+                color: [40, 90, 200],
+            },
+            Series {
+                points: &valid,
+                color: [220, 90, 30],
+            },
+        ],
+        &["Train", "Valid"],
+    )
+}
+
+/// Arguments of `robocraft eval`.
+#[derive(Args)]
+pub struct EvalArgs {
+    /// Model folder.
+    #[arg(long)]
+    model: PathBuf,
+    /// Data root or episode folder.
+    #[arg(long)]
+    data: PathBuf,
+    /// Which episodes: all, or the model's train, valid or test split (by episode name).
+    #[arg(long, default_value = "all")]
+    split: String,
+    /// Particles to compare with: gt or perceived (default: what the model trained on).
+    #[arg(long = "on", value_parser = parse_source)]
+    source: Option<Source>,
+    /// Folder for the pictures (default: MODEL/eval_<split>).
+    #[arg(long)]
+    out: Option<PathBuf>,
+    /// Print the metrics as JSON.
+    #[arg(long)]
+    json: bool,
+}
+
+/// Runs `robocraft eval`.
+pub fn run_eval(args: &EvalArgs) -> Result<()> {
+    let device = Device::flex();
+    let (model, config) = load_model(&args.model, &device)
+        .with_context(|| format!("opening the model {}", args.model.display()))?;
+    let source = args.source.unwrap_or(config.train.source);
+    let data = DynamicsData::open(std::slice::from_ref(&args.data), source, &config.gnn)
+        .with_context(|| format!("reading {}", args.data.display()))?;
+    if data.fingers != config.fingers {
+        bail!(
+            "{}: the episodes' fingers differ from those the model was trained with",
+            args.data.display()
+        );
+    }
+    let names = data.names();
+    let wanted: Option<&Vec<String>> = match args.split.as_str() {
+        "all" => None,
+        "train" => Some(&config.provenance.train),
+        "valid" => Some(&config.provenance.valid),
+        "test" => Some(&config.provenance.test),
+        other => bail!("--split {other}: expected all, train, valid or test"),
+    };
+    let episodes: Vec<usize> = (0..names.len())
+        .filter(|&i| wanted.is_none_or(|w| w.contains(&names[i])))
+        .collect();
+    if episodes.is_empty() {
+        bail!(
+            "{}: none of its episodes is in the model's {} split",
+            args.data.display(),
+            args.split
+        );
+    }
+    let bar = ProgressBar::new(episodes.len() as u64);
+    bar.set_style(
+        ProgressStyle::with_template("{spinner} eval [{bar:30}] {pos}/{len} episodes · eta {eta}")
+            .expect("a valid template")
+            .progress_chars("=> "),
+    );
+    if args.json {
+        bar.set_draw_target(indicatif::ProgressDrawTarget::hidden());
+    }
+    let report = evaluate(&model, &data, &episodes, &mut |done| {
+        bar.set_position(done as u64)
+    })?;
+    bar.finish_and_clear();
+    let out = args
+        .out
+        .clone()
+        .unwrap_or_else(|| args.model.join(format!("eval_{}", args.split)));
+    std::fs::create_dir_all(&out).with_context(|| format!("creating {}", out.display()))?;
+    let s = report.spacing;
+    let curve = |f: &dyn Fn(&robocraft_dynamics::eval::HorizonRow) -> f64| -> Vec<(f64, f64)> {
+        report
+            .horizon
+            .iter()
+            .map(|r| (r.step as f64, f(r) / s))
+            .collect()
+    };
+    let (cd, emd, hd) = (curve(&|r| r.cd), curve(&|r| r.emd), curve(&|r| r.hd));
+    line_chart(
+        &out.join("error_horizon.png"),
+        "Rollout error",
+        "Steps predicted",
+        "Spacings",
+        &[
+            Series {
+                points: &cd,
+                color: [40, 90, 200],
+            },
+            Series {
+                points: &emd,
+                color: [30, 160, 80],
+            },
+            Series {
+                points: &hd,
+                color: [220, 90, 30],
+            },
+        ],
+        &["CD", "EMD", "HD"],
+    )?;
+    for ex in &report.examples {
+        let centre = centroid(&ex.observed);
+        let mut pic = TopSide::new(centre, 0.12);
+        let blue = vec![[40u8, 90, 220]; ex.observed.len()];
+        let orange = vec![[235u8, 120, 20]; ex.predicted.len()];
+        pic.colored_points(&ex.observed, &blue);
+        pic.colored_points(&ex.predicted, &orange);
+        let path = out.join(format!(
+            "{}_grip{}_step{:02}.png",
+            ex.episode, ex.grip, ex.step
+        ));
+        pic.finish(0.01).write_png(&path)?;
+    }
+    let json = serde_json::json!({
+        "cd": report.cd, "emd": report.emd, "hd": report.hd,
+        "cd_std": report.cd_std, "emd_std": report.emd_std, "hd_std": report.hd_std,
+        "cd_s": report.cd / s, "emd_s": report.emd / s, "hd_s": report.hd / s,
+        "spacing": s, "frames": report.frames, "episodes": report.episodes, "grips": report.grips,
+        "split": args.split, "on": source,
+        "horizon": report.horizon,
+    });
+    robocraft_geom::io::write_atomic(
+        &out.join("metrics.json"),
+        serde_json::to_string_pretty(&json)?.as_bytes(),
+    )?;
+    if args.json {
+        println!("{json}");
+    } else {
+        println!(
+            "{} episodes, {} grips, {} predicted frames ({} split, against {})",
+            report.episodes,
+            report.grips,
+            report.frames,
+            args.split,
+            source.file()
+        );
+        for (name, m, sd) in [
+            ("CD ", report.cd, report.cd_std),
+            ("EMD", report.emd, report.emd_std),
+            ("HD ", report.hd, report.hd_std),
+        ] {
+            println!(
+                "  {name} {:.5} ± {:.5} m   {:.3} ± {:.3} spacings",
+                m,
+                sd,
+                m / s,
+                sd / s
+            );
+        }
+        println!(
+            "  (spacing {:.2} mm) pictures in {}",
+            1e3 * s,
+            out.display()
+        );
+    }
+    Ok(())
+}
+
+fn centroid(points: &[[f32; 3]]) -> [f32; 3] {
+    let n = points.len().max(1) as f32;
+    let s = points
+        .iter()
+        .fold([0.0f32; 3], |a, p| [a[0] + p[0], a[1] + p[1], a[2] + p[2]]);
+    [s[0] / n, s[1] / n, s[2] / n]
+}

@@ -1,0 +1,107 @@
+//! `robocraft train` and `robocraft eval` end to end on a tiny collection.
+
+mod common;
+
+use common::{robocraft, temp_dir};
+
+fn ok(out: &std::process::Output) -> String {
+    assert!(
+        out.status.success(),
+        "exit {:?}\nstdout: {}\nstderr: {}",
+        out.status,
+        String::from_utf8_lossy(&out.stdout),
+        String::from_utf8_lossy(&out.stderr)
+    );
+    String::from_utf8_lossy(&out.stdout).into_owned()
+}
+
+fn fails_with(out: &std::process::Output, needles: &[&str]) {
+    assert_eq!(out.status.code(), Some(1), "{out:?}");
+    let err = String::from_utf8_lossy(&out.stderr);
+    for n in needles {
+        assert!(err.contains(n), "`{n}` not in: {err}");
+    }
+}
+
+#[test]
+fn train_then_eval_on_a_tiny_collection() {
+    let dir = temp_dir("dynamics");
+    let data = dir.join("data");
+    let model = dir.join("model");
+    let d = data.to_str().unwrap();
+    let m = model.to_str().unwrap();
+    ok(&robocraft(&[
+        "collect",
+        "--episodes",
+        "3",
+        "--grips-per-episode",
+        "1",
+        "--particles",
+        "1500",
+        "--out",
+        d,
+        "--json",
+    ]));
+    // Perceived particles are the default and are not there yet.
+    let out = robocraft(&["train", "--data", d, "--out", m, "--epochs", "1"]);
+    fails_with(&out, &["perceived.npy", "missing"]);
+
+    let out = ok(&robocraft(&[
+        "train",
+        "--data",
+        d,
+        "--out",
+        m,
+        "--on",
+        "gt",
+        "--epochs",
+        "1",
+        "--max-samples",
+        "8",
+        "--json",
+    ]));
+    let state: serde_json::Value = serde_json::from_str(out.trim()).unwrap();
+    assert_eq!(state["epochs_done"], 1);
+    for f in [
+        "config.json",
+        "model.safetensors",
+        "train_log.csv",
+        "loss.png",
+    ] {
+        assert!(model.join(f).exists(), "{f} missing");
+    }
+    let log = std::fs::read_to_string(model.join("train_log.csv")).unwrap();
+    assert_eq!(log.lines().count(), 2, "{log}");
+
+    // A second run into the same folder must say how to continue.
+    let out = robocraft(&[
+        "train", "--data", d, "--out", m, "--on", "gt", "--epochs", "2",
+    ]);
+    fails_with(&out, &["--resume"]);
+
+    let out = ok(&robocraft(&["eval", "--model", m, "--data", d, "--json"]));
+    let v: serde_json::Value = serde_json::from_str(out.trim()).unwrap();
+    for k in ["cd", "emd", "hd", "cd_std", "emd_std", "hd_std", "cd_s"] {
+        let x = v[k].as_f64().unwrap_or(f64::NAN);
+        assert!(x.is_finite() && x >= 0.0, "{k} = {x}");
+    }
+    assert_eq!(v["episodes"], 3);
+    // One grip of 40 frames an episode: 40 predicted frames each.
+    assert_eq!(v["frames"], 120);
+    // Errors grow with the horizon on average: the last step is no better than the first.
+    let h = v["horizon"].as_array().unwrap();
+    assert!(h.last().unwrap()["emd"].as_f64() >= h[0]["emd"].as_f64());
+    let pictures = model.join("eval_all");
+    assert!(pictures.join("error_horizon.png").exists());
+    assert!(pictures.join("metrics.json").exists());
+
+    // The held-out episode of the model's split (one of three), by name.
+    let out = ok(&robocraft(&["eval", "--model", m, "--data", d, "--split", "test", "--json"]));
+    let v: serde_json::Value = serde_json::from_str(out.trim()).unwrap();
+    assert_eq!(v["episodes"], 1);
+    let out = robocraft(&["eval", "--model", m, "--data", d, "--split", "holdout"]);
+    fails_with(&out, &["--split holdout"]);
+    let out = robocraft(&["eval", "--model", d, "--data", d]);
+    fails_with(&out, &["config.json", "missing"]);
+    let _ = std::fs::remove_dir_all(&dir);
+}
