@@ -61,6 +61,9 @@ pub struct EvalReport {
     pub grips: usize,
     /// Object particle spacing, m (the unit of the `_s` figures).
     pub spacing: f64,
+    /// The same scores for a model that predicts no motion (each grip's first frame held still):
+    /// CD, EMD, HD means, m. What learning has to beat.
+    pub still: [f64; 3],
     /// Means per horizon.
     pub horizon: Vec<HorizonRow>,
     /// A few frames of the first grip, for pictures.
@@ -79,6 +82,7 @@ pub fn evaluate(
     let device = model.device();
     let his = model.config.n_his;
     let mut per_frame: Vec<(usize, [f64; 3])> = Vec::new();
+    let mut still = [0.0f64; 3];
     let mut examples = Vec::new();
     let mut grips = 0;
     for (done, &e) in episodes.iter().enumerate() {
@@ -94,18 +98,25 @@ pub fn evaluate(
             let (past, tool, _) = data.batch(&[(e, s)], his, steps, None, &device);
             let (pred, _) = model.rollout(past, tool, steps);
             let pred: Vec<Vec<[f32; 3]>> = pred.iter().map(to_points).collect();
-            let scores: Vec<Result<[f64; 3]>> = pred
+            let scores: Vec<Result<([f64; 3], [f64; 3])>> = pred
                 .par_iter()
                 .enumerate()
                 .map(|(k, p)| {
                     let truth = ep.object_at(s + k + 1);
-                    let (cd, hd) = chamfer_and_hausdorff(p, truth)?;
-                    let emd = EmdWorkspace::new().emd(p, truth)?.distance;
-                    Ok([cd, emd, hd])
+                    let score = |p: &[[f32; 3]]| -> Result<[f64; 3]> {
+                        let (cd, hd) = chamfer_and_hausdorff(p, truth)?;
+                        let emd = EmdWorkspace::new().emd(p, truth)?.distance;
+                        Ok([cd, emd, hd])
+                    };
+                    Ok((score(p)?, score(ep.object_at(s))?))
                 })
                 .collect();
             for (k, sc) in scores.into_iter().enumerate() {
-                per_frame.push((k + 1, sc?));
+                let (model_score, still_score) = sc?;
+                per_frame.push((k + 1, model_score));
+                for (acc, v) in still.iter_mut().zip(still_score) {
+                    *acc += v;
+                }
             }
             if examples.is_empty() {
                 for k in [steps / 4, steps / 2, 3 * steps / 4, steps] {
@@ -167,6 +178,7 @@ pub fn evaluate(
         episodes: episodes.len(),
         grips,
         spacing: data.spacing,
+        still: still.map(|v| v / n),
         horizon,
         examples,
     })

@@ -91,6 +91,59 @@ impl Gnn {
     pub fn device(&self) -> Device {
         self.particle_code.weight.val().device()
     }
+
+    /// Fresh weights drawn from `seed` alone: PyTorch's default uniform ±1/√fan_in for every
+    /// weight and bias. Burn's own generator is shared by the whole process, so two models
+    /// initialised at once (threads, tests) would otherwise draw each other's numbers.
+    pub fn seeded(config: &GnnConfig, device: &Device, seed: u64) -> Gnn {
+        use rand::{Rng, SeedableRng};
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
+        let mut gnn = Gnn::new(config, device);
+        let mut draw = |layer: &mut Linear| {
+            let [fan_in, fan_out] = layer.weight.val().dims();
+            let bound = 1.0 / (fan_in as f32).sqrt();
+            let w: Vec<f32> = (0..fan_in * fan_out)
+                .map(|_| rng.random_range(-bound..bound))
+                .collect();
+            layer.weight = burn::module::Param::from_tensor(
+                Tensor::<1>::from_floats(w.as_slice(), device).reshape([fan_in, fan_out]),
+            );
+            if layer.bias.is_some() {
+                let b: Vec<f32> = (0..fan_out)
+                    .map(|_| rng.random_range(-bound..bound))
+                    .collect();
+                layer.bias = Some(burn::module::Param::from_tensor(Tensor::<1>::from_floats(
+                    b.as_slice(),
+                    device,
+                )));
+            }
+        };
+        let g = &mut gnn;
+        for l in g.node_encoder.layers.iter_mut() {
+            draw(l);
+        }
+        for l in g.relation_encoder.layers.iter_mut() {
+            draw(l);
+        }
+        for l in [
+            &mut g.relation_code,
+            &mut g.relation_receiver,
+            &mut g.relation_sender,
+            &mut g.particle_code,
+            &mut g.particle_effect,
+        ] {
+            draw(l);
+        }
+        for l in g.predictor.layers.iter_mut() {
+            draw(l);
+        }
+        if let Some(rigid) = g.rigid.as_mut() {
+            for l in rigid.layers.iter_mut() {
+                draw(l);
+            }
+        }
+        gnn
+    }
 }
 
 /// A network with the settings and statistics it was trained with: what predicts.

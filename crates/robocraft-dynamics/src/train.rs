@@ -194,9 +194,8 @@ pub fn train(run: &TrainRun, hook: &mut dyn FnMut(TrainEvent)) -> Result<TrainSt
     } else {
         std::fs::create_dir_all(&ckpt).map_err(|e| io_err(&ckpt, e))?;
         model_config.write(&run.out.join(CONFIG))?;
-        device.seed(cfg.seed);
         (
-            Gnn::new(&run.gnn, &device),
+            Gnn::seeded(&run.gnn, &device, cfg.seed),
             TrainState {
                 epochs_done: 0,
                 lr: cfg.lr,

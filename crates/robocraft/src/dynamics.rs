@@ -14,7 +14,7 @@ use robocraft_dynamics::{
 };
 
 use crate::chart::{line_chart, Series};
-use crate::plot::TopSide;
+use crate::plot::{Lettering, TopSide};
 
 fn parse_loss(s: &str) -> Result<LossKind, String> {
     LossKind::parse(s).ok_or_else(|| format!("`{s}` is not a loss (cd, emd, mixed, hd)"))
@@ -322,23 +322,26 @@ pub fn run_eval(args: &EvalArgs) -> Result<()> {
         ],
         &["CD", "EMD", "HD"],
     )?;
+    let font = Lettering::new()?;
     for ex in &report.examples {
         let centre = centroid(&ex.observed);
-        let mut pic = TopSide::new(centre, 0.12);
-        let blue = vec![[40u8, 90, 220]; ex.observed.len()];
-        let orange = vec![[235u8, 120, 20]; ex.predicted.len()];
-        pic.colored_points(&ex.observed, &blue);
-        pic.colored_points(&ex.predicted, &orange);
+        let mut pic = TopSide::new(centre, 0.09);
+        pic.dots(&ex.observed, [40, 90, 220], 3.0, 0.8);
+        pic.dots(&ex.predicted, [235, 120, 20], 2.0, 0.9);
+        let mut canvas = pic.finish(0.01);
+        font.draw(&mut canvas, 12.0, 28.0, 16.0, "Observed", [40, 90, 220]);
+        font.draw(&mut canvas, 160.0, 28.0, 16.0, "Model", [235, 120, 20]);
         let path = out.join(format!(
             "{}_grip{}_step{:02}.png",
             ex.episode, ex.grip, ex.step
         ));
-        pic.finish(0.01).write_png(&path)?;
+        canvas.write_png(&path)?;
     }
     let json = serde_json::json!({
         "cd": report.cd, "emd": report.emd, "hd": report.hd,
         "cd_std": report.cd_std, "emd_std": report.emd_std, "hd_std": report.hd_std,
         "cd_s": report.cd / s, "emd_s": report.emd / s, "hd_s": report.hd / s,
+        "still": {"cd": report.still[0], "emd": report.still[1], "hd": report.still[2]},
         "spacing": s, "frames": report.frames, "episodes": report.episodes, "grips": report.grips,
         "split": args.split, "on": source,
         "horizon": report.horizon,
@@ -371,6 +374,12 @@ pub fn run_eval(args: &EvalArgs) -> Result<()> {
                 sd / s
             );
         }
+        println!(
+            "  no motion at all (the grip's first frame held): CD {:.3}, EMD {:.3}, HD {:.3} spacings",
+            report.still[0] / s,
+            report.still[1] / s,
+            report.still[2] / s
+        );
         println!(
             "  (spacing {:.2} mm) pictures in {}",
             1e3 * s,

@@ -46,7 +46,7 @@ impl Canvas {
         }
     }
 
-    fn blend(&mut self, x: i64, y: i64, color: [u8; 3], alpha: f32) {
+    pub(crate) fn blend(&mut self, x: i64, y: i64, color: [u8; 3], alpha: f32) {
         if x < 0 || y < 0 || x >= self.width as i64 || y >= self.height as i64 {
             return;
         }
@@ -354,6 +354,24 @@ impl TopSide {
     pub fn particles(&mut self, points: &[[f32; 3]]) {
         self.canvas.particles(&self.top, points, 2, true);
         self.canvas.particles(&self.side, points, 1, false);
+    }
+
+    /// Points as discs of `radius` px in one colour in both views, blended at `alpha`.
+    pub fn dots(&mut self, points: &[[f32; 3]], color: [u8; 3], radius: f32, alpha: f32) {
+        for panel in [self.top, self.side] {
+            for p in points {
+                let (u, v) = panel.pixel_of(p);
+                let r = radius.ceil() as i64;
+                for dy in -r..=r {
+                    for dx in -r..=r {
+                        if (dx * dx + dy * dy) as f32 <= radius * radius {
+                            self.canvas
+                                .blend(u as i64 + dx, v as i64 + dy, color, alpha);
+                        }
+                    }
+                }
+            }
+        }
     }
 
     /// Points in their own colours in both views.

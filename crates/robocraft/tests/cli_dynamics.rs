@@ -96,7 +96,9 @@ fn train_then_eval_on_a_tiny_collection() {
     assert!(pictures.join("metrics.json").exists());
 
     // The held-out episode of the model's split (one of three), by name.
-    let out = ok(&robocraft(&["eval", "--model", m, "--data", d, "--split", "test", "--json"]));
+    let out = ok(&robocraft(&[
+        "eval", "--model", m, "--data", d, "--split", "test", "--json",
+    ]));
     let v: serde_json::Value = serde_json::from_str(out.trim()).unwrap();
     assert_eq!(v["episodes"], 1);
     let out = robocraft(&["eval", "--model", m, "--data", d, "--split", "holdout"]);
