@@ -588,8 +588,10 @@ fn rigid_head_adds_a_rigid_motion_and_trains() {
             .mul_scalar(0.0)
             .autodiff(),
     ));
-    let mut norm = Normalization::default();
-    norm.displacement_std = [2e-3; 3];
+    let norm = Normalization {
+        displacement_std: [2e-3; 3],
+        ..Normalization::default()
+    };
     let model = DynamicsModel::new(gnn, config, norm);
     let object = block(6);
     let (grip, _) = pinch();
