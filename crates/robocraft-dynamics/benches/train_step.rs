@@ -44,7 +44,8 @@ fn main() {
     let mut objects = Vec::new();
     let mut tool_sets = Vec::new();
     for g in 0..b {
-        let obj: Vec<[f32; 3]> = (0..config.particles)
+        // Spread as perception and the recorder give them: farthest points of a dense sample.
+        let dense: Vec<[f32; 3]> = (0..6000)
             .map(|_| {
                 [
                     rng.random_range(-0.03..0.03),
@@ -53,6 +54,12 @@ fn main() {
                 ]
             })
             .collect();
+        let obj: Vec<[f32; 3]> =
+            robocraft_geom::ops::farthest_point_sampling(&dense, config.particles, 0)
+                .expect("fps")
+                .into_iter()
+                .map(|i| dense[i])
+                .collect();
         // Fingers 2 mm into the block's sides, mid-closing.
         let grip = Grip::new(0.0, 0.0, 0.002, 0.3 * g as f32, 0.05);
         let traj = robocraft_dynamics::tools::grip_tool_points(

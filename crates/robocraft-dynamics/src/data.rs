@@ -29,6 +29,10 @@ pub struct EpisodeArrays {
     pub n: usize,
     /// Tool particles per frame.
     pub m: usize,
+    /// The simulator's tracked particles (`gt.npy`, same layout as `object`), when the episode
+    /// has them: the one source with particle correspondence between frames, so the one that
+    /// gives displacement statistics.
+    pub tracked: Option<Vec<[f32; 3]>>,
 }
 
 impl EpisodeArrays {
@@ -84,7 +88,12 @@ impl EpisodeArrays {
                 reason: format!("non-finite coordinate at value {bad}"),
             });
         }
-        let object: Vec<[f32; 3]> = object.chunks_exact(3).map(|c| [c[0], c[1], c[2]]).collect();
+        let points = |v: &[f32]| -> Vec<[f32; 3]> {
+            v.chunks_exact(3).map(|c| [c[0], c[1], c[2]]).collect()
+        };
+        let object = points(&object);
+        let tracked =
+            (!episode.gt.is_empty() && episode.tracked() == n).then(|| points(&episode.gt));
         let mut tool = Vec::with_capacity(frames * tools.len());
         for f in &episode.meta.frames {
             tool.extend(tools.place(&f.tools)?);
@@ -115,6 +124,7 @@ impl EpisodeArrays {
             grip_end,
             n,
             m: tools.len(),
+            tracked,
         })
     }
 }
@@ -191,6 +201,11 @@ impl DynamicsData {
     }
 
     /// Displacement statistics of the given episodes' consecutive frames within a grip.
+    ///
+    /// Object displacements need the same particle in both frames, which only the simulator's
+    /// tracked particles give: perceived particles are sampled afresh every frame, and their
+    /// index-wise differences are a spacing wide. Without tracked particles (a real recording)
+    /// the object's scale is taken from the tool's, which drives the motion.
     pub fn normalization(&self, episodes: &[usize]) -> Result<Normalization> {
         let mut obj = Moments::default();
         let mut tool = Moments::default();
@@ -200,21 +215,38 @@ impl DynamicsData {
                 if ep.grip_start[t + 1] != ep.grip_start[t] {
                     continue;
                 }
-                for (a, b) in ep.object_at(t).iter().zip(ep.object_at(t + 1)) {
-                    obj.add(a, b);
+                if let Some(tracked) = &ep.tracked {
+                    let (a, b) = (
+                        &tracked[t * ep.n..(t + 1) * ep.n],
+                        &tracked[(t + 1) * ep.n..(t + 2) * ep.n],
+                    );
+                    for (p, q) in a.iter().zip(b) {
+                        obj.add(p, q);
+                    }
                 }
                 for (a, b) in ep.tool_at(t).iter().zip(ep.tool_at(t + 1)) {
                     tool.add(a, b);
                 }
             }
         }
-        if obj.count == 0 {
+        if tool.count == 0 {
             return Err(DynamicsError::Data(
                 "no two consecutive frames of one grip to take statistics from".into(),
             ));
         }
-        let (mean, std) = obj.finish();
-        let (_, tool_std) = tool.finish();
+        let (_, mut tool_std) = tool.finish();
+        // An axis the tool never moves along (z, for upright grips) gets a tenth of the largest
+        // scale, so sensor jitter along it stays small after normalising.
+        let largest = tool_std.iter().copied().fold(0.0f32, f32::max);
+        for s in &mut tool_std {
+            *s = s.max(0.1 * largest);
+        }
+        let (mean, std) = if obj.count > 0 {
+            obj.finish()
+        } else {
+            let s = tool_std.iter().copied().fold(0.0f32, f32::max);
+            ([0.0; 3], [s; 3])
+        };
         Ok(Normalization {
             displacement_mean: mean,
             displacement_std: std,
