@@ -19,10 +19,12 @@ pub struct GnnConfig {
     pub hidden: usize,
     /// Message-passing steps (the paper: 2).
     pub pstep: usize,
-    /// Object–object relations link particles closer than this, m. 11 mm (1.6 spacings) gives
-    /// about 14 neighbours a particle in the 6 × 6 × 2.5 cm block (measured, BENCHMARKS.md).
+    /// Object–object relations link particles closer than this, m. 12 mm (1.8 spacings) gives
+    /// 12.2 neighbours a particle in the collected data of the 6 × 6 × 2.5 cm block (fewer at
+    /// its faces, about 17 inside).
     pub neighbor_radius: f32,
-    /// Tool→object relations link a tool particle to object particles closer than this, m.
+    /// Tool→object relations link a tool particle to object particles closer than this, m
+    /// (1.4 tool relations an object particle on average over the collected frames).
     pub tool_radius: f32,
     /// Largest predicted displacement of a particle in one step, m, per axis.
     pub motion_bound: f32,

@@ -295,14 +295,15 @@ impl DynamicsModel {
                     .relation_sender
                     .forward(effect.clone())
                     .select(0, senders.clone());
-                let message = relu(code.clone() + r + s);
+                // The fresh terms first, so the sums can reuse their buffers.
+                let message = relu(r + s + code.clone());
                 let aggregate = Tensor::<2>::zeros([b * v, h], &device).select_assign(
                     0,
                     receivers.clone(),
                     message,
                     IndexingUpdateOp::Add,
                 );
-                effect = relu(particle_code.clone() + self.gnn.particle_effect.forward(aggregate));
+                effect = relu(self.gnn.particle_effect.forward(aggregate) + particle_code.clone());
             }
         } else {
             let particle_code = self.gnn.particle_code.forward(particle);

@@ -621,3 +621,41 @@ fn rigid_head_adds_a_rigid_motion_and_trains() {
     let rigid = model.gnn.rigid.as_ref().unwrap();
     assert!(rigid.layers[2].weight.val().grad(&grads).is_some());
 }
+
+#[test]
+fn a_model_that_moves_nothing_scores_the_still_baseline() {
+    let dir = tempfile::tempdir().unwrap();
+    let data_dir = dir.path().join("data");
+    tiny_dataset(&data_dir);
+    let config = GnnConfig::default();
+    let data = robocraft_dynamics::DynamicsData::open(&[data_dir], Source::Gt, &config).unwrap();
+    let device = Device::flex();
+    let mut gnn = seeded_gnn(&config, &device, 11);
+    let last = &mut gnn.predictor.layers[2];
+    last.weight = Param::from_tensor(last.weight.val().mul_scalar(0.0));
+    last.bias = Some(Param::from_tensor(
+        last.bias.as_ref().unwrap().val().mul_scalar(0.0),
+    ));
+    let norm = Normalization {
+        displacement_mean: [0.0; 3],
+        ..Normalization::default()
+    };
+    let still = DynamicsModel::new(gnn, config, norm);
+    let mut seen = 0;
+    let report =
+        robocraft_dynamics::evaluate(&still, &data, &[0, 1, 2], &mut |d| seen = d).unwrap();
+    assert_eq!(seen, 3);
+    assert_eq!(report.grips, 3);
+    assert_eq!(report.frames, 120);
+    assert_eq!(report.horizon.len(), 40);
+    for (got, want) in [report.cd, report.emd, report.hd].iter().zip(report.still) {
+        assert!((got - want).abs() < 1e-9, "{got} against {want}");
+    }
+    // The grips move the block: holding it still is wrong by more at the end than at the start.
+    assert!(report.horizon[39].emd > report.horizon[0].emd);
+    assert!(
+        report.spacing > 0.006 && report.spacing < 0.0075,
+        "{}",
+        report.spacing
+    );
+}
