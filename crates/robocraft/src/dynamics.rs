@@ -117,10 +117,15 @@ pub fn run_train(args: &TrainArgs) -> Result<()> {
             degree,
         } => {
             epochs = total;
-            tracing::info!(
+            let line = format!(
                 "train {} / valid {} / test {} episodes; {:.1} object and {:.2} tool relations a particle; from epoch {}",
                 episodes.0, episodes.1, episodes.2, degree.0, degree.1, start_epoch + 1
             );
+            if args.json {
+                tracing::info!("{line}");
+            } else {
+                eprintln!("{line}");
+            }
             bar.set_length(batches as u64);
             bar.set_message(format!("epoch {}/{total}", start_epoch + 1));
         }
