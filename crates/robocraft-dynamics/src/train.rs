@@ -254,12 +254,8 @@ pub fn train(run: &TrainRun, hook: &mut dyn FnMut(TrainEvent)) -> Result<TrainSt
             let (pred, _) = model.rollout(past, tool, cfg.seq_len);
             let mut loss = Tensor::<1>::zeros([1], &device);
             for (k, p) in pred.into_iter().enumerate() {
-                let [b, _, n, _] = target.dims();
-                let t = target
-                    .clone()
-                    .slice([0..b, k..k + 1, 0..n, 0..3])
-                    .reshape([b, n, 3]);
-                loss = loss + set_losses(p, t, need_emd)?.combined(cfg.loss);
+                loss =
+                    loss + set_losses(p, observed_step(&target, k), need_emd)?.combined(cfg.loss);
             }
             let value = f64::from(loss.clone().into_scalar::<f32>());
             if !value.is_finite() {
@@ -330,6 +326,15 @@ pub fn train(run: &TrainRun, hook: &mut dyn FnMut(TrainEvent)) -> Result<TrainSt
     Ok(state)
 }
 
+/// The observed states `[B, N, 3]` of predicted step `k` from a batch's `[B, steps, N, 3]`.
+fn observed_step(target: &Tensor<4>, k: usize) -> Tensor<3> {
+    let [b, _, n, _] = target.dims();
+    target
+        .clone()
+        .slice([0..b, k..k + 1, 0..n, 0..3])
+        .reshape([b, n, 3])
+}
+
 /// Mean loss, CD, EMD and HD over the validation samples, or `None` without any.
 fn validate(
     model: &DynamicsModel,
@@ -349,12 +354,7 @@ fn validate(
         let (pred, _) = model.rollout(past, tool, cfg.seq_len);
         let mut step = [0.0f64; 4];
         for (k, p) in pred.into_iter().enumerate() {
-            let [b, _, n, _] = target.dims();
-            let t = target
-                .clone()
-                .slice([0..b, k..k + 1, 0..n, 0..3])
-                .reshape([b, n, 3]);
-            let l = set_losses(p, t, true)?;
+            let l = set_losses(p, observed_step(&target, k), true)?;
             let scalar = |t: Tensor<1>| f64::from(t.into_scalar::<f32>());
             step[0] += scalar(l.combined(cfg.loss));
             step[1] += scalar(l.cd) / cfg.seq_len as f64;

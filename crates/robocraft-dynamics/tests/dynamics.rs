@@ -120,6 +120,20 @@ fn probe(states: &[Tensor<3>], weights: &Tensor<3>) -> Tensor<1> {
     total
 }
 
+/// The pinch's parameters as a `[1, 5]` tensor.
+fn pinch_params(device: &Device) -> Tensor<2> {
+    let (grip, _) = pinch();
+    Tensor::<1>::from_floats([grip.x, grip.y, grip.z, grip.rz, grip.d], device).reshape([1, 5])
+}
+
+/// The model's rollout of the pinch from `object`, read back as points.
+fn pinch_rollout_points(model: &DynamicsModel, object: &[[f32; 3]]) -> Vec<Vec<[f32; 3]>> {
+    rollout_from_grip(model, pinch_params(&model.device()), object)
+        .iter()
+        .map(to_points)
+        .collect()
+}
+
 fn rollout_from_grip(
     model: &DynamicsModel,
     params: Tensor<2>,
@@ -396,18 +410,9 @@ fn saved_model_predicts_identically() {
     save_model(dir.path(), &model, &config).unwrap();
     let (loaded, loaded_config) = load_model(dir.path(), &device).unwrap();
     assert_eq!(loaded_config, config);
-    let (grip, _) = pinch();
-    let params = Tensor::<1>::from_floats([grip.x, grip.y, grip.z, grip.rz, grip.d], &device)
-        .reshape([1, 5]);
     let object = block(4);
-    let a: Vec<Vec<[f32; 3]>> = rollout_from_grip(&model, params.clone(), &object)
-        .iter()
-        .map(to_points)
-        .collect();
-    let b: Vec<Vec<[f32; 3]>> = rollout_from_grip(&loaded, params, &object)
-        .iter()
-        .map(to_points)
-        .collect();
+    let a = pinch_rollout_points(&model, &object);
+    let b = pinch_rollout_points(&loaded, &object);
     assert_eq!(a, b);
     assert!(a[0] != object, "the rollout moved nothing");
 }
@@ -527,18 +532,9 @@ fn resumed_training_equals_uninterrupted() {
     let (g1, g2) = (load(w1), load(w2));
     let m1 = DynamicsModel::new(g1, GnnConfig::default(), Normalization::default());
     let m2 = DynamicsModel::new(g2, GnnConfig::default(), Normalization::default());
-    let (grip, _) = pinch();
-    let params = Tensor::<1>::from_floats([grip.x, grip.y, grip.z, grip.rz, grip.d], &device)
-        .reshape([1, 5]);
     let object = block(5);
-    let p1: Vec<Vec<[f32; 3]>> = rollout_from_grip(&m1, params.clone(), &object)
-        .iter()
-        .map(to_points)
-        .collect();
-    let p2: Vec<Vec<[f32; 3]>> = rollout_from_grip(&m2, params, &object)
-        .iter()
-        .map(to_points)
-        .collect();
+    let p1 = pinch_rollout_points(&m1, &object);
+    let p2 = pinch_rollout_points(&m2, &object);
     assert_eq!(p1, p2);
     // A different network cannot resume this run.
     let mut other = run(&data, &parts, 3, true);
