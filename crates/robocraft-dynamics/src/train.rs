@@ -145,7 +145,7 @@ pub fn train(run: &TrainRun, hook: &mut dyn FnMut(TrainEvent)) -> Result<TrainSt
     }
     let pick = |idx: &[usize]| idx.iter().map(|&i| names[i].clone()).collect::<Vec<_>>();
     let normalization = data.normalization(&split.train)?;
-    let model_config = ModelConfig {
+    let mut model_config = ModelConfig {
         format: MODEL_FORMAT,
         gnn: run.gnn.clone(),
         normalization,
@@ -171,8 +171,13 @@ pub fn train(run: &TrainRun, hook: &mut dyn FnMut(TrainEvent)) -> Result<TrainSt
                 run.out.display()
             )));
         }
-        let saved = ModelConfig::read(&run.out.join(CONFIG))?;
+        let mut saved = ModelConfig::read(&run.out.join(CONFIG))?;
         check_resumable(&saved, &model_config, &run.out)?;
+        // The run goes on with the statistics its weights were trained with, whatever a later
+        // build would compute from the data; only the epoch count may have changed.
+        saved.train.epochs = cfg.epochs;
+        saved.write(&run.out.join(CONFIG))?;
+        model_config = saved;
         let state: TrainState = serde_json::from_slice(
             &std::fs::read(&state_path).map_err(|e| io_err(&state_path, e))?,
         )

@@ -536,8 +536,17 @@ fn resumed_training_equals_uninterrupted() {
     let p1 = pinch_rollout_points(&m1, &object);
     let p2 = pinch_rollout_points(&m2, &object);
     assert_eq!(p1, p2);
+    // A resumed run keeps the statistics it started with, whatever the data now gives.
+    let path = parts.join("config.json");
+    let mut saved = ModelConfig::read(&path).unwrap();
+    saved.normalization.displacement_std = [1.25e-4; 3];
+    saved.write(&path).unwrap();
+    train(&run(&data, &parts, 3, true), &mut |_| {}).unwrap();
+    let after = ModelConfig::read(&path).unwrap();
+    assert_eq!(after.normalization.displacement_std, [1.25e-4; 3]);
+    assert_eq!(after.train.epochs, 3);
     // A different network cannot resume this run.
-    let mut other = run(&data, &parts, 3, true);
+    let mut other = run(&data, &parts, 4, true);
     other.gnn.hidden = 64;
     let err = train(&other, &mut |_| {}).unwrap_err().to_string();
     assert!(
