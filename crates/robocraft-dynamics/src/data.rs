@@ -308,7 +308,6 @@ impl DynamicsData {
             }
         }
         if let Some((sigma, rng)) = noise {
-            use rand_distr_normal::sample_normal;
             for (i, v) in past.iter_mut().enumerate() {
                 *v += sigma[i % 3] * sample_normal(rng);
             }
@@ -322,14 +321,10 @@ impl DynamicsData {
 }
 
 /// A standard normal sample by Box–Muller, so the noise depends only on the seeded stream.
-mod rand_distr_normal {
-    use rand::Rng;
-
-    pub fn sample_normal(rng: &mut impl Rng) -> f32 {
-        let u1: f64 = rng.random::<f64>().max(1e-300);
-        let u2: f64 = rng.random::<f64>();
-        ((-2.0 * u1.ln()).sqrt() * (std::f64::consts::TAU * u2).cos()) as f32
-    }
+fn sample_normal(rng: &mut impl rand::Rng) -> f32 {
+    let u1: f64 = rng.random::<f64>().max(1e-300);
+    let u2: f64 = rng.random::<f64>();
+    ((-2.0 * u1.ln()).sqrt() * (std::f64::consts::TAU * u2).cos()) as f32
 }
 
 #[derive(Default)]

@@ -101,11 +101,11 @@ pub fn evaluate(
             let scores: Vec<Result<([f64; 3], [f64; 3])>> = pred
                 .par_iter()
                 .enumerate()
-                .map(|(k, p)| {
+                .map_init(EmdWorkspace::new, |work, (k, p)| {
                     let truth = ep.object_at(s + k + 1);
-                    let score = |p: &[[f32; 3]]| -> Result<[f64; 3]> {
+                    let mut score = |p: &[[f32; 3]]| -> Result<[f64; 3]> {
                         let (cd, hd) = chamfer_and_hausdorff(p, truth)?;
-                        let emd = EmdWorkspace::new().emd(p, truth)?.distance;
+                        let emd = work.emd(p, truth)?.distance;
                         Ok([cd, emd, hd])
                     };
                     Ok((score(p)?, score(ep.object_at(s))?))

@@ -125,34 +125,28 @@ pub fn set_losses(pred: Tensor<3>, target: Tensor<3>, need_emd: bool) -> Result<
     let tp = index(global(&|p| &p.target_to_pred, n));
     let cd = distances(pred.clone(), target.clone().select(0, pt)).mean()
         + distances(target.clone(), pred.clone().select(0, tp)).mean();
-    let worst_pred: Vec<i64> = per_set
-        .iter()
-        .enumerate()
-        .map(|(g, p)| (g * n + p.worst_pred) as i64)
-        .collect();
-    let worst_pred_match: Vec<i64> = per_set
-        .iter()
-        .enumerate()
-        .map(|(g, p)| (g * nt + p.pred_to_target[p.worst_pred]) as i64)
-        .collect();
-    let worst_target: Vec<i64> = per_set
-        .iter()
-        .enumerate()
-        .map(|(g, p)| (g * nt + p.worst_target) as i64)
-        .collect();
-    let worst_target_match: Vec<i64> = per_set
-        .iter()
-        .enumerate()
-        .map(|(g, p)| (g * n + p.target_to_pred[p.worst_target]) as i64)
-        .collect();
+    // One row per set: the set's offset times `scale` plus the row `f` picks.
+    let per_row = |f: &dyn Fn(&Pairs) -> usize, scale: usize| -> Tensor<1, Int> {
+        index(
+            per_set
+                .iter()
+                .enumerate()
+                .map(|(g, p)| (g * scale + f(p)) as i64)
+                .collect(),
+        )
+    };
+    let worst_pred = per_row(&|p| p.worst_pred, n);
+    let worst_pred_match = per_row(&|p| p.pred_to_target[p.worst_pred], nt);
+    let worst_target = per_row(&|p| p.worst_target, nt);
+    let worst_target_match = per_row(&|p| p.target_to_pred[p.worst_target], n);
     let hd = distances(
-        pred.clone().select(0, index(worst_pred)),
-        target.clone().select(0, index(worst_pred_match)),
+        pred.clone().select(0, worst_pred),
+        target.clone().select(0, worst_pred_match),
     )
     .mean()
         + distances(
-            target.clone().select(0, index(worst_target)),
-            pred.clone().select(0, index(worst_target_match)),
+            target.clone().select(0, worst_target),
+            pred.clone().select(0, worst_target_match),
         )
         .mean();
     let emd = if need_emd && n == nt {

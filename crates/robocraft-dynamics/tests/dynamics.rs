@@ -41,6 +41,19 @@ fn fingers() -> [FingerSpec; 2] {
     [FingerSpec::default(), FingerSpec::default()]
 }
 
+/// Zero weights and bias of the predictor's last layer: the network then predicts no
+/// per-particle motion. Fresh leaves on the layer's device, tracked or not.
+fn silence_predictor(gnn: &mut Gnn) {
+    let last = &mut gnn.predictor.layers[2];
+    let w = last.weight.val();
+    last.weight = Param::from_tensor(Tensor::<2>::zeros(w.dims(), &w.device()));
+    let b = last.bias.as_ref().unwrap().val();
+    last.bias = Some(Param::from_tensor(Tensor::<1>::zeros(
+        b.dims(),
+        &b.device(),
+    )));
+}
+
 fn seeded_gnn(config: &GnnConfig, device: &Device, seed: u64) -> Gnn {
     Gnn::seeded(config, device, seed)
 }
@@ -582,17 +595,7 @@ fn rigid_head_adds_a_rigid_motion_and_trains() {
         ..GnnConfig::default()
     };
     let mut gnn = seeded_gnn(&config, &device, 8);
-    let last = &mut gnn.predictor.layers[2];
-    last.weight = Param::from_tensor(last.weight.val().inner().mul_scalar(0.0).autodiff());
-    last.bias = Some(Param::from_tensor(
-        last.bias
-            .as_ref()
-            .unwrap()
-            .val()
-            .inner()
-            .mul_scalar(0.0)
-            .autodiff(),
-    ));
+    silence_predictor(&mut gnn);
     let norm = Normalization {
         displacement_std: [2e-3; 3],
         ..Normalization::default()
@@ -636,11 +639,7 @@ fn a_model_that_moves_nothing_scores_the_still_baseline() {
     let data = robocraft_dynamics::DynamicsData::open(&[data_dir], Source::Gt, &config).unwrap();
     let device = Device::flex();
     let mut gnn = seeded_gnn(&config, &device, 11);
-    let last = &mut gnn.predictor.layers[2];
-    last.weight = Param::from_tensor(last.weight.val().mul_scalar(0.0));
-    last.bias = Some(Param::from_tensor(
-        last.bias.as_ref().unwrap().val().mul_scalar(0.0),
-    ));
+    silence_predictor(&mut gnn);
     let norm = Normalization {
         displacement_mean: [0.0; 3],
         ..Normalization::default()

@@ -57,6 +57,8 @@ fn tick_label(v: f64) -> String {
 
 /// One line of a chart.
 pub struct Series<'a> {
+    /// Legend name.
+    pub name: &'a str,
     /// Points (x, y).
     pub points: &'a [(f64, f64)],
     /// Colour.
@@ -71,7 +73,6 @@ pub fn line_chart(
     x_name: &str,
     y_name: &str,
     series: &[Series],
-    names: &[&str],
 ) -> Result<()> {
     let (w, h) = (900usize, 560usize);
     let (left, right, top, bottom) = (110usize, 30usize, 70usize, 80usize);
@@ -179,7 +180,8 @@ pub fn line_chart(
         [40, 40, 40],
     );
     let mut lx = left + pw.saturating_sub(260);
-    for (s, name) in series.iter().zip(names) {
+    for s in series {
+        let name = s.name;
         canvas.rect(lx, top + 14, 22, 6, s.color);
         font.draw(
             &mut canvas,

@@ -212,15 +212,16 @@ fn loss_picture(out: &Path, log: &[EpochRecord]) -> Result<()> {
         "Loss MM",
         &[
             Series {
+                name: "Train",
                 points: &train,
                 color: [40, 90, 200],
             },
             Series {
+                name: "Valid",
                 points: &valid,
                 color: [220, 90, 30],
             },
         ],
-        &["Train", "Valid"],
     )
 }
 
@@ -313,19 +314,21 @@ pub fn run_eval(args: &EvalArgs) -> Result<()> {
         "Spacings",
         &[
             Series {
+                name: "CD",
                 points: &cd,
                 color: [40, 90, 200],
             },
             Series {
+                name: "EMD",
                 points: &emd,
                 color: [30, 160, 80],
             },
             Series {
+                name: "HD",
                 points: &hd,
                 color: [220, 90, 30],
             },
         ],
-        &["CD", "EMD", "HD"],
     )?;
     let font = Lettering::new()?;
     for ex in &report.examples {
