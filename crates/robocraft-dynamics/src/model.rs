@@ -241,6 +241,14 @@ impl DynamicsModel {
             }
         };
 
+        if config.gate_without_contact && !relations.contact.iter().any(|&c| c) {
+            // Every graph's motion would be gated to zero: the same result without the network.
+            return StepOutput {
+                next: object,
+                relations,
+            };
+        }
+
         let positions = Tensor::cat(vec![object.clone(), tool_next], 1).reshape([b * v, 3]);
         // Node inputs: [object, tool, floor proximity, history].
         let mut flags = vec![0.0f32; b * v * 2];

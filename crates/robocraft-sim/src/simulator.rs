@@ -37,6 +37,7 @@ pub enum Event<'a> {
 }
 
 /// An MPM simulation of a scene's object handled by its gripper.
+#[derive(Clone)]
 pub struct Simulator {
     scene: Scene,
     mpm: Mpm,

@@ -176,6 +176,7 @@ impl NodeBox {
 }
 
 /// Particles, grid and scratch memory of an MLS-MPM simulation.
+#[derive(Clone)]
 pub struct Mpm {
     params: MpmParams,
     grid_spec: GridSpec,

@@ -7,6 +7,7 @@ mod dynamics;
 mod metrics;
 mod perceive;
 mod plot;
+mod shape;
 mod simulate;
 mod targets;
 
@@ -40,6 +41,10 @@ enum Command {
     Train(dynamics::TrainArgs),
     /// Open-loop rollout accuracy of a trained model (CD, EMD, HD over the horizon).
     Eval(dynamics::EvalArgs),
+    /// Plan and execute grips in closed loop toward a target shape.
+    Shape(shape::ShapeArgs),
+    /// Shape every benchmark target (or compare planners) and tabulate the results.
+    Benchmark(shape::BenchmarkArgs),
 }
 
 /// Keeps glibc from handing freed memory back to the system: the dynamics model's tensors are
@@ -76,6 +81,8 @@ fn main() -> ExitCode {
         Command::EvalPerception(args) => perceive::eval(&args),
         Command::Train(args) => dynamics::run_train(&args),
         Command::Eval(args) => dynamics::run_eval(&args),
+        Command::Shape(args) => shape::run_shape(&args),
+        Command::Benchmark(args) => shape::run_benchmark(&args),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

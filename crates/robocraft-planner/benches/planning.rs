@@ -1,0 +1,87 @@
+//! Planning speed: rollouts of the shipped model through whole grips, forward and with
+//! gradients, and one default plan. Prints JSON. `cargo bench -p robocraft-planner`.
+
+use std::path::Path;
+use std::time::Instant;
+
+use rand::{Rng, SeedableRng};
+use robocraft_dynamics::burn::prelude::Device;
+use robocraft_dynamics::load_model;
+use robocraft_planner::{
+    ActionSpace, Bounds, CostWeights, ModelObjective, Objective, Observe, Planner, PlannerConfig,
+    PlannerKind, PlanningModel, World,
+};
+use robocraft_shapes::{build_target, TargetParams};
+use robocraft_sim::Scene;
+
+fn main() {
+    // The binary's allocator settings (robocraft's main): freed pages are kept, not returned.
+    // SAFETY: mallopt only sets allocator tunables; no other thread exists yet.
+    unsafe {
+        libc::mallopt(libc::M_MMAP_MAX, 0);
+        libc::mallopt(libc::M_TRIM_THRESHOLD, i32::MAX);
+        libc::mallopt(libc::M_TOP_PAD, 256 << 20);
+    }
+    let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../models/default");
+    let device = Device::flex().autodiff();
+    let (model, config) = load_model(&dir, &device).expect("the shipped model");
+    let scene = Scene::default();
+    let planning = PlanningModel::new(model, &config, scene.gripper.clone());
+    let world = World::new(&scene, Observe::Gt, 300, 0).expect("world");
+    let start = world.true_particles().expect("particles");
+    let target = build_target("C", &TargetParams::default()).expect("target");
+    let bounds = ActionSpace::default().bounds(&start).expect("bounds");
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(0);
+    let mut report = serde_json::Map::new();
+    let only = std::env::args().nth(1).unwrap_or_default();
+    for horizon in [1usize, 2] {
+        let plans: Vec<_> = (0..16)
+            .map(|_| bounds.plan_of(&Bounds::sample_unit(horizon, &mut rng)))
+            .collect();
+        let mut objective = ModelObjective::new(
+            &planning,
+            &start,
+            &target.points,
+            horizon,
+            CostWeights::default(),
+        )
+        .expect("objective");
+        if only.is_empty() || only == "forward" {
+            for batch in [1usize, 4, 16] {
+                objective.batch = batch;
+                let t = Instant::now();
+                objective.costs(&plans[..batch.max(4)]).expect("costs");
+                let per = t.elapsed().as_secs_f64() / batch.max(4) as f64;
+                eprintln!("horizon {horizon}, forward batch {batch}: {per:.3} s per plan");
+                report.insert(format!("forward_h{horizon}_b{batch}_s"), per.into());
+            }
+        }
+        if only.is_empty() || only == "gradient" {
+            let t = Instant::now();
+            objective.gradient_batch = 4;
+            objective
+                .costs_and_gradients(&plans[..4])
+                .expect("gradients");
+            let per = t.elapsed().as_secs_f64() / 4.0;
+            eprintln!("horizon {horizon}, gradient batch 4: {per:.3} s per plan");
+            report.insert(format!("gradient_h{horizon}_b4_s"), per.into());
+        }
+    }
+    if only.is_empty() || only == "plan" {
+        let planner = PlannerConfig::default();
+        let mut objective =
+            ModelObjective::new(&planning, &start, &target.points, 2, CostWeights::default())
+                .expect("objective");
+        let outcome = planner.plan(&mut objective, &bounds).expect("plan");
+        eprintln!(
+            "default plan ({}, budget {}): {:.1} s, cost {:.4} m",
+            PlannerKind::RsLbfgs.name(),
+            planner.budget,
+            outcome.seconds,
+            outcome.cost
+        );
+        report.insert("default_plan_s".into(), outcome.seconds.into());
+    }
+    let _ = rng.random::<u8>();
+    println!("{}", serde_json::Value::Object(report));
+}

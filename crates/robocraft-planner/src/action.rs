@@ -1,0 +1,157 @@
+//! The grip action space: bounds relative to the object, and the unit box planners search in.
+
+use std::f32::consts::PI;
+
+use rand::Rng;
+use robocraft_sim::Grip;
+use serde::{Deserialize, Serialize};
+
+use crate::error::{PlannerError, Result};
+
+/// Parameters of one grip, in the order of [`robocraft_dynamics::tools::GRIP_PARAMS`]:
+/// `x, y, z` (m, world; `z` the fingertips' height above the table), `rz` (rad), `d` (m).
+pub type GripParams = [f32; 5];
+
+/// A plan: grips in execution order.
+pub type Plan = Vec<GripParams>;
+
+/// Index of `rz` in [`GripParams`]: the one periodic parameter.
+pub const RZ: usize = 3;
+
+/// Where grips may go. `Default` is the behaviour policy the training data was collected with
+/// (robocraft-data's `GripPolicy`), so plans stay where the model has seen data.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct ActionSpace {
+    /// How far the grip centre may leave the object's footprint (the xy bounding box of its
+    /// particles), m.
+    pub center_margin: f32,
+    /// Range of the fingertips' height above the table, m; equal ends fix it (the training
+    /// data's tips are 2 mm up).
+    pub z: [f32; 2],
+    /// Range of the closed gap between the fingers' surfaces, m (the training data's
+    /// 1.5–3.5 cm, widened to 1.2–5 cm; the opening is 8 cm).
+    pub d: [f32; 2],
+}
+
+impl Default for ActionSpace {
+    fn default() -> Self {
+        ActionSpace {
+            center_margin: 0.005,
+            z: [0.002, 0.002],
+            d: [0.012, 0.05],
+        }
+    }
+}
+
+impl ActionSpace {
+    /// Refuses ranges no grip fits.
+    pub fn validate(&self, opening: f32) -> Result<()> {
+        let bad = |s: String| Err(PlannerError::Config(s));
+        if !(self.center_margin.is_finite() && self.center_margin >= 0.0) {
+            return bad(format!(
+                "action space: center_margin = {} m must be finite and non-negative",
+                self.center_margin
+            ));
+        }
+        for (name, r) in [("z", self.z), ("d", self.d)] {
+            if !(r[0].is_finite() && r[1].is_finite() && r[0] >= 0.0 && r[0] <= r[1]) {
+                return bad(format!(
+                    "action space: {name} = [{}, {}] m must be finite with 0 <= low <= high",
+                    r[0], r[1]
+                ));
+            }
+        }
+        if self.d[1] > opening {
+            return bad(format!(
+                "action space: d reaches {} m, beyond the gripper's opening {opening} m",
+                self.d[1]
+            ));
+        }
+        Ok(())
+    }
+
+    /// The bounds for an object whose particles are `object` (world, m).
+    pub fn bounds(&self, object: &[[f32; 3]]) -> Result<Bounds> {
+        let (lo, hi) = robocraft_geom::points::bounds(object).ok_or_else(|| {
+            PlannerError::Config("the object has no particles to bound grips by".into())
+        })?;
+        let m = self.center_margin;
+        Ok(Bounds {
+            lo: [lo[0] - m, lo[1] - m, self.z[0], 0.0, self.d[0]],
+            hi: [hi[0] + m, hi[1] + m, self.z[1], PI, self.d[1]],
+        })
+    }
+}
+
+/// Box bounds on each grip's parameters; `rz` is periodic with period π (the fingers are
+/// alike, so a grip turned by π is the same grip).
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Bounds {
+    /// Lower ends, in [`GripParams`] order.
+    pub lo: GripParams,
+    /// Upper ends; `hi[RZ] - lo[RZ]` is the period π.
+    pub hi: GripParams,
+}
+
+impl Bounds {
+    /// Width of each range.
+    pub fn span(&self) -> GripParams {
+        std::array::from_fn(|i| self.hi[i] - self.lo[i])
+    }
+
+    /// Which parameters are free (a range of zero width fixes a parameter).
+    pub fn free(&self) -> [bool; 5] {
+        std::array::from_fn(|i| self.hi[i] > self.lo[i])
+    }
+
+    /// Grip parameters from unit coordinates (each in [0, 1]).
+    pub fn from_unit(&self, u: &[f32; 5]) -> GripParams {
+        std::array::from_fn(|i| self.lo[i] + u[i] * (self.hi[i] - self.lo[i]))
+    }
+
+    /// Unit coordinates of grip parameters.
+    pub fn to_unit(&self, p: &GripParams) -> [f32; 5] {
+        let span = self.span();
+        std::array::from_fn(|i| {
+            if span[i] > 0.0 {
+                (p[i] - self.lo[i]) / span[i]
+            } else {
+                0.0
+            }
+        })
+    }
+
+    /// The nearest point of the unit box: `rz` wraps around, the others are clamped.
+    pub fn project_unit(u: &mut [f32]) {
+        for (i, v) in u.iter_mut().enumerate() {
+            *v = if i % 5 == RZ {
+                v.rem_euclid(1.0)
+            } else {
+                v.clamp(0.0, 1.0)
+            };
+        }
+    }
+
+    /// Whether `p` lies within the bounds (`rz` in `[lo, hi]`), with `tol` m or rad of slack.
+    pub fn contains(&self, p: &GripParams, tol: f32) -> bool {
+        (0..5).all(|i| p[i] >= self.lo[i] - tol && p[i] <= self.hi[i] + tol)
+    }
+
+    /// A uniformly drawn point of the unit box for a plan of `grips` grips.
+    pub fn sample_unit(grips: usize, rng: &mut impl Rng) -> Vec<f32> {
+        (0..5 * grips).map(|_| rng.random::<f32>()).collect()
+    }
+
+    /// The plan a flat vector of unit coordinates (5 per grip) stands for.
+    pub fn plan_of(&self, u: &[f32]) -> Plan {
+        u.chunks_exact(5)
+            .map(|c| self.from_unit(&[c[0], c[1], c[2], c[3], c[4]]))
+            .collect()
+    }
+}
+
+/// The simulator's grip for parameters `p`.
+pub fn grip_of(p: &GripParams) -> Grip {
+    Grip::new(p[0], p[1], p[2], p[3], p[4])
+}

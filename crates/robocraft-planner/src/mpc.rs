@@ -1,0 +1,359 @@
+//! Model-predictive control: plan a few grips ahead, execute the first in the simulator,
+//! observe, re-plan.
+
+use std::time::Instant;
+
+use robocraft_geom::metrics::chamfer_and_hausdorff;
+use robocraft_geom::ops::farthest_point_sampling;
+use robocraft_geom::{EmdWorkspace, Points};
+use robocraft_perception::{Method, Perceiver, PerceptionParams};
+use robocraft_render::{default_rig, FrameSet, RenderParams, Renderer, RigParams, SceneState};
+use robocraft_sim::{Grip, Scene, Simulator};
+use serde::{Deserialize, Serialize};
+
+use crate::action::{grip_of, ActionSpace, GripParams};
+use crate::error::{PlannerError, Result};
+use crate::objective::{
+    shape_cost, CostWeights, ModelObjective, Objective, PlanningModel, SimObjective,
+};
+use crate::planners::{PlanOutcome, Planner, PlannerConfig};
+
+/// How the controller sees the object between grips.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Observe {
+    /// Render the four cameras and run the perception pipeline (the real rig's path).
+    Perception,
+    /// The simulator's particles, sampled down by farthest point sampling.
+    Gt,
+}
+
+/// The simulated world the plans are executed in: the MPM simulation, and the cameras and
+/// perception that observe it.
+pub struct World {
+    sim: Simulator,
+    observe: Observe,
+    renderer: Option<Renderer>,
+    perceiver: Perceiver,
+    seed: u64,
+    grips: usize,
+    particles: usize,
+}
+
+impl World {
+    /// The scene's object at rest, observed as `observe` says, in clouds of `particles` points.
+    pub fn new(scene: &Scene, observe: Observe, particles: usize, seed: u64) -> Result<World> {
+        let sim = Simulator::new(scene)?;
+        let renderer = match observe {
+            Observe::Perception => Some(Renderer::new(
+                default_rig(&RigParams::default())?,
+                RenderParams::default(),
+            )?),
+            Observe::Gt => None,
+        };
+        let mut params = PerceptionParams::default();
+        params.sampling.particles = particles;
+        Ok(World {
+            sim,
+            observe,
+            renderer,
+            perceiver: Perceiver::new(params)?,
+            seed,
+            grips: 0,
+            particles,
+        })
+    }
+
+    /// The simulation.
+    pub fn sim(&self) -> &Simulator {
+        &self.sim
+    }
+
+    /// Executes one grip.
+    pub fn execute(&mut self, grip: &Grip) -> Result<()> {
+        self.sim
+            .run_grips(std::slice::from_ref(grip), &mut |_| {})?;
+        self.grips += 1;
+        Ok(())
+    }
+
+    /// The true particles, sampled down to the observation's count (the benchmark scores these).
+    pub fn true_particles(&self) -> Result<Vec<[f32; 3]>> {
+        let all = self.sim.mpm().positions();
+        let idx = farthest_point_sampling(&all, self.particles.min(all.len()), 0)?;
+        Ok(idx.into_iter().map(|i| all[i]).collect())
+    }
+
+    /// What the controller sees now (the gripper has withdrawn).
+    pub fn observe(&mut self) -> Result<Vec<[f32; 3]>> {
+        let Some(renderer) = self.renderer.as_mut() else {
+            return self.true_particles();
+        };
+        let positions = self.sim.mpm().positions();
+        // Each observation's noise from (seed, grip).
+        let noise = self.seed.wrapping_mul(0x9E37_79B9_7F4A_7C15) ^ self.grips as u64;
+        let cameras = renderer.cameras().to_vec();
+        let images = renderer.render(
+            &SceneState {
+                particles: &positions,
+                particle_volume: self.sim.mpm().particle_volume(),
+                fingers: &[],
+            },
+            noise,
+        )?;
+        let frames = FrameSet {
+            cameras,
+            images: images.into_iter().map(|im| Ok(im.clone())).collect(),
+            tools: Vec::new(),
+        };
+        let seen = self.perceiver.perceive(&frames, None, Method::Crop)?;
+        for w in &seen.warnings {
+            tracing::warn!("{w}");
+        }
+        let points = seen.particles.into_inner();
+        if points.len() != self.particles {
+            return Err(PlannerError::Config(format!(
+                "perception found {} particles, not {}: the object is mostly out of view",
+                points.len(),
+                self.particles
+            )));
+        }
+        Ok(points)
+    }
+
+    /// How it observes.
+    pub fn observation(&self) -> Observe {
+        self.observe
+    }
+}
+
+/// Settings of the closed loop. `Default` is the paper's: a look-ahead of 2 grips, at most 5.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct MpcConfig {
+    /// Grips planned ahead each time.
+    pub horizon: usize,
+    /// Grips executed at most.
+    pub max_grips: usize,
+    /// Stop once the observed cost is under this many particle spacings.
+    pub stop_cost_spacings: f64,
+    /// The shape cost.
+    pub weights: CostWeights,
+    /// Where grips may go.
+    pub action_space: ActionSpace,
+}
+
+impl Default for MpcConfig {
+    fn default() -> Self {
+        MpcConfig {
+            horizon: 2,
+            max_grips: 5,
+            stop_cost_spacings: 0.5,
+            weights: CostWeights::default(),
+            action_space: ActionSpace::default(),
+        }
+    }
+}
+
+/// CD, EMD and HD of a state against the target, m.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Scores {
+    /// Chamfer distance, m.
+    pub cd: f64,
+    /// Earth Mover's distance, m.
+    pub emd: f64,
+    /// Hausdorff distance, m.
+    pub hd: f64,
+}
+
+impl Scores {
+    /// The scores of `points` against `target` (equal counts).
+    pub fn of(points: &[[f32; 3]], target: &[[f32; 3]]) -> Result<Scores> {
+        let (cd, hd) = chamfer_and_hausdorff(points, target)?;
+        let emd = EmdWorkspace::new().emd(points, target)?.distance;
+        Ok(Scores { cd, emd, hd })
+    }
+
+    /// The same in particle spacings.
+    pub fn in_spacings(&self, spacing: f64) -> Scores {
+        Scores {
+            cd: self.cd / spacing,
+            emd: self.emd / spacing,
+            hd: self.hd / spacing,
+        }
+    }
+}
+
+/// What each executed grip did.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct MpcStep {
+    /// The grip executed (world frame).
+    pub grip: GripParams,
+    /// The rest of the plan it came from.
+    pub planned: Vec<GripParams>,
+    /// The plan's cost under the planning model, m.
+    pub planned_cost: f64,
+    /// The particles the model predicted after this grip alone (empty when the simulator
+    /// planned: its prediction is the execution).
+    pub predicted: Vec<[f32; 3]>,
+    /// The observation after the grip.
+    pub observed: Vec<[f32; 3]>,
+    /// The true particles after the grip.
+    pub truth: Vec<[f32; 3]>,
+    /// The true particles' scores against the target.
+    pub scores: Scores,
+    /// Planning time, s.
+    pub plan_seconds: f64,
+    /// Rollouts the planner spent.
+    pub spent: f64,
+    /// Execution and observation time, s.
+    pub execute_seconds: f64,
+}
+
+/// The closed loop's record.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct MpcResult {
+    /// The true particles before the first grip and their scores.
+    pub initial: Vec<[f32; 3]>,
+    /// Scores of the initial state.
+    pub initial_scores: Scores,
+    /// Each executed grip.
+    pub steps: Vec<MpcStep>,
+    /// Why it stopped.
+    pub stopped: String,
+}
+
+impl MpcResult {
+    /// Scores of the final true state.
+    pub fn final_scores(&self) -> Scores {
+        self.steps.last().map_or(self.initial_scores, |s| s.scores)
+    }
+}
+
+/// What plans the grips: the learned model, or the simulator itself (the baseline).
+pub enum PlanWith<'a> {
+    /// The learned dynamics.
+    Model(&'a PlanningModel),
+    /// The MPM simulator, on a copy of the world's state.
+    Simulator,
+}
+
+/// The controller.
+pub struct Mpc<'a> {
+    /// Loop settings.
+    pub config: MpcConfig,
+    /// The planner and its budget.
+    pub planner: PlannerConfig,
+    /// The planning model.
+    pub plan_with: PlanWith<'a>,
+    /// Particle spacing of the target, m (for the stopping rule).
+    pub spacing: f64,
+}
+
+impl Mpc<'_> {
+    /// Shapes the world's object toward `target`; `hook` sees each step as it is done.
+    pub fn run(
+        &self,
+        world: &mut World,
+        target: &Points,
+        hook: &mut dyn FnMut(&MpcStep),
+    ) -> Result<MpcResult> {
+        let target: &[[f32; 3]] = target;
+        if self.config.horizon == 0 || self.config.max_grips == 0 {
+            return Err(PlannerError::Config(
+                "the horizon and the number of grips must be at least 1".into(),
+            ));
+        }
+        self.config
+            .action_space
+            .validate(world.sim().scene().gripper.opening)?;
+        let initial = world.true_particles()?;
+        if initial.len() != target.len() {
+            return Err(PlannerError::Config(format!(
+                "the target has {} particles and the observation {}",
+                target.len(),
+                initial.len()
+            )));
+        }
+        let initial_scores = Scores::of(&initial, target)?;
+        let mut observed = world.observe()?;
+        let mut steps = Vec::new();
+        let mut work = EmdWorkspace::new();
+        let mut stopped = format!("{} grips done", self.config.max_grips);
+        for g in 0..self.config.max_grips {
+            let now = shape_cost(&observed, target, self.config.weights, &mut work)?;
+            if now < self.config.stop_cost_spacings * self.spacing {
+                stopped = format!(
+                    "the observed cost {:.2} spacings is under {}",
+                    now / self.spacing,
+                    self.config.stop_cost_spacings
+                );
+                break;
+            }
+            let horizon = self.config.horizon.min(self.config.max_grips - g);
+            let bounds = self.config.action_space.bounds(&observed)?;
+            let planner = PlannerConfig {
+                seed: self.planner.seed.wrapping_add(g as u64),
+                ..self.planner.clone()
+            };
+            let t0 = Instant::now();
+            let (outcome, predicted): (PlanOutcome, Vec<[f32; 3]>) = match &self.plan_with {
+                PlanWith::Model(model) => {
+                    let mut objective = ModelObjective::new(
+                        model,
+                        &observed,
+                        target,
+                        horizon,
+                        self.config.weights,
+                    )?;
+                    let outcome = planner.plan(&mut objective, &bounds)?;
+                    let mut first =
+                        ModelObjective::new(model, &observed, target, 1, self.config.weights)?;
+                    let predicted = first.predict(&outcome.plan[..1].to_vec())?;
+                    (outcome, predicted)
+                }
+                PlanWith::Simulator => {
+                    let mut objective =
+                        SimObjective::new(world.sim(), target, horizon, self.config.weights);
+                    // The simulator's prediction is the execution itself: none is stored.
+                    (planner.plan(&mut objective, &bounds)?, Vec::new())
+                }
+            };
+            let plan_seconds = t0.elapsed().as_secs_f64();
+            let grip = outcome.plan[0];
+            tracing::info!(
+                grip = g,
+                planner = planner.name(),
+                cost_spacings = outcome.cost / self.spacing,
+                seconds = plan_seconds,
+                "planned {:?}",
+                grip
+            );
+            let t1 = Instant::now();
+            world.execute(&grip_of(&grip))?;
+            observed = world.observe()?;
+            let truth = world.true_particles()?;
+            let scores = Scores::of(&truth, target)?;
+            let step = MpcStep {
+                grip,
+                planned: outcome.plan.clone(),
+                planned_cost: outcome.cost,
+                predicted,
+                observed: observed.clone(),
+                truth,
+                scores,
+                plan_seconds,
+                spent: outcome.spent,
+                execute_seconds: t1.elapsed().as_secs_f64(),
+            };
+            hook(&step);
+            steps.push(step);
+        }
+        Ok(MpcResult {
+            initial,
+            initial_scores,
+            steps,
+            stopped,
+        })
+    }
+}

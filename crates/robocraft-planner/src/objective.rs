@@ -1,0 +1,359 @@
+//! What a planner minimises: the shape cost of a plan's predicted result.
+//!
+//! [`ModelObjective`] predicts with the learned dynamics, batched and differentiable to the grip
+//! parameters; [`SimObjective`] runs the MPM simulator itself (the expensive sim-in-the-loop
+//! baseline, no gradients).
+
+use burn::module::Module;
+use burn::prelude::*;
+use rayon::prelude::*;
+use robocraft_dynamics::burn;
+use robocraft_dynamics::loss::set_losses;
+use robocraft_dynamics::{
+    from_points, grip_tool_trajectory, to_points, DynamicsModel, ModelConfig, ToolPoints,
+};
+use robocraft_geom::ops::farthest_point_sampling;
+use robocraft_geom::{chamfer, EmdWorkspace};
+use robocraft_sim::{FingerSpec, GripperSpec, Simulator};
+use serde::{Deserialize, Serialize};
+
+use crate::action::{grip_of, Plan};
+use crate::error::{PlannerError, Result};
+
+/// Weights of the shape cost (the paper's: 0.9·EMD + 0.1·CD).
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct CostWeights {
+    /// Weight of the Earth Mover's distance.
+    pub emd: f64,
+    /// Weight of the Chamfer distance.
+    pub cd: f64,
+}
+
+impl Default for CostWeights {
+    fn default() -> Self {
+        CostWeights { emd: 0.9, cd: 0.1 }
+    }
+}
+
+/// The cost of particles `points` against `target` (equal counts), m.
+pub fn shape_cost(
+    points: &[[f32; 3]],
+    target: &[[f32; 3]],
+    weights: CostWeights,
+    work: &mut EmdWorkspace,
+) -> Result<f64> {
+    let emd = if weights.emd != 0.0 {
+        work.emd(points, target)?.distance
+    } else {
+        0.0
+    };
+    let cd = if weights.cd != 0.0 {
+        chamfer(points, target)?
+    } else {
+        0.0
+    };
+    Ok(weights.emd * emd + weights.cd * cd)
+}
+
+/// A plan's cost, evaluated in batches. Spending is counted in rollouts: a forward evaluation of
+/// one plan is 1, one with gradients [`Objective::gradient_cost`].
+pub trait Objective {
+    /// Grips per plan.
+    fn horizon(&self) -> usize;
+    /// Costs of `plans`, m.
+    fn costs(&mut self, plans: &[Plan]) -> Result<Vec<f64>>;
+    /// Costs and their gradients with respect to every grip parameter (m per unit of the
+    /// parameter), or `None` where the objective has no gradients.
+    fn costs_and_gradients(&mut self, plans: &[Plan]) -> Result<Option<(Vec<f64>, Vec<Plan>)>>;
+    /// What one gradient evaluation counts as, in rollouts.
+    fn gradient_cost(&self) -> f64;
+    /// Rollouts spent so far.
+    fn spent(&self) -> f64;
+    /// The particles `plan` is predicted to leave.
+    fn predict(&mut self, plan: &Plan) -> Result<Vec<[f32; 3]>>;
+}
+
+/// A dynamics model ready to plan with: its weights on an autodiff device (frozen: only the grip
+/// parameters get gradients) and without gradient tracking, and the tool particles.
+#[derive(Clone, Debug)]
+pub struct PlanningModel {
+    /// The model on an autodiff device.
+    pub autodiff: DynamicsModel,
+    /// The same weights without gradient tracking.
+    pub plain: DynamicsModel,
+    /// The tool particles of the fingers it was trained with.
+    pub tools: ToolPoints,
+    /// Those fingers.
+    pub fingers: [FingerSpec; 2],
+    /// The gripper timing the grips are executed with.
+    pub gripper: GripperSpec,
+}
+
+impl PlanningModel {
+    /// Prepares `model` (on an autodiff device) to plan grips executed with `gripper`.
+    pub fn new(model: DynamicsModel, config: &ModelConfig, gripper: GripperSpec) -> PlanningModel {
+        let mut autodiff = model;
+        autodiff.gnn = autodiff.gnn.no_grad();
+        let plain = autodiff.valid();
+        PlanningModel {
+            tools: ToolPoints::new(&autodiff.config, &config.fingers),
+            fingers: config.fingers.clone(),
+            gripper,
+            autodiff,
+            plain,
+        }
+    }
+
+    /// The predicted particles after each plan's grips: `params` `[B, 5·H]` on `model`'s device,
+    /// `start` the particles now. Returns `[B, N, 3]`.
+    fn final_states(
+        &self,
+        model: &DynamicsModel,
+        start: &[[f32; 3]],
+        params: Tensor<2>,
+        horizon: usize,
+    ) -> Tensor<3> {
+        let device = params.device();
+        let [b, _] = params.dims();
+        let his = model.config.n_his;
+        let sets: Vec<&[[f32; 3]]> = vec![start; b];
+        let mut state = from_points(&sets, &device);
+        for h in 0..horizon {
+            let p = params.clone().slice([0..b, 5 * h..5 * h + 5]);
+            let traj = grip_tool_trajectory(p, &self.tools, &self.gripper, &self.fingers);
+            let [_, frames, m, _] = traj.dims();
+            // The open gripper stands still for the history before the grip starts.
+            let first = traj.clone().slice([0..b, 0..1, 0..m, 0..3]);
+            let mut parts = vec![first; his - 1];
+            parts.push(traj);
+            let tool = Tensor::cat(parts, 1);
+            let past = Tensor::stack::<4>(vec![state.clone(); his], 1);
+            let (mut predictions, _) = model.rollout(past, tool, frames - 1);
+            state = predictions.pop().expect("a grip has frames");
+        }
+        state
+    }
+}
+
+/// The learned model's prediction of a plan, scored against the target.
+pub struct ModelObjective<'a> {
+    model: &'a PlanningModel,
+    start: Vec<[f32; 3]>,
+    target: Vec<[f32; 3]>,
+    horizon: usize,
+    weights: CostWeights,
+    /// Plans per forward batch.
+    pub batch: usize,
+    /// Plans per gradient batch (each holds the whole rollout's activations).
+    pub gradient_batch: usize,
+    /// What a gradient evaluation counts as, in rollouts.
+    pub gradient_rollouts: f64,
+    spent: f64,
+}
+
+impl<'a> ModelObjective<'a> {
+    /// Plans of `horizon` grips from `start` toward `target` (equal particle counts).
+    pub fn new(
+        model: &'a PlanningModel,
+        start: &[[f32; 3]],
+        target: &[[f32; 3]],
+        horizon: usize,
+        weights: CostWeights,
+    ) -> Result<ModelObjective<'a>> {
+        if start.len() != target.len() {
+            return Err(PlannerError::Config(format!(
+                "the object has {} particles and the target {}; the EMD cost needs equal counts",
+                start.len(),
+                target.len()
+            )));
+        }
+        if horizon == 0 {
+            return Err(PlannerError::Config(
+                "the horizon must be at least 1 grip".into(),
+            ));
+        }
+        Ok(ModelObjective {
+            model,
+            start: start.to_vec(),
+            target: target.to_vec(),
+            horizon,
+            weights,
+            batch: 16,
+            gradient_batch: 4,
+            // Measured: a rollout with gradients takes 4.0–4.7 times a forward one.
+            gradient_rollouts: 4.0,
+            spent: 0.0,
+        })
+    }
+
+    fn params(&self, plans: &[Plan], device: &Device) -> Result<Tensor<2>> {
+        let mut flat: Vec<f32> = Vec::with_capacity(plans.len() * 5 * self.horizon);
+        for plan in plans {
+            if plan.len() != self.horizon {
+                return Err(PlannerError::Config(format!(
+                    "a plan of {} grips for a horizon of {}",
+                    plan.len(),
+                    self.horizon
+                )));
+            }
+            flat.extend(plan.iter().flatten());
+        }
+        Ok(Tensor::<1>::from_floats(flat.as_slice(), device)
+            .reshape([plans.len(), 5 * self.horizon]))
+    }
+
+    fn host_costs(&self, states: &Tensor<3>) -> Result<Vec<f64>> {
+        let n = self.start.len();
+        let points = to_points(states);
+        points
+            .par_chunks(n)
+            .map_init(EmdWorkspace::new, |work, p| {
+                shape_cost(p, &self.target, self.weights, work)
+            })
+            .collect()
+    }
+}
+
+impl Objective for ModelObjective<'_> {
+    fn horizon(&self) -> usize {
+        self.horizon
+    }
+
+    fn costs(&mut self, plans: &[Plan]) -> Result<Vec<f64>> {
+        let model = &self.model.plain;
+        let device = model.device();
+        let mut out = Vec::with_capacity(plans.len());
+        for chunk in plans.chunks(self.batch.max(1)) {
+            let params = self.params(chunk, &device)?;
+            let states = self
+                .model
+                .final_states(model, &self.start, params, self.horizon);
+            out.extend(self.host_costs(&states)?);
+            self.spent += chunk.len() as f64;
+        }
+        Ok(out)
+    }
+
+    fn costs_and_gradients(&mut self, plans: &[Plan]) -> Result<Option<(Vec<f64>, Vec<Plan>)>> {
+        let model = &self.model.autodiff;
+        let device = model.device();
+        let mut costs = Vec::with_capacity(plans.len());
+        let mut grads = Vec::with_capacity(plans.len());
+        for chunk in plans.chunks(self.gradient_batch.max(1)) {
+            let b = chunk.len();
+            let params = self.params(chunk, &device)?.require_grad();
+            let states = self
+                .model
+                .final_states(model, &self.start, params.clone(), self.horizon);
+            costs.extend(self.host_costs(&states)?);
+            let sets: Vec<&[[f32; 3]]> = vec![&self.target; b];
+            let target = from_points(&sets, &device);
+            let losses = set_losses(states, target, self.weights.emd != 0.0)?;
+            // The batch mean times its size: each plan's gradient is that of its own cost.
+            let loss = (losses.emd.mul_scalar(self.weights.emd as f32)
+                + losses.cd.mul_scalar(self.weights.cd as f32))
+            .mul_scalar(b as f32);
+            let g = params
+                .grad(&loss.backward())
+                .map(|g| g.into_data().try_to_vec::<f32>().unwrap_or_default())
+                .unwrap_or_else(|| vec![0.0; b * 5 * self.horizon]);
+            for row in g.chunks_exact(5 * self.horizon) {
+                grads.push(
+                    row.chunks_exact(5)
+                        .map(|c| [c[0], c[1], c[2], c[3], c[4]])
+                        .collect(),
+                );
+            }
+            self.spent += self.gradient_rollouts * b as f64;
+        }
+        Ok(Some((costs, grads)))
+    }
+
+    fn gradient_cost(&self) -> f64 {
+        self.gradient_rollouts
+    }
+
+    fn spent(&self) -> f64 {
+        self.spent
+    }
+
+    fn predict(&mut self, plan: &Plan) -> Result<Vec<[f32; 3]>> {
+        let model = &self.model.plain;
+        let params = self.params(std::slice::from_ref(plan), &model.device())?;
+        let states = self
+            .model
+            .final_states(model, &self.start, params, self.horizon);
+        Ok(to_points(&states))
+    }
+}
+
+/// The MPM simulator as the model: each plan is executed on a copy of the current simulation
+/// and its particles sampled down to the target's count.
+pub struct SimObjective {
+    sim: Simulator,
+    target: Vec<[f32; 3]>,
+    horizon: usize,
+    weights: CostWeights,
+    spent: f64,
+}
+
+impl SimObjective {
+    /// Plans of `horizon` grips on a copy of `sim`.
+    pub fn new(
+        sim: &Simulator,
+        target: &[[f32; 3]],
+        horizon: usize,
+        weights: CostWeights,
+    ) -> SimObjective {
+        SimObjective {
+            sim: sim.clone(),
+            target: target.to_vec(),
+            horizon,
+            weights,
+            spent: 0.0,
+        }
+    }
+
+    fn run(&self, plan: &Plan) -> Result<Vec<[f32; 3]>> {
+        let mut sim = self.sim.clone();
+        let grips: Vec<_> = plan.iter().map(grip_of).collect();
+        sim.run_grips(&grips, &mut |_| {})?;
+        let all = sim.mpm().positions();
+        let idx = farthest_point_sampling(&all, self.target.len(), 0)?;
+        Ok(idx.into_iter().map(|i| all[i]).collect())
+    }
+}
+
+impl Objective for SimObjective {
+    fn horizon(&self) -> usize {
+        self.horizon
+    }
+
+    fn costs(&mut self, plans: &[Plan]) -> Result<Vec<f64>> {
+        let mut work = EmdWorkspace::new();
+        let mut out = Vec::with_capacity(plans.len());
+        for plan in plans {
+            let points = self.run(plan)?;
+            out.push(shape_cost(&points, &self.target, self.weights, &mut work)?);
+            self.spent += 1.0;
+        }
+        Ok(out)
+    }
+
+    fn costs_and_gradients(&mut self, _plans: &[Plan]) -> Result<Option<(Vec<f64>, Vec<Plan>)>> {
+        Ok(None)
+    }
+
+    fn gradient_cost(&self) -> f64 {
+        f64::INFINITY
+    }
+
+    fn spent(&self) -> f64 {
+        self.spent
+    }
+
+    fn predict(&mut self, plan: &Plan) -> Result<Vec<[f32; 3]>> {
+        self.run(plan)
+    }
+}

@@ -1,0 +1,657 @@
+//! Planners behind one trait: random shooting, CEM, projected gradient descent (Adam), L-BFGS
+//! with a backtracking line search, and the paper's default, random shooting refined by L-BFGS.
+//!
+//! All of them search the unit box of [`Bounds`] (5 coordinates per grip), so one step size fits
+//! every parameter, and all stop at the same budget of rollouts, so they compare at equal cost.
+
+use std::time::Instant;
+
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use serde::{Deserialize, Serialize};
+
+use crate::action::{Bounds, Plan, RZ};
+use crate::error::{PlannerError, Result};
+use crate::objective::Objective;
+
+/// The planners by name.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum PlannerKind {
+    /// Uniform grips, no model (a baseline).
+    Random,
+    /// Random shooting: the best of uniform samples.
+    Rs,
+    /// The cross-entropy method.
+    Cem,
+    /// Projected gradient descent with Adam from random starts.
+    Gd,
+    /// Projected L-BFGS with a backtracking line search from random starts.
+    Lbfgs,
+    /// Random shooting, its best few refined by L-BFGS (the paper's default).
+    RsLbfgs,
+}
+
+impl PlannerKind {
+    /// Every planner, in the order of the optimiser comparison.
+    pub const ALL: [PlannerKind; 6] = [
+        PlannerKind::Random,
+        PlannerKind::Rs,
+        PlannerKind::Cem,
+        PlannerKind::Gd,
+        PlannerKind::Lbfgs,
+        PlannerKind::RsLbfgs,
+    ];
+
+    /// The command-line name.
+    pub fn name(self) -> &'static str {
+        match self {
+            PlannerKind::Random => "random",
+            PlannerKind::Rs => "rs",
+            PlannerKind::Cem => "cem",
+            PlannerKind::Gd => "gd",
+            PlannerKind::Lbfgs => "lbfgs",
+            PlannerKind::RsLbfgs => "rs-lbfgs",
+        }
+    }
+
+    /// Parses a command-line name.
+    pub fn parse(s: &str) -> Option<PlannerKind> {
+        PlannerKind::ALL.into_iter().find(|k| k.name() == s)
+    }
+}
+
+/// Budgets and settings of every planner. `Default` plans a two-grip look-ahead in under 20 s
+/// on two cores with the shipped model (one two-grip rollout takes about 1 s there, one with
+/// gradients about 4 s).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct PlannerConfig {
+    /// Which planner.
+    pub kind: PlannerKind,
+    /// Rollouts each plan may spend (a gradient evaluation counts as the objective's
+    /// `gradient_cost`).
+    pub budget: f64,
+    /// Seed; a plan is a deterministic function of it and the inputs.
+    pub seed: u64,
+    /// CEM: refits of the sampling distribution.
+    pub cem_iterations: usize,
+    /// CEM: fraction of each population kept as elites.
+    pub cem_elite_fraction: f64,
+    /// CEM: initial standard deviation, unit-box units.
+    pub cem_initial_std: f64,
+    /// Gradient descent and L-BFGS: random starts.
+    pub starts: usize,
+    /// Gradient descent: Adam's step size, unit-box units.
+    pub gd_learning_rate: f64,
+    /// L-BFGS: correction pairs remembered.
+    pub lbfgs_memory: usize,
+    /// L-BFGS: length of the first step, unit-box units.
+    pub lbfgs_first_step: f64,
+    /// L-BFGS: halvings of the step a line search tries (all in one batch) besides the full
+    /// step.
+    pub line_search_trials: usize,
+    /// RS + L-BFGS: share of the budget spent on random shooting.
+    pub rs_share: f64,
+    /// RS + L-BFGS: best samples refined.
+    pub refine: usize,
+}
+
+impl Default for PlannerConfig {
+    fn default() -> Self {
+        PlannerConfig {
+            kind: PlannerKind::RsLbfgs,
+            budget: 20.0,
+            seed: 0,
+            cem_iterations: 4,
+            cem_elite_fraction: 0.125,
+            cem_initial_std: 0.3,
+            starts: 1,
+            gd_learning_rate: 0.05,
+            lbfgs_memory: 5,
+            lbfgs_first_step: 0.1,
+            line_search_trials: 3,
+            rs_share: 0.5,
+            refine: 1,
+        }
+    }
+}
+
+impl PlannerConfig {
+    /// Refuses settings no planner can run with.
+    pub fn validate(&self) -> Result<()> {
+        let bad = |s: String| Err(PlannerError::Config(s));
+        if !(self.budget.is_finite() && self.budget >= 1.0) {
+            return bad(format!(
+                "planner budget = {} must be at least 1 rollout",
+                self.budget
+            ));
+        }
+        if self.cem_iterations == 0 || self.starts == 0 || self.refine == 0 {
+            return bad("cem_iterations, starts and refine must be at least 1".into());
+        }
+        if !(self.cem_elite_fraction > 0.0 && self.cem_elite_fraction <= 1.0) {
+            return bad(format!(
+                "cem_elite_fraction = {} must lie in (0, 1]",
+                self.cem_elite_fraction
+            ));
+        }
+        if !(self.rs_share > 0.0 && self.rs_share < 1.0) {
+            return bad(format!("rs_share = {} must lie in (0, 1)", self.rs_share));
+        }
+        for (name, v) in [
+            ("cem_initial_std", self.cem_initial_std),
+            ("gd_learning_rate", self.gd_learning_rate),
+            ("lbfgs_first_step", self.lbfgs_first_step),
+        ] {
+            if !(v.is_finite() && v > 0.0) {
+                return bad(format!("{name} = {v} must be positive"));
+            }
+        }
+        Ok(())
+    }
+}
+
+/// The best cost found after so many rollouts.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub struct TracePoint {
+    /// Rollouts spent.
+    pub spent: f64,
+    /// Best cost so far, m.
+    pub best: f64,
+}
+
+/// What a planner found.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct PlanOutcome {
+    /// The best plan.
+    pub plan: Plan,
+    /// Its cost under the objective, m (NaN for the random baseline, which evaluates nothing).
+    pub cost: f64,
+    /// Rollouts spent.
+    pub spent: f64,
+    /// Wall time, s.
+    pub seconds: f64,
+    /// Best cost over the search.
+    pub trace: Vec<TracePoint>,
+}
+
+/// A planner: finds a plan of the objective's horizon within `bounds`.
+pub trait Planner {
+    /// Its name.
+    fn name(&self) -> &'static str;
+    /// Plans.
+    fn plan(&self, objective: &mut dyn Objective, bounds: &Bounds) -> Result<PlanOutcome>;
+}
+
+impl Planner for PlannerConfig {
+    fn name(&self) -> &'static str {
+        self.kind.name()
+    }
+
+    fn plan(&self, objective: &mut dyn Objective, bounds: &Bounds) -> Result<PlanOutcome> {
+        self.validate()?;
+        let start = Instant::now();
+        let mut search = Search::new(objective, *bounds, self.budget);
+        let mut rng = ChaCha8Rng::seed_from_u64(self.seed);
+        match self.kind {
+            PlannerKind::Random => {
+                let u = Bounds::sample_unit(search.grips, &mut rng);
+                search.best_u = u;
+            }
+            PlannerKind::Rs => {
+                random_shooting(&mut search, self.budget, &mut rng)?;
+            }
+            PlannerKind::Cem => cem(&mut search, self, &mut rng)?,
+            PlannerKind::Gd => {
+                let starts = search.random_starts(self.starts, &mut rng);
+                gradient_descent(&mut search, self, starts)?;
+            }
+            PlannerKind::Lbfgs => {
+                let starts = search.random_starts(self.starts, &mut rng);
+                let grips = search.grips;
+                let mut more = || Some(Bounds::sample_unit(grips, &mut rng));
+                lbfgs(&mut search, self, starts, &mut more)?;
+            }
+            PlannerKind::RsLbfgs => {
+                let samples = random_shooting(&mut search, self.rs_share * self.budget, &mut rng)?;
+                let mut ranked: Vec<(f64, Vec<f32>)> = samples;
+                ranked.sort_by(|a, b| a.0.total_cmp(&b.0));
+                let mut ranked = ranked.into_iter().map(|(c, u)| (u, Some(c)));
+                let starts: Vec<(Vec<f32>, Option<f64>)> =
+                    ranked.by_ref().take(self.refine).collect();
+                // A run that stalls is replaced by the next best sample.
+                let mut more = || ranked.next().map(|(u, _)| u);
+                lbfgs(&mut search, self, starts, &mut more)?;
+            }
+        }
+        if search.best_u.is_empty() {
+            return Err(PlannerError::Config(format!(
+                "the budget of {} rollouts allows no evaluation for {}",
+                self.budget,
+                self.kind.name()
+            )));
+        }
+        Ok(PlanOutcome {
+            plan: search.bounds.plan_of(&search.best_u),
+            cost: search.best,
+            spent: search.objective.spent(),
+            seconds: start.elapsed().as_secs_f64(),
+            trace: search.trace,
+        })
+    }
+}
+
+/// Costs of points of the unit box and the gradients there.
+type CostsAndGradients = (Vec<f64>, Vec<Vec<f32>>);
+
+/// An objective seen through the unit box, with the budget and the best plan so far.
+struct Search<'a> {
+    objective: &'a mut dyn Objective,
+    bounds: Bounds,
+    grips: usize,
+    budget: f64,
+    free: Vec<bool>,
+    best: f64,
+    best_u: Vec<f32>,
+    trace: Vec<TracePoint>,
+}
+
+impl<'a> Search<'a> {
+    fn new(objective: &'a mut dyn Objective, bounds: Bounds, budget: f64) -> Search<'a> {
+        let grips = objective.horizon();
+        let free = (0..5 * grips).map(|i| bounds.free()[i % 5]).collect();
+        let budget = budget + objective.spent();
+        Search {
+            objective,
+            bounds,
+            grips,
+            budget,
+            free,
+            best: f64::NAN,
+            best_u: Vec::new(),
+            trace: Vec::new(),
+        }
+    }
+
+    fn left(&self) -> f64 {
+        self.budget - self.objective.spent()
+    }
+
+    /// How many forward evaluations the budget still allows.
+    fn forward_left(&self) -> usize {
+        (self.left() + 1e-9).floor().max(0.0) as usize
+    }
+
+    /// How many gradient evaluations the budget still allows.
+    fn gradients_left(&self) -> usize {
+        (self.left() / self.objective.gradient_cost() + 1e-9)
+            .floor()
+            .max(0.0) as usize
+    }
+
+    fn random_starts(&self, k: usize, rng: &mut ChaCha8Rng) -> Vec<(Vec<f32>, Option<f64>)> {
+        (0..k)
+            .map(|_| (Bounds::sample_unit(self.grips, rng), None))
+            .collect()
+    }
+
+    fn note(&mut self, us: &[Vec<f32>], costs: &[f64]) {
+        for (u, &c) in us.iter().zip(costs) {
+            if c.is_finite() && (self.best.is_nan() || c < self.best) {
+                self.best = c;
+                self.best_u = u.clone();
+            }
+        }
+        self.trace.push(TracePoint {
+            spent: self.objective.spent(),
+            best: self.best,
+        });
+    }
+
+    fn costs(&mut self, us: &[Vec<f32>]) -> Result<Vec<f64>> {
+        let plans: Vec<Plan> = us.iter().map(|u| self.bounds.plan_of(u)).collect();
+        let costs = self.objective.costs(&plans)?;
+        self.note(us, &costs);
+        Ok(costs)
+    }
+
+    /// Costs and gradients in unit-box coordinates (zero along fixed parameters).
+    fn gradients(&mut self, us: &[Vec<f32>]) -> Result<Option<CostsAndGradients>> {
+        let plans: Vec<Plan> = us.iter().map(|u| self.bounds.plan_of(u)).collect();
+        let Some((costs, grads)) = self.objective.costs_and_gradients(&plans)? else {
+            return Ok(None);
+        };
+        self.note(us, &costs);
+        let span = self.bounds.span();
+        let unit = grads
+            .iter()
+            .map(|g| {
+                g.iter()
+                    .flatten()
+                    .enumerate()
+                    .map(|(i, &v)| {
+                        if self.free[i] && v.is_finite() {
+                            v * span[i % 5]
+                        } else {
+                            0.0
+                        }
+                    })
+                    .collect()
+            })
+            .collect();
+        Ok(Some((costs, unit)))
+    }
+}
+
+fn random_shooting(
+    search: &mut Search<'_>,
+    budget: f64,
+    rng: &mut ChaCha8Rng,
+) -> Result<Vec<(f64, Vec<f32>)>> {
+    let n = ((budget + 1e-9).floor() as usize).min(search.forward_left());
+    let us: Vec<Vec<f32>> = (0..n)
+        .map(|_| Bounds::sample_unit(search.grips, rng))
+        .collect();
+    let costs = search.costs(&us)?;
+    Ok(costs.into_iter().zip(us).collect())
+}
+
+fn gaussian(rng: &mut ChaCha8Rng) -> f64 {
+    let u1: f64 = rng.random::<f64>().max(1e-300);
+    let u2: f64 = rng.random();
+    (-2.0 * u1.ln()).sqrt() * (std::f64::consts::TAU * u2).cos()
+}
+
+fn cem(search: &mut Search<'_>, config: &PlannerConfig, rng: &mut ChaCha8Rng) -> Result<()> {
+    let dims = 5 * search.grips;
+    let population = (search.forward_left() / config.cem_iterations).max(1);
+    let elites =
+        ((population as f64 * config.cem_elite_fraction).round() as usize).clamp(1, population);
+    let mut mean = vec![0.5f64; dims];
+    let mut std = vec![config.cem_initial_std; dims];
+    for _ in 0..config.cem_iterations {
+        let n = population.min(search.forward_left());
+        if n == 0 {
+            break;
+        }
+        let us: Vec<Vec<f32>> = (0..n)
+            .map(|_| {
+                let mut u: Vec<f32> = (0..dims)
+                    .map(|i| (mean[i] + std[i] * gaussian(rng)) as f32)
+                    .collect();
+                Bounds::project_unit(&mut u);
+                u
+            })
+            .collect();
+        let costs = search.costs(&us)?;
+        let mut order: Vec<usize> = (0..n).collect();
+        order.sort_by(|&a, &b| costs[a].total_cmp(&costs[b]));
+        let elite: Vec<&Vec<f32>> = order.iter().take(elites).map(|&i| &us[i]).collect();
+        for i in 0..dims {
+            if i % 5 == RZ {
+                // rz is periodic: the circular mean, and deviations taken around it.
+                let (s, c) = elite.iter().fold((0.0, 0.0), |(s, c), u| {
+                    let a = std::f64::consts::TAU * u[i] as f64;
+                    (s + a.sin(), c + a.cos())
+                });
+                let m = (s.atan2(c) / std::f64::consts::TAU).rem_euclid(1.0);
+                let var = elite
+                    .iter()
+                    .map(|u| {
+                        let d = (u[i] as f64 - m + 0.5).rem_euclid(1.0) - 0.5;
+                        d * d
+                    })
+                    .sum::<f64>()
+                    / elite.len() as f64;
+                mean[i] = m;
+                std[i] = var.sqrt().max(0.02);
+            } else {
+                let m = elite.iter().map(|u| u[i] as f64).sum::<f64>() / elite.len() as f64;
+                let var = elite.iter().map(|u| (u[i] as f64 - m).powi(2)).sum::<f64>()
+                    / elite.len() as f64;
+                mean[i] = m;
+                std[i] = var.sqrt().max(0.02);
+            }
+        }
+    }
+    Ok(())
+}
+
+fn gradient_descent(
+    search: &mut Search<'_>,
+    config: &PlannerConfig,
+    starts: Vec<(Vec<f32>, Option<f64>)>,
+) -> Result<()> {
+    let mut xs: Vec<Vec<f32>> = starts.into_iter().map(|(u, _)| u).collect();
+    let dims = 5 * search.grips;
+    let (beta1, beta2, eps) = (0.9f64, 0.999f64, 1e-8f64);
+    let mut m = vec![vec![0.0f64; dims]; xs.len()];
+    let mut v = vec![vec![0.0f64; dims]; xs.len()];
+    let mut t = 0;
+    loop {
+        let k = xs.len().min(search.gradients_left());
+        if k == 0 {
+            break;
+        }
+        xs.truncate(k);
+        let Some((_, grads)) = search.gradients(&xs)? else {
+            return Err(PlannerError::Config(
+                "gradient descent needs an objective with gradients (the learned model)".into(),
+            ));
+        };
+        t += 1;
+        for (s, g) in grads.iter().enumerate() {
+            for i in 0..dims {
+                let gi = g[i] as f64;
+                m[s][i] = beta1 * m[s][i] + (1.0 - beta1) * gi;
+                v[s][i] = beta2 * v[s][i] + (1.0 - beta2) * gi * gi;
+                let mh = m[s][i] / (1.0 - beta1.powi(t));
+                let vh = v[s][i] / (1.0 - beta2.powi(t));
+                xs[s][i] -= (config.gd_learning_rate * mh / (vh.sqrt() + eps)) as f32;
+            }
+            Bounds::project_unit(&mut xs[s]);
+        }
+    }
+    Ok(())
+}
+
+/// One L-BFGS run's state.
+struct Lbfgs {
+    x: Vec<f32>,
+    f: f64,
+    g: Vec<f32>,
+    pairs: Vec<(Vec<f64>, Vec<f64>)>,
+    done: bool,
+}
+
+fn dot(a: &[f64], b: &[f64]) -> f64 {
+    a.iter().zip(b).map(|(x, y)| x * y).sum()
+}
+
+impl Lbfgs {
+    /// The two-loop recursion: `-H·g`, scaled on the first step to `first` unit-box units.
+    fn direction(&self, first: f64) -> Vec<f64> {
+        let g: Vec<f64> = self.g.iter().map(|&v| v as f64).collect();
+        if self.pairs.is_empty() {
+            let norm = g.iter().fold(0.0f64, |m, v| m.max(v.abs())).max(1e-12);
+            return g.iter().map(|v| -first * v / norm).collect();
+        }
+        let mut q = g;
+        let mut alphas = Vec::with_capacity(self.pairs.len());
+        for (s, y) in self.pairs.iter().rev() {
+            let rho = 1.0 / dot(y, s);
+            let a = rho * dot(s, &q);
+            for (qi, yi) in q.iter_mut().zip(y) {
+                *qi -= a * yi;
+            }
+            alphas.push((rho, a));
+        }
+        let (s, y) = self.pairs.last().expect("not empty");
+        let gamma = dot(s, y) / dot(y, y);
+        for v in q.iter_mut() {
+            *v *= gamma;
+        }
+        for ((s, y), (rho, a)) in self.pairs.iter().zip(alphas.into_iter().rev()) {
+            let b = rho * dot(y, &q);
+            for (qi, si) in q.iter_mut().zip(s) {
+                *qi += (a - b) * si;
+            }
+        }
+        q.iter().map(|v| -v).collect()
+    }
+}
+
+fn lbfgs(
+    search: &mut Search<'_>,
+    config: &PlannerConfig,
+    starts: Vec<(Vec<f32>, Option<f64>)>,
+    more: &mut dyn FnMut() -> Option<Vec<f32>>,
+) -> Result<()> {
+    let no_gradients = || {
+        PlannerError::Config("L-BFGS needs an objective with gradients (the learned model)".into())
+    };
+    let k = starts.len().min(search.gradients_left());
+    if k == 0 {
+        return Ok(());
+    }
+    let xs: Vec<Vec<f32>> = starts.into_iter().take(k).map(|(u, _)| u).collect();
+    let (fs, gs) = search.gradients(&xs)?.ok_or_else(no_gradients)?;
+    let mut runs: Vec<Lbfgs> = xs
+        .into_iter()
+        .zip(fs)
+        .zip(gs)
+        .map(|((x, f), g)| Lbfgs {
+            x,
+            f,
+            g,
+            pairs: Vec::new(),
+            done: false,
+        })
+        .collect();
+    loop {
+        // Stalled runs start again from new points while the budget allows.
+        let stalled: Vec<usize> = (0..runs.len()).filter(|&i| runs[i].done).collect();
+        let fresh: Vec<Vec<f32>> = stalled
+            .iter()
+            .take(search.gradients_left().saturating_sub(1))
+            .map_while(|_| more())
+            .collect();
+        if !fresh.is_empty() {
+            let (fs, gs) = search.gradients(&fresh)?.ok_or_else(no_gradients)?;
+            for (((&i, x), f), g) in stalled.iter().zip(fresh).zip(fs).zip(gs) {
+                runs[i] = Lbfgs {
+                    x,
+                    f,
+                    g,
+                    pairs: Vec::new(),
+                    done: false,
+                };
+            }
+        }
+        // A line search over every active run at once, so each round is one batch.
+        let active: Vec<usize> = (0..runs.len()).filter(|&i| !runs[i].done).collect();
+        if active.is_empty() {
+            break;
+        }
+        let directions: Vec<Vec<f64>> = active
+            .iter()
+            .map(|&i| runs[i].direction(config.lbfgs_first_step))
+            .collect();
+        // The trial steps of every active run in one batch: the direction scaled by 1, ½, ¼…
+        // The cost is rugged at small scales (the graph is rebuilt from the positions, the EMD
+        // pairs switch), so the best decreasing trial is taken rather than the first that
+        // passes a sufficient-decrease test.
+        let trials_per_run = config.line_search_trials + 1;
+        let room = search.left() - search.objective.gradient_cost() * active.len() as f64;
+        let per_run = ((room / active.len() as f64).floor().max(0.0) as usize).min(trials_per_run);
+        if per_run == 0 {
+            break;
+        }
+        let mut trials: Vec<Vec<f32>> = Vec::with_capacity(active.len() * per_run);
+        for (a, &i) in active.iter().enumerate() {
+            for t in 0..per_run {
+                let step = 0.5f64.powi(t as i32);
+                let mut u: Vec<f32> = runs[i]
+                    .x
+                    .iter()
+                    .zip(&directions[a])
+                    .map(|(&x, &d)| x + (step * d) as f32)
+                    .collect();
+                Bounds::project_unit(&mut u);
+                trials.push(u);
+            }
+        }
+        let costs = search.costs(&trials)?;
+        let mut accepted: Vec<Option<Vec<f32>>> = vec![None; active.len()];
+        for (a, &i) in active.iter().enumerate() {
+            let mut best = runs[i].f;
+            for t in 0..per_run {
+                let c = costs[a * per_run + t];
+                if c.is_finite() && c < best {
+                    best = c;
+                    accepted[a] = Some(trials[a * per_run + t].clone());
+                }
+            }
+        }
+        let moved: Vec<(usize, Vec<f32>)> = active
+            .iter()
+            .zip(accepted)
+            .filter_map(|(&i, u)| u.map(|u| (i, u)))
+            .collect();
+        for &i in &active {
+            if !moved.iter().any(|(j, _)| *j == i) {
+                // No decrease along this direction: restart from the gradient once, then stop.
+                if runs[i].pairs.is_empty() {
+                    runs[i].done = true;
+                } else {
+                    runs[i].pairs.clear();
+                }
+            }
+        }
+        if moved.is_empty() {
+            continue;
+        }
+        if search.gradients_left() < moved.len() {
+            break;
+        }
+        let us: Vec<Vec<f32>> = moved.iter().map(|(_, u)| u.clone()).collect();
+        let (fs, gs) = search.gradients(&us)?.ok_or_else(no_gradients)?;
+        for (((i, u), f), g) in moved.into_iter().zip(fs).zip(gs) {
+            let run = &mut runs[i];
+            let s: Vec<f64> = (0..u.len())
+                .map(|d| unit_delta(d, u[d], run.x[d]))
+                .collect();
+            let y: Vec<f64> = g
+                .iter()
+                .zip(&run.g)
+                .map(|(&a, &b)| a as f64 - b as f64)
+                .collect();
+            if dot(&s, &y) > 1e-12 {
+                run.pairs.push((s, y));
+                if run.pairs.len() > config.lbfgs_memory {
+                    run.pairs.remove(0);
+                }
+            }
+            run.x = u;
+            run.f = f;
+            run.g = g;
+        }
+    }
+    Ok(())
+}
+
+/// `a - b` of unit coordinate `i`; `rz` may have wrapped around (never by more than half a
+/// period in one step).
+fn unit_delta(i: usize, a: f32, b: f32) -> f64 {
+    let d = (a - b) as f64;
+    if i % 5 != RZ {
+        d
+    } else if d > 0.5 {
+        d - 1.0
+    } else if d < -0.5 {
+        d + 1.0
+    } else {
+        d
+    }
+}

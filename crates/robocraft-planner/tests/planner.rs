@@ -1,0 +1,326 @@
+//! Planners on problems with known optima: an analytic bowl over the grip parameters, and a
+//! target made by simulating a known grip, planned through the shipped model.
+
+use std::f32::consts::PI;
+use std::path::Path;
+
+use robocraft_dynamics::burn::prelude::Device;
+use robocraft_dynamics::load_model;
+use robocraft_geom::ops::farthest_point_sampling;
+use robocraft_planner::{
+    grip_of, ActionSpace, Bounds, CostWeights, ModelObjective, Objective, Observe, Plan, Planner,
+    PlannerConfig, PlannerKind, PlanningModel, Result, Scores, SimObjective, World,
+};
+use robocraft_sim::{Scene, Simulator};
+
+/// A smooth bowl with its minimum at `optimum`, in metres of cost, with exact gradients;
+/// it records every plan it is asked about.
+struct Bowl {
+    optimum: Plan,
+    scale: [f32; 5],
+    spent: f64,
+    seen: Vec<Plan>,
+}
+
+impl Bowl {
+    fn new(optimum: Plan) -> Bowl {
+        // Scales so every parameter's range matters alike: m for x, y, z, d; rad for rz.
+        Bowl {
+            optimum,
+            scale: [1.0 / 0.03, 1.0 / 0.03, 1.0 / 0.01, 1.0 / PI, 1.0 / 0.02],
+            spent: 0.0,
+            seen: Vec::new(),
+        }
+    }
+
+    fn delta(&self, i: usize, a: f32, b: f32) -> f32 {
+        let d = a - b;
+        if i == 3 {
+            // rz is periodic with period π.
+            (d + 0.5 * PI).rem_euclid(PI) - 0.5 * PI
+        } else {
+            d
+        }
+    }
+
+    fn cost(&self, plan: &Plan) -> f64 {
+        plan.iter()
+            .zip(&self.optimum)
+            .map(|(p, o)| {
+                (0..5)
+                    .map(|i| ((self.delta(i, p[i], o[i]) * self.scale[i]) as f64).powi(2))
+                    .sum::<f64>()
+            })
+            .sum::<f64>()
+            * 0.01
+    }
+}
+
+impl Objective for Bowl {
+    fn horizon(&self) -> usize {
+        self.optimum.len()
+    }
+
+    fn costs(&mut self, plans: &[Plan]) -> Result<Vec<f64>> {
+        self.spent += plans.len() as f64;
+        self.seen.extend(plans.iter().cloned());
+        Ok(plans.iter().map(|p| self.cost(p)).collect())
+    }
+
+    fn costs_and_gradients(&mut self, plans: &[Plan]) -> Result<Option<(Vec<f64>, Vec<Plan>)>> {
+        self.spent += 4.0 * plans.len() as f64;
+        self.seen.extend(plans.iter().cloned());
+        let grads = plans
+            .iter()
+            .map(|plan| {
+                plan.iter()
+                    .zip(&self.optimum)
+                    .map(|(p, o)| {
+                        std::array::from_fn(|i| {
+                            0.02 * self.delta(i, p[i], o[i]) * self.scale[i] * self.scale[i]
+                        })
+                    })
+                    .collect()
+            })
+            .collect();
+        Ok(Some((plans.iter().map(|p| self.cost(p)).collect(), grads)))
+    }
+
+    fn gradient_cost(&self) -> f64 {
+        4.0
+    }
+
+    fn spent(&self) -> f64 {
+        self.spent
+    }
+
+    fn predict(&mut self, _plan: &Plan) -> Result<Vec<[f32; 3]>> {
+        Ok(Vec::new())
+    }
+}
+
+fn bounds() -> Bounds {
+    Bounds {
+        lo: [-0.03, -0.03, 0.0, 0.0, 0.012],
+        hi: [0.03, 0.03, 0.01, PI, 0.05],
+    }
+}
+
+fn optimum() -> Plan {
+    vec![
+        [0.011, -0.007, 0.004, 2.9, 0.021],
+        [-0.015, 0.004, 0.006, 0.4, 0.035],
+    ]
+}
+
+#[test]
+fn every_planner_descends_a_known_bowl_within_its_budget() {
+    let b = bounds();
+    let mut start = Bowl::new(optimum());
+    let centre = b.plan_of(&[0.5; 10]);
+    let at_centre = start.costs(&[centre]).unwrap()[0];
+    // Reached cost (m) each planner must beat with 400 rollouts; the gradient methods reach
+    // the minimum itself, the sampling methods its neighbourhood.
+    for (kind, bound) in [
+        (PlannerKind::Rs, 0.35),
+        (PlannerKind::Cem, 0.05),
+        (PlannerKind::Gd, 0.02),
+        (PlannerKind::Lbfgs, 1e-4),
+        (PlannerKind::RsLbfgs, 1e-4),
+    ] {
+        let mut bowl = Bowl::new(optimum());
+        let config = PlannerConfig {
+            kind,
+            budget: 400.0,
+            starts: 2,
+            ..PlannerConfig::default()
+        };
+        let out = config.plan(&mut bowl, &b).unwrap();
+        assert!(
+            out.spent <= 400.0 + 1e-9,
+            "{kind:?} overspent: {}",
+            out.spent
+        );
+        assert!(
+            out.cost < bound && out.cost < at_centre,
+            "{kind:?}: reached {} (bound {bound}, the box's centre {at_centre})",
+            out.cost
+        );
+        assert!((bowl.cost(&out.plan) - out.cost).abs() < 1e-12);
+        // The trace never gets worse.
+        for w in out.trace.windows(2) {
+            assert!(w[1].best <= w[0].best);
+        }
+        // Every plan it asked about lay within the bounds.
+        for plan in &bowl.seen {
+            for g in plan {
+                assert!(
+                    b.contains(g, 1e-6),
+                    "{kind:?} evaluated {g:?} outside the bounds"
+                );
+            }
+        }
+    }
+}
+
+#[test]
+fn plans_are_deterministic_for_a_seed_and_differ_across_seeds() {
+    let b = bounds();
+    for kind in [PlannerKind::Rs, PlannerKind::Cem, PlannerKind::RsLbfgs] {
+        let run = |seed| {
+            let config = PlannerConfig {
+                kind,
+                budget: 40.0,
+                seed,
+                ..PlannerConfig::default()
+            };
+            config.plan(&mut Bowl::new(optimum()), &b).unwrap().plan
+        };
+        assert_eq!(run(3), run(3), "{kind:?}");
+        assert_ne!(run(3), run(4), "{kind:?}");
+    }
+}
+
+#[test]
+fn rz_wraps_around_and_the_others_clamp() {
+    let mut u = vec![1.2, -0.3, 0.5, 1.25, 0.7, 0.1, 0.2, 0.3, -0.25, 2.0];
+    Bounds::project_unit(&mut u);
+    assert_eq!(&u[..3], &[1.0, 0.0, 0.5]);
+    assert!((u[3] - 0.25).abs() < 1e-6);
+    assert!((u[8] - 0.75).abs() < 1e-6);
+    assert_eq!(u[9], 1.0);
+    // A bowl whose optimum sits at rz just above 0 is found from rz just below π.
+    let mut opt = optimum();
+    opt[0][3] = 0.02;
+    let mut bowl = Bowl::new(opt.clone());
+    let config = PlannerConfig {
+        kind: PlannerKind::Lbfgs,
+        budget: 200.0,
+        ..PlannerConfig::default()
+    };
+    let out = config.plan(&mut bowl, &bounds()).unwrap();
+    let drz = (out.plan[0][3] - opt[0][3] + 0.5 * PI).rem_euclid(PI) - 0.5 * PI;
+    assert!(
+        drz.abs() < 1e-2,
+        "rz {} against {}",
+        out.plan[0][3],
+        opt[0][3]
+    );
+}
+
+#[test]
+fn action_space_bounds_follow_the_object_and_refuse_bad_ranges() {
+    let object = vec![[-0.02f32, -0.01, 0.0], [0.03, 0.02, 0.025]];
+    let space = ActionSpace::default();
+    let b = space.bounds(&object).unwrap();
+    assert_eq!(b.lo[0], -0.02 - space.center_margin);
+    assert_eq!(b.hi[1], 0.02 + space.center_margin);
+    assert_eq!((b.lo[3], b.hi[3]), (0.0, PI));
+    assert_eq!(b.free(), [true, true, false, true, true]);
+    assert!(space.bounds(&[]).is_err());
+    let wide = ActionSpace {
+        d: [0.01, 0.09],
+        ..ActionSpace::default()
+    };
+    let err = wide.validate(0.08).unwrap_err().to_string();
+    assert!(err.contains("opening"), "{err}");
+    let bad = PlannerConfig {
+        budget: 0.0,
+        ..PlannerConfig::default()
+    };
+    assert!(bad.validate().is_err());
+}
+
+fn shipped_model() -> PlanningModel {
+    let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../models/default");
+    let (model, config) = load_model(&dir, &Device::flex().autodiff()).expect("models/default");
+    PlanningModel::new(model, &config, Scene::default().gripper)
+}
+
+fn block_particles(sim: &Simulator) -> Vec<[f32; 3]> {
+    let all = sim.mpm().positions();
+    let idx = farthest_point_sampling(&all, 300, 0).unwrap();
+    idx.into_iter().map(|i| all[i]).collect()
+}
+
+const KNOWN: [f32; 5] = [0.004, -0.003, 0.002, 0.6, 0.02];
+
+/// The target is what the model makes of a known grip, so the objective's optimum is known
+/// (zero at that grip); planning from the untouched block through the network's gradients must
+/// come near it.
+#[test]
+fn planning_through_the_model_recovers_a_known_grip() {
+    let scene = Scene::default();
+    let start = block_particles(&Simulator::new(&scene).unwrap());
+    let model = shipped_model();
+    let mut maker = ModelObjective::new(&model, &start, &start, 1, CostWeights::default()).unwrap();
+    let target = maker.predict(&vec![KNOWN]).unwrap();
+    let spacing = (0.06f64 * 0.06 * 0.025 / 300.0).cbrt();
+
+    let bounds = ActionSpace::default().bounds(&start).unwrap();
+    let mut objective =
+        ModelObjective::new(&model, &start, &target, 1, CostWeights::default()).unwrap();
+    let untouched = objective.costs(&[vec![[KNOWN[0], KNOWN[1], KNOWN[2], KNOWN[3], 0.05]]]);
+    let untouched = untouched.unwrap()[0];
+    let untouched_state = Scores::of(&start, &target).unwrap();
+    // Measured with 40 rollouts, from CD 1.04 spacings untouched: CEM reaches 0.60, RS +
+    // L-BFGS 0.86; the bounds leave room for other seeds' luck, not for a broken search.
+    for (kind, fraction) in [(PlannerKind::Cem, 0.7), (PlannerKind::RsLbfgs, 0.9)] {
+        let bound = fraction * untouched_state.cd / spacing;
+        let config = PlannerConfig {
+            kind,
+            budget: 40.0,
+            ..PlannerConfig::default()
+        };
+        let mut objective =
+            ModelObjective::new(&model, &start, &target, 1, CostWeights::default()).unwrap();
+        let out = config.plan(&mut objective, &bounds).unwrap();
+        assert!(out.spent <= 40.0);
+        assert!(bounds.contains(&out.plan[0], 1e-6));
+        let predicted = objective.predict(&out.plan).unwrap();
+        let cd = Scores::of(&predicted, &target).unwrap().cd / spacing;
+        eprintln!("{kind:?}: {:?}, CD {cd:.3} spacings", out.plan[0]);
+        assert!(
+            cd < bound,
+            "{kind:?} recovered {:?} for {KNOWN:?}: CD {cd:.3} spacings (cost {:.3}; untouched CD {:.3}, a light grip's cost {:.3})",
+            out.plan[0],
+            out.cost / spacing,
+            untouched_state.cd / spacing,
+            untouched / spacing
+        );
+        // Gradients and forward costs agree on the same plan.
+        let (costs, grads) = objective
+            .costs_and_gradients(std::slice::from_ref(&out.plan))
+            .unwrap()
+            .unwrap();
+        assert!((costs[0] - out.cost).abs() < 1e-6 * out.cost.max(1e-3));
+        assert!(grads[0][0].iter().all(|g| g.is_finite()));
+    }
+}
+
+/// The sim-in-the-loop objective on a known simulated grip: only `d` is free, and the best of
+/// four simulated gaps is the one nearest the known gap.
+#[test]
+fn simulator_objective_ranks_a_known_grip_first() {
+    let mut scene = Scene::default();
+    scene.object.particles = 3000;
+    let mut sim = Simulator::new(&scene).unwrap();
+    let start = block_particles(&sim);
+    sim.run_grips(&[grip_of(&KNOWN)], &mut |_| {}).unwrap();
+    let target = block_particles(&sim);
+    let world = World::new(&scene, Observe::Gt, 300, 0).unwrap();
+    let mut objective = SimObjective::new(world.sim(), &target, 1, CostWeights::default());
+    let plans: Vec<Plan> = [0.045f32, 0.03, 0.021, 0.014]
+        .iter()
+        .map(|&d| vec![[KNOWN[0], KNOWN[1], KNOWN[2], KNOWN[3], d]])
+        .collect();
+    let costs = objective.costs(&plans).unwrap();
+    assert_eq!(objective.spent(), 4.0);
+    let best = (0..4)
+        .min_by(|&a, &b| costs[a].total_cmp(&costs[b]))
+        .unwrap();
+    assert_eq!(best, 2, "costs {costs:?}");
+    let untouched = Scores::of(&start, &target).unwrap().emd;
+    assert!(costs[2] < 0.5 * untouched, "{costs:?} against {untouched}");
+    assert!(objective.costs_and_gradients(&plans).unwrap().is_none());
+}

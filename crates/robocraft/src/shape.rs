@@ -1,0 +1,800 @@
+//! `robocraft shape` and `robocraft benchmark`: closed-loop shaping toward targets.
+
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+use anyhow::{bail, Context, Result};
+use clap::Args;
+use indicatif::{ProgressBar, ProgressStyle};
+use robocraft_dynamics::burn::prelude::Device;
+use robocraft_dynamics::load_model;
+use robocraft_geom::io::write_atomic;
+use robocraft_geom::Points;
+use robocraft_planner::{
+    grip_of, CostWeights, ModelObjective, Mpc, MpcConfig, MpcResult, MpcStep, Objective, Observe,
+    PlanWith, Planner, PlannerConfig, PlannerKind, PlanningModel, Scores,
+};
+use robocraft_shapes::{canonical_name, resolve_target, target_names, TargetSpec};
+use robocraft_sim::objects::fill_object;
+use robocraft_sim::{FingerShape, GripList, GripperTrajectory, Scene};
+use serde::Serialize;
+
+use crate::plot::TopSide;
+use crate::targets::params_for_scene;
+
+/// Where `shape` looks for the shipped model when `--model` is not given: `models/default`
+/// under the working directory, then under the source tree the binary was built from.
+fn default_model() -> Result<PathBuf> {
+    let candidates = [
+        PathBuf::from("models/default"),
+        Path::new(env!("CARGO_MANIFEST_DIR")).join("../../models/default"),
+    ];
+    for c in &candidates {
+        if c.join("config.json").is_file() {
+            return Ok(c.clone());
+        }
+    }
+    bail!(
+        "no --model given and the shipped model is missing: looked for {} and {}",
+        candidates[0].join("config.json").display(),
+        candidates[1].join("config.json").display()
+    )
+}
+
+/// Settings shared by `shape` and `benchmark`.
+#[derive(Args, Clone)]
+pub struct ShapeSettings {
+    /// Model folder (default: the shipped `models/default`).
+    #[arg(long)]
+    pub model: Option<PathBuf>,
+    /// Planner: rs-lbfgs (the paper's), rs, cem, gd, lbfgs, random (no model), or sim (random
+    /// shooting through the MPM simulator itself).
+    #[arg(long, default_value = "rs-lbfgs")]
+    pub planner: String,
+    /// How the object is observed between grips: perception (cameras and the perception
+    /// pipeline) or gt (the simulator's particles).
+    #[arg(long, default_value = "perception")]
+    pub observe: String,
+    /// Grips executed at most.
+    #[arg(long, default_value_t = 5)]
+    pub max_grips: usize,
+    /// Grips planned ahead (default 2; 1 for the sim planner).
+    #[arg(long)]
+    pub horizon: Option<usize>,
+    /// Rollouts each plan may spend (default 20, a gradient counting 4; 8 simulations for the
+    /// sim planner).
+    #[arg(long)]
+    pub budget: Option<f64>,
+    /// Stop once the observed cost is under this many particle spacings.
+    #[arg(long, default_value_t = 0.5)]
+    pub stop: f64,
+    /// Planner seed.
+    #[arg(long, default_value_t = 0)]
+    pub seed: u64,
+    /// A preset or scene JSON: the object that is shaped.
+    #[arg(long, default_value = "default")]
+    pub scene: String,
+}
+
+/// Arguments of `robocraft shape`.
+#[derive(Args)]
+pub struct ShapeArgs {
+    /// A built-in target (A–Z, heart, star, cross, crescent, diamond) or a `.npy`/`.ply` cloud.
+    #[arg(long)]
+    pub target: String,
+    /// Folder for actions.json, result.json, the particles after each grip and the pictures.
+    #[arg(long)]
+    pub out: PathBuf,
+    #[command(flatten)]
+    pub settings: ShapeSettings,
+    /// Print the final metrics as JSON on stdout.
+    #[arg(long)]
+    pub json: bool,
+}
+
+/// One shaping run, everything it needs.
+struct Shaper {
+    scene: Scene,
+    model: Option<PlanningModel>,
+    planner: PlannerConfig,
+    use_sim: bool,
+    mpc: MpcConfig,
+    observe: Observe,
+    spacing: f64,
+    model_dir: Option<PathBuf>,
+}
+
+fn parse_planner(name: &str) -> Result<(PlannerKind, bool)> {
+    if name == "sim" {
+        return Ok((PlannerKind::Rs, true));
+    }
+    match PlannerKind::parse(name) {
+        Some(k) => Ok((k, false)),
+        None => bail!(
+            "--planner `{name}` is not a planner; choose one of rs-lbfgs, rs, cem, gd, lbfgs, random, sim"
+        ),
+    }
+}
+
+impl Shaper {
+    fn new(settings: &ShapeSettings) -> Result<Shaper> {
+        let scene = Scene::resolve(&settings.scene)
+            .with_context(|| format!("loading the scene `{}`", settings.scene))?;
+        let (kind, use_sim) = parse_planner(&settings.planner)?;
+        let observe = match settings.observe.as_str() {
+            "perception" => Observe::Perception,
+            "gt" => Observe::Gt,
+            o => bail!("--observe `{o}` must be perception or gt"),
+        };
+        let needs_model = !use_sim && kind != PlannerKind::Random;
+        let (model, model_dir) = if needs_model {
+            let dir = match &settings.model {
+                Some(d) => d.clone(),
+                None => default_model()?,
+            };
+            let device = Device::flex().autodiff();
+            let (model, config) = load_model(&dir, &device)
+                .with_context(|| format!("loading the model {}", dir.display()))?;
+            (
+                Some(PlanningModel::new(model, &config, scene.gripper.clone())),
+                Some(dir),
+            )
+        } else {
+            (None, None)
+        };
+        let filled = fill_object(&scene.object.shape, scene.object.particles)
+            .context("filling the scene's object to measure its volume")?;
+        let particles = 300usize;
+        let spacing = (filled.volume() as f64 / particles as f64).cbrt();
+        let planner = PlannerConfig {
+            kind,
+            budget: settings.budget.unwrap_or(if use_sim {
+                8.0
+            } else {
+                PlannerConfig::default().budget
+            }),
+            seed: settings.seed,
+            ..PlannerConfig::default()
+        };
+        planner
+            .validate()
+            .context("checking the planner settings")?;
+        let mpc = MpcConfig {
+            horizon: settings.horizon.unwrap_or(if use_sim { 1 } else { 2 }),
+            max_grips: settings.max_grips,
+            stop_cost_spacings: settings.stop,
+            ..MpcConfig::default()
+        };
+        Ok(Shaper {
+            scene,
+            model,
+            planner,
+            use_sim,
+            mpc,
+            observe,
+            spacing,
+            model_dir,
+        })
+    }
+
+    fn planner_name(&self) -> &'static str {
+        if self.use_sim {
+            "sim"
+        } else {
+            self.planner.kind.name()
+        }
+    }
+
+    fn target(&self, spec: &str) -> Result<TargetSpec> {
+        let params = params_for_scene(&self.scene, 300, 0.065, 0)?;
+        let target = resolve_target(spec, &params)
+            .with_context(|| format!("reading the target `{spec}`"))?;
+        if target.points().len() != 300 {
+            bail!(
+                "the target `{spec}` has {} points; shaping compares 300 particles (EMD needs equal counts)",
+                target.points().len()
+            );
+        }
+        Ok(target)
+    }
+
+    /// Shapes toward `target`, writing everything into `out`.
+    fn run(&self, target: &TargetSpec, out: &Path, quiet: bool) -> Result<ShapeReport> {
+        std::fs::create_dir_all(out).with_context(|| format!("creating {}", out.display()))?;
+        let mut world =
+            robocraft_planner::World::new(&self.scene, self.observe, 300, self.planner.seed)
+                .context("starting the simulated world")?;
+        let mpc = Mpc {
+            config: self.mpc.clone(),
+            planner: self.planner.clone(),
+            plan_with: match (&self.model, self.use_sim) {
+                (_, true) => PlanWith::Simulator,
+                (Some(m), false) => PlanWith::Model(m),
+                (None, false) => PlanWith::Simulator,
+            },
+            spacing: self.spacing,
+        };
+        let points = target.points();
+        points
+            .write(&out.join("target.npy"))
+            .with_context(|| format!("writing {}", out.join("target.npy").display()))?;
+        let bar = if quiet {
+            ProgressBar::hidden()
+        } else {
+            ProgressBar::new(self.mpc.max_grips as u64)
+        };
+        bar.set_style(
+            ProgressStyle::with_template("{msg} [{bar:30}] {pos}/{len} grips, {elapsed}")
+                .expect("valid template"),
+        );
+        bar.set_message(format!("shaping {}", target.name()));
+        let picture = Picture::new(points);
+        let mut failure: Option<anyhow::Error> = None;
+        let mut index = 0usize;
+        let result = if self.planner.kind == PlannerKind::Random && !self.use_sim {
+            random_loop(&mut world, points, &self.mpc, &self.planner, &mut |s| {
+                index += 1;
+                if let Err(e) = write_step(out, index, s, &picture, &self.scene) {
+                    failure.get_or_insert(e);
+                }
+                bar.inc(1);
+            })?
+        } else {
+            mpc.run(&mut world, points, &mut |s| {
+                index += 1;
+                if let Err(e) = write_step(out, index, s, &picture, &self.scene) {
+                    failure.get_or_insert(e);
+                }
+                bar.inc(1);
+            })
+            .with_context(|| format!("shaping toward {}", target.name()))?
+        };
+        bar.finish_and_clear();
+        if let Some(e) = failure {
+            return Err(e);
+        }
+        Points::new(result.initial.clone())
+            .write(&out.join("initial.npy"))
+            .context("writing initial.npy")?;
+        let report = ShapeReport::new(self, target, &result);
+        let actions = GripList {
+            grips: result.steps.iter().map(|s| grip_of(&s.grip)).collect(),
+        };
+        write_json(&out.join("actions.json"), &actions)?;
+        write_json(&out.join("result.json"), &report)?;
+        Ok(report)
+    }
+}
+
+/// The random-grip baseline: uniform grips within the action space, no model.
+fn random_loop(
+    world: &mut robocraft_planner::World,
+    target: &Points,
+    config: &MpcConfig,
+    planner: &PlannerConfig,
+    hook: &mut dyn FnMut(&MpcStep),
+) -> Result<MpcResult> {
+    use rand::{Rng, SeedableRng};
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(planner.seed);
+    let initial = world.true_particles()?;
+    let initial_scores = Scores::of(&initial, target)?;
+    let mut observed = world.observe()?;
+    let mut steps = Vec::new();
+    for _ in 0..config.max_grips {
+        let bounds = config.action_space.bounds(&observed)?;
+        let u: [f32; 5] = std::array::from_fn(|_| rng.random::<f32>());
+        let grip = bounds.from_unit(&u);
+        let t = Instant::now();
+        world.execute(&grip_of(&grip))?;
+        observed = world.observe()?;
+        let truth = world.true_particles()?;
+        let step = MpcStep {
+            grip,
+            planned: vec![grip],
+            planned_cost: f64::NAN,
+            predicted: Vec::new(),
+            observed: observed.clone(),
+            scores: Scores::of(&truth, target)?,
+            truth,
+            plan_seconds: 0.0,
+            spent: 0.0,
+            execute_seconds: t.elapsed().as_secs_f64(),
+        };
+        hook(&step);
+        steps.push(step);
+    }
+    Ok(MpcResult {
+        initial,
+        initial_scores,
+        steps,
+        stopped: format!("{} random grips done", config.max_grips),
+    })
+}
+
+fn write_json<T: Serialize>(path: &Path, value: &T) -> Result<()> {
+    let text = serde_json::to_string_pretty(value)?;
+    write_atomic(path, text.as_bytes()).with_context(|| format!("writing {}", path.display()))
+}
+
+/// The top and side views of each grip's result over the target.
+struct Picture {
+    target: Vec<[f32; 3]>,
+    center: [f32; 3],
+}
+
+impl Picture {
+    fn new(target: &[[f32; 3]]) -> Picture {
+        let n = target.len().max(1) as f32;
+        let mut c = [0.0f32; 3];
+        for p in target {
+            for a in 0..3 {
+                c[a] += p[a] / n;
+            }
+        }
+        Picture {
+            target: target.to_vec(),
+            center: [c[0], c[1], 0.0],
+        }
+    }
+
+    fn draw(&self, step: &MpcStep, scene: &Scene) -> crate::plot::Canvas {
+        let mut view = TopSide::new(self.center, 0.12);
+        view.dots(&self.target, [150, 150, 150], 4.0, 0.45);
+        view.dots(&step.truth, [40, 90, 200], 3.0, 0.85);
+        // The fingers where they closed.
+        let traj = GripperTrajectory::new(&grip_of(&step.grip), scene);
+        let poses = traj.finger_poses(traj.closed);
+        for (pose, spec) in poses.iter().zip(&scene.fingers) {
+            let half = 0.5 * spec.length;
+            let a = pose.transform_point(&nalgebra_point(0.0, 0.0, -half));
+            let b = pose.transform_point(&nalgebra_point(0.0, 0.0, half));
+            let flat = matches!(spec.shape, FingerShape::Cylinder);
+            for panel in [view.top, view.side] {
+                view.canvas.finger(
+                    &panel,
+                    &[a.x, a.y, a.z],
+                    &[b.x, b.y, b.z],
+                    spec.radius,
+                    flat,
+                );
+            }
+        }
+        view.finish(0.01)
+    }
+}
+
+fn nalgebra_point(x: f32, y: f32, z: f32) -> nalgebra::Vector3<f32> {
+    nalgebra::Vector3::new(x, y, z)
+}
+
+fn write_step(
+    out: &Path,
+    k: usize,
+    step: &MpcStep,
+    picture: &Picture,
+    scene: &Scene,
+) -> Result<()> {
+    Points::new(step.truth.clone())
+        .write(&out.join(format!("grip_{k}.npy")))
+        .with_context(|| format!("writing grip_{k}.npy"))?;
+    Points::new(step.observed.clone())
+        .write(&out.join(format!("grip_{k}_observed.npy")))
+        .with_context(|| format!("writing grip_{k}_observed.npy"))?;
+    if !step.predicted.is_empty() {
+        Points::new(step.predicted.clone())
+            .write(&out.join(format!("grip_{k}_predicted.npy")))
+            .with_context(|| format!("writing grip_{k}_predicted.npy"))?;
+    }
+    picture
+        .draw(step, scene)
+        .write_png(&out.join(format!("grip_{k}.png")))
+}
+
+/// Per-grip record in result.json.
+#[derive(Serialize)]
+struct GripRecord {
+    grip: [f32; 5],
+    planned_cost: Option<f64>,
+    planned_cost_s: Option<f64>,
+    cd: f64,
+    emd: f64,
+    hd: f64,
+    cd_s: f64,
+    emd_s: f64,
+    hd_s: f64,
+    plan_seconds: f64,
+    rollouts: f64,
+    execute_seconds: f64,
+}
+
+/// result.json, and the line `--json` prints.
+#[derive(Serialize, Clone)]
+pub struct ShapeReport {
+    target: String,
+    planner: String,
+    observe: String,
+    model: Option<String>,
+    budget: f64,
+    horizon: usize,
+    spacing: f64,
+    cd: f64,
+    emd: f64,
+    hd: f64,
+    cd_s: f64,
+    emd_s: f64,
+    hd_s: f64,
+    initial_cd_s: f64,
+    initial_emd_s: f64,
+    initial_hd_s: f64,
+    grips: usize,
+    plan_seconds: Vec<f64>,
+    stopped: String,
+    #[serde(skip_serializing_if = "Vec::is_empty")]
+    per_grip: Vec<serde_json::Value>,
+}
+
+impl ShapeReport {
+    fn new(shaper: &Shaper, target: &TargetSpec, result: &MpcResult) -> ShapeReport {
+        let s = shaper.spacing;
+        let f = result.final_scores();
+        let i = result.initial_scores.in_spacings(s);
+        let per_grip = result
+            .steps
+            .iter()
+            .map(|st| {
+                let sc = st.scores.in_spacings(s);
+                let finite = |v: f64| v.is_finite().then_some(v);
+                serde_json::to_value(GripRecord {
+                    grip: st.grip,
+                    planned_cost: finite(st.planned_cost),
+                    planned_cost_s: finite(st.planned_cost / s),
+                    cd: st.scores.cd,
+                    emd: st.scores.emd,
+                    hd: st.scores.hd,
+                    cd_s: sc.cd,
+                    emd_s: sc.emd,
+                    hd_s: sc.hd,
+                    plan_seconds: st.plan_seconds,
+                    rollouts: st.spent,
+                    execute_seconds: st.execute_seconds,
+                })
+                .expect("serialisable")
+            })
+            .collect();
+        ShapeReport {
+            target: target.name(),
+            planner: shaper.planner_name().to_string(),
+            observe: match shaper.observe {
+                Observe::Perception => "perception".into(),
+                Observe::Gt => "gt".into(),
+            },
+            model: shaper.model_dir.as_ref().map(|d| d.display().to_string()),
+            budget: shaper.planner.budget,
+            horizon: shaper.mpc.horizon,
+            spacing: s,
+            cd: f.cd,
+            emd: f.emd,
+            hd: f.hd,
+            cd_s: f.cd / s,
+            emd_s: f.emd / s,
+            hd_s: f.hd / s,
+            initial_cd_s: i.cd,
+            initial_emd_s: i.emd,
+            initial_hd_s: i.hd,
+            grips: result.steps.len(),
+            plan_seconds: result.steps.iter().map(|st| st.plan_seconds).collect(),
+            stopped: result.stopped.clone(),
+            per_grip,
+        }
+    }
+
+    fn summary(&self) -> serde_json::Value {
+        serde_json::json!({
+            "cd": self.cd, "emd": self.emd, "hd": self.hd,
+            "cd_s": self.cd_s, "emd_s": self.emd_s, "hd_s": self.hd_s,
+            "grips": self.grips, "plan_seconds": self.plan_seconds,
+        })
+    }
+}
+
+/// Runs `robocraft shape`.
+pub fn run_shape(args: &ShapeArgs) -> Result<()> {
+    let shaper = Shaper::new(&args.settings)?;
+    let target = shaper.target(&args.target)?;
+    let report = shaper.run(&target, &args.out, false)?;
+    if args.json {
+        println!("{}", report.summary());
+    } else {
+        eprintln!(
+            "{}: {} grips with {}; CD {:.2} EMD {:.2} HD {:.2} spacings (from {:.2} {:.2} {:.2}); wrote {}",
+            report.target,
+            report.grips,
+            report.planner,
+            report.cd_s,
+            report.emd_s,
+            report.hd_s,
+            report.initial_cd_s,
+            report.initial_emd_s,
+            report.initial_hd_s,
+            args.out.display()
+        );
+    }
+    Ok(())
+}
+
+/// Arguments of `robocraft benchmark`.
+#[derive(Args)]
+pub struct BenchmarkArgs {
+    /// Folder for one sub-folder per target, results.json and results.md.
+    #[arg(long)]
+    pub out: PathBuf,
+    /// `all` or comma-separated target names.
+    #[arg(long, default_value = "all")]
+    pub targets: String,
+    /// The optimiser comparison: these planners (comma-separated, e.g. rs,cem,gd,lbfgs,rs-lbfgs)
+    /// each plan from the initial object toward every target at the same budget, three seeds.
+    #[arg(long, value_delimiter = ',')]
+    pub planners: Vec<String>,
+    /// Only targets i with i % N = I (I/N), so shards on many machines fill one folder.
+    #[arg(long, default_value = "0/1")]
+    pub shard: robocraft_data::collect::Shard,
+    #[command(flatten)]
+    pub settings: ShapeSettings,
+    /// Print results.json on stdout.
+    #[arg(long)]
+    pub json: bool,
+}
+
+/// The paper's five targets (Table III).
+const PAPER_FIVE: [&str; 5] = ["C", "E", "Y", "Z", "heart"];
+
+fn parse_targets(spec: &str) -> Result<Vec<String>> {
+    if spec == "all" {
+        return Ok(target_names());
+    }
+    spec.split(',')
+        .map(|n| {
+            canonical_name(n.trim()).with_context(|| {
+                format!(
+                    "`{n}` is not a target; valid names: all, {}",
+                    target_names().join(", ")
+                )
+            })
+        })
+        .collect()
+}
+
+/// Mean and population standard deviation.
+fn mean_std(v: &[f64]) -> (f64, f64) {
+    let n = v.len().max(1) as f64;
+    let m = v.iter().sum::<f64>() / n;
+    (
+        m,
+        (v.iter().map(|x| (x - m).powi(2)).sum::<f64>() / n).sqrt(),
+    )
+}
+
+/// Runs `robocraft benchmark`.
+pub fn run_benchmark(args: &BenchmarkArgs) -> Result<()> {
+    let names = parse_targets(&args.targets)?;
+    std::fs::create_dir_all(&args.out)
+        .with_context(|| format!("creating {}", args.out.display()))?;
+    let shaper = Shaper::new(&args.settings)?;
+    if !args.planners.is_empty() {
+        return compare_planners(args, &shaper, &names);
+    }
+    let mine: Vec<&String> = names
+        .iter()
+        .enumerate()
+        .filter(|(i, _)| args.shard.contains(*i))
+        .map(|(_, n)| n)
+        .collect();
+    let total = Instant::now();
+    for (k, name) in mine.iter().enumerate() {
+        let dir = args.out.join(name.as_str());
+        if dir.join("result.json").is_file() {
+            tracing::info!(target = %name, "already shaped; skipped");
+            continue;
+        }
+        let target = shaper.target(name)?;
+        let t = Instant::now();
+        let report = shaper.run(&target, &dir, true)?;
+        eprintln!(
+            "[{}/{}] {name}: CD {:.2} EMD {:.2} HD {:.2} spacings after {} grips ({:.0} s)",
+            k + 1,
+            mine.len(),
+            report.cd_s,
+            report.emd_s,
+            report.hd_s,
+            report.grips,
+            t.elapsed().as_secs_f64()
+        );
+    }
+    // The tables cover every target shaped in this folder, whichever shard shaped it.
+    let mut rows: Vec<serde_json::Value> = Vec::new();
+    for name in &names {
+        let path = args.out.join(name).join("result.json");
+        if let Ok(text) = std::fs::read_to_string(&path) {
+            let v: serde_json::Value = serde_json::from_str(&text)
+                .with_context(|| format!("reading {}", path.display()))?;
+            rows.push(v);
+        }
+    }
+    let get = |v: &serde_json::Value, k: &str| v[k].as_f64().unwrap_or(f64::NAN);
+    let stats = |filter: &dyn Fn(&serde_json::Value) -> bool| {
+        let sel: Vec<&serde_json::Value> = rows.iter().filter(|v| filter(v)).collect();
+        let col = |k: &str| mean_std(&sel.iter().map(|v| get(v, k)).collect::<Vec<_>>());
+        serde_json::json!({
+            "targets": sel.len(),
+            "cd_s": col("cd_s"), "emd_s": col("emd_s"), "hd_s": col("hd_s"),
+            "initial_cd_s": col("initial_cd_s"), "initial_emd_s": col("initial_emd_s"),
+            "plan_seconds": mean_std(&sel.iter().flat_map(|v| v["plan_seconds"].as_array().cloned().unwrap_or_default()).filter_map(|x| x.as_f64()).collect::<Vec<_>>()),
+        })
+    };
+    let all = stats(&|_| true);
+    let five = stats(&|v| PAPER_FIVE.contains(&v["target"].as_str().unwrap_or("")));
+    let results = serde_json::json!({
+        "planner": shaper.planner_name(),
+        "observe": args.settings.observe,
+        "budget": shaper.planner.budget,
+        "seconds": total.elapsed().as_secs_f64(),
+        "all": all,
+        "paper_five": five,
+        "targets": rows,
+    });
+    write_json(&args.out.join("results.json"), &results)?;
+    let mut md = String::new();
+    md.push_str(&format!(
+        "# Shaping benchmark: planner {}, observe {}, budget {} rollouts\n\nDistances in particle spacings ({:.2} mm), final true state against the target.\n\n| target | grips | CD | EMD | HD | CD before | plan s/grip |\n|---|---|---|---|---|---|---|\n",
+        shaper.planner_name(),
+        args.settings.observe,
+        shaper.planner.budget,
+        shaper.spacing * 1e3
+    ));
+    for v in &rows {
+        let ps = mean_std(
+            &v["plan_seconds"]
+                .as_array()
+                .cloned()
+                .unwrap_or_default()
+                .iter()
+                .filter_map(|x| x.as_f64())
+                .collect::<Vec<_>>(),
+        );
+        md.push_str(&format!(
+            "| {} | {} | {:.3} | {:.3} | {:.3} | {:.3} | {:.1} |\n",
+            v["target"].as_str().unwrap_or("?"),
+            v["grips"],
+            get(v, "cd_s"),
+            get(v, "emd_s"),
+            get(v, "hd_s"),
+            get(v, "initial_cd_s"),
+            ps.0
+        ));
+    }
+    let line = |label: &str, s: &serde_json::Value| {
+        let ms = |k: &str| {
+            format!(
+                "{:.3} ± {:.3}",
+                s[k][0].as_f64().unwrap_or(f64::NAN),
+                s[k][1].as_f64().unwrap_or(f64::NAN)
+            )
+        };
+        format!(
+            "| **{label}** ({} targets) | | {} | {} | {} | {} | {} |\n",
+            s["targets"],
+            ms("cd_s"),
+            ms("emd_s"),
+            ms("hd_s"),
+            ms("initial_cd_s"),
+            ms("plan_seconds")
+        )
+    };
+    md.push_str(&line("mean", &all));
+    md.push_str(&line("C, E, Y, Z, heart", &five));
+    write_atomic(&args.out.join("results.md"), md.as_bytes())
+        .with_context(|| format!("writing {}", args.out.join("results.md").display()))?;
+    if args.json {
+        println!("{results}");
+    } else {
+        eprintln!(
+            "wrote {} and results.md",
+            args.out.join("results.json").display()
+        );
+    }
+    Ok(())
+}
+
+/// The optimiser comparison: every planner plans from the initial object toward each target
+/// with the same budget; the model's cost of the best plan, and what executing it gives.
+fn compare_planners(args: &BenchmarkArgs, shaper: &Shaper, names: &[String]) -> Result<()> {
+    let kinds: Vec<PlannerKind> = args
+        .planners
+        .iter()
+        .map(|p| {
+            PlannerKind::parse(p).with_context(|| {
+                format!("--planners: `{p}` is not a planner (rs, cem, gd, lbfgs, rs-lbfgs, random)")
+            })
+        })
+        .collect::<Result<_>>()?;
+    let Some(model) = &shaper.model else {
+        bail!("the optimiser comparison plans through the learned model; give a model planner");
+    };
+    let world = robocraft_planner::World::new(&shaper.scene, Observe::Gt, 300, 0)?;
+    let start = world.true_particles()?;
+    let bounds = shaper.mpc.action_space.bounds(&start)?;
+    let mut rows = Vec::new();
+    let seeds = [0u64, 1, 2];
+    for name in names {
+        let target = shaper.target(name)?;
+        for &kind in &kinds {
+            for &seed in &seeds {
+                let config = PlannerConfig {
+                    kind,
+                    seed,
+                    ..shaper.planner.clone()
+                };
+                let mut objective = ModelObjective::new(
+                    model,
+                    &start,
+                    target.points(),
+                    shaper.mpc.horizon,
+                    CostWeights::default(),
+                )?;
+                let outcome = config.plan(&mut objective, &bounds)?;
+                let cost = if outcome.cost.is_finite() {
+                    outcome.cost
+                } else {
+                    objective.costs(std::slice::from_ref(&outcome.plan))?[0]
+                };
+                eprintln!(
+                    "{name} {} seed {seed}: model cost {:.3} spacings, {:.0} rollouts, {:.1} s",
+                    kind.name(),
+                    cost / shaper.spacing,
+                    outcome.spent,
+                    outcome.seconds
+                );
+                rows.push(serde_json::json!({
+                    "target": name, "planner": kind.name(), "seed": seed,
+                    "cost": cost, "cost_s": cost / shaper.spacing,
+                    "rollouts": outcome.spent, "seconds": outcome.seconds,
+                    "trace": outcome.trace,
+                }));
+            }
+        }
+    }
+    let mut md = format!(
+        "# Optimiser comparison: model cost (0.9·EMD + 0.1·CD, particle spacings) of the best {}-grip plan from the initial block, budget {} rollouts, seeds 0–2\n\n| planner | mean cost | std | mean s |\n|---|---|---|---|\n",
+        shaper.mpc.horizon, shaper.planner.budget
+    );
+    let mut summary = Vec::new();
+    for &kind in &kinds {
+        let sel: Vec<&serde_json::Value> = rows
+            .iter()
+            .filter(|r| r["planner"] == kind.name())
+            .collect();
+        let (m, s) = mean_std(
+            &sel.iter()
+                .map(|r| r["cost_s"].as_f64().unwrap_or(f64::NAN))
+                .collect::<Vec<_>>(),
+        );
+        let (t, _) = mean_std(
+            &sel.iter()
+                .map(|r| r["seconds"].as_f64().unwrap_or(f64::NAN))
+                .collect::<Vec<_>>(),
+        );
+        md.push_str(&format!("| {} | {m:.3} | {s:.3} | {t:.1} |\n", kind.name()));
+        summary
+            .push(serde_json::json!({"planner": kind.name(), "cost_s": m, "std": s, "seconds": t}));
+    }
+    let results = serde_json::json!({"budget": shaper.planner.budget, "horizon": shaper.mpc.horizon, "summary": summary, "runs": rows});
+    write_json(&args.out.join("comparison.json"), &results)?;
+    write_atomic(&args.out.join("comparison.md"), md.as_bytes())
+        .with_context(|| format!("writing {}", args.out.join("comparison.md").display()))?;
+    if args.json {
+        println!("{results}");
+    } else {
+        eprint!("{md}");
+    }
+    Ok(())
+}

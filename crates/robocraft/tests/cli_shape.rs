@@ -1,0 +1,183 @@
+//! `robocraft shape` and `robocraft benchmark` end to end on the shipped model, at reduced
+//! budgets, and their errors.
+
+mod common;
+
+use common::{repo, robocraft, temp_dir};
+
+fn stderr(out: &std::process::Output) -> String {
+    String::from_utf8_lossy(&out.stderr).into_owned()
+}
+
+#[test]
+fn shape_runs_the_closed_loop_on_the_shipped_model() {
+    let dir = temp_dir("shape");
+    let out_dir = dir.join("C");
+    // From the repository root, as the README runs it: the shipped model is found there.
+    let out = std::process::Command::new(env!("CARGO_BIN_EXE_robocraft"))
+        .current_dir(repo(""))
+        .args([
+            "shape",
+            "--target",
+            "C",
+            "--out",
+            out_dir.to_str().unwrap(),
+            "--max-grips",
+            "1",
+            "--horizon",
+            "1",
+            "--budget",
+            "2",
+            "--json",
+        ])
+        .output()
+        .unwrap();
+    assert!(out.status.success(), "{}", stderr(&out));
+    let v: serde_json::Value = serde_json::from_slice(&out.stdout).expect("one JSON line");
+    for key in ["cd", "emd", "hd", "cd_s", "emd_s", "hd_s"] {
+        let x = v[key].as_f64().unwrap_or_else(|| panic!("{key} in {v}"));
+        assert!(x.is_finite() && x > 0.0, "{key} = {x}");
+    }
+    assert_eq!(v["grips"], 1);
+    let seconds = v["plan_seconds"].as_array().unwrap();
+    assert_eq!(seconds.len(), 1);
+    // Spacings are the metres over the particle spacing of the default block.
+    let spacing = (0.06f64 * 0.06 * 0.025 / 300.0).cbrt();
+    assert!((v["cd"].as_f64().unwrap() / spacing - v["cd_s"].as_f64().unwrap()).abs() < 1e-3);
+    // actions.json is a grip list the simulator reads back.
+    let actions = out_dir.join("actions.json");
+    let sim = robocraft(&[
+        "simulate",
+        "--grips",
+        actions.to_str().unwrap(),
+        "--out",
+        dir.join("replay").to_str().unwrap(),
+    ]);
+    assert!(sim.status.success(), "{}", stderr(&sim));
+    let result: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out_dir.join("result.json")).unwrap())
+            .unwrap();
+    assert_eq!(result["planner"], "rs-lbfgs");
+    assert_eq!(result["observe"], "perception");
+    assert!(result["per_grip"][0]["planned_cost"].as_f64().unwrap() > 0.0);
+    for f in [
+        "target.npy",
+        "initial.npy",
+        "grip_1.npy",
+        "grip_1_observed.npy",
+        "grip_1_predicted.npy",
+        "grip_1.png",
+    ] {
+        assert!(out_dir.join(f).is_file(), "{f} missing");
+    }
+}
+
+#[test]
+fn benchmark_tabulates_targets_and_compares_planners() {
+    let dir = temp_dir("benchmark");
+    let out = robocraft(&[
+        "benchmark",
+        "--out",
+        dir.to_str().unwrap(),
+        "--targets",
+        "heart",
+        "--planner",
+        "random",
+        "--observe",
+        "gt",
+        "--max-grips",
+        "1",
+        "--json",
+    ]);
+    assert!(out.status.success(), "{}", stderr(&out));
+    let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    assert_eq!(v["all"]["targets"], 1);
+    assert_eq!(v["targets"][0]["target"], "heart");
+    let md = std::fs::read_to_string(dir.join("results.md")).unwrap();
+    assert!(md.contains("| heart | 1 |"), "{md}");
+    assert!(dir.join("heart/grip_1.png").is_file());
+
+    let cmp = dir.join("compare");
+    let out = robocraft(&[
+        "benchmark",
+        "--out",
+        cmp.to_str().unwrap(),
+        "--targets",
+        "heart",
+        "--planners",
+        "rs,lbfgs",
+        "--budget",
+        "4",
+        "--horizon",
+        "1",
+        "--model",
+        &repo("models/default"),
+        "--json",
+    ]);
+    assert!(out.status.success(), "{}", stderr(&out));
+    let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    let runs = v["runs"].as_array().unwrap();
+    assert_eq!(runs.len(), 6, "two planners, three seeds");
+    for r in runs {
+        assert!(r["rollouts"].as_f64().unwrap() <= 4.0);
+        assert!(r["cost_s"].as_f64().unwrap() > 0.0);
+    }
+    assert!(cmp.join("comparison.md").is_file());
+}
+
+#[test]
+fn shape_explains_bad_targets_models_and_planners() {
+    let dir = temp_dir("shape-errors");
+    let run = |args: &[&str]| {
+        let mut all = vec!["shape", "--out", dir.to_str().unwrap()];
+        all.extend_from_slice(args);
+        robocraft(&all)
+    };
+    let model = repo("models/default");
+    let out = run(&["--target", "omega", "--model", &model]);
+    assert_eq!(out.status.code(), Some(1));
+    assert!(stderr(&out).contains("heart"), "{}", stderr(&out));
+
+    let missing = dir.join("nowhere");
+    let out = run(&["--target", "C", "--model", missing.to_str().unwrap()]);
+    assert_eq!(out.status.code(), Some(1));
+    assert!(stderr(&out).contains("nowhere"), "{}", stderr(&out));
+
+    let half = dir.join("half");
+    std::fs::create_dir_all(&half).unwrap();
+    std::fs::copy(format!("{model}/config.json"), half.join("config.json")).unwrap();
+    let out = run(&["--target", "C", "--model", half.to_str().unwrap()]);
+    assert_eq!(out.status.code(), Some(1));
+    assert!(
+        stderr(&out).contains("model.safetensors"),
+        "{}",
+        stderr(&out)
+    );
+
+    let out = run(&["--target", "C", "--model", &model, "--planner", "annealing"]);
+    assert_eq!(out.status.code(), Some(1));
+    assert!(stderr(&out).contains("annealing"), "{}", stderr(&out));
+
+    // A cloud of the wrong size: EMD needs the 300 particles the model works with.
+    let small = dir.join("small.npy");
+    let target = robocraft(&[
+        "targets",
+        "--out",
+        dir.to_str().unwrap(),
+        "--targets",
+        "O",
+        "--particles",
+        "50",
+    ]);
+    assert!(target.status.success(), "{}", stderr(&target));
+    std::fs::rename(dir.join("O.npy"), &small).unwrap();
+    let out = run(&["--target", small.to_str().unwrap(), "--model", &model]);
+    assert_eq!(out.status.code(), Some(1));
+    assert!(stderr(&out).contains("50 points"), "{}", stderr(&out));
+
+    let bad = dir.join("bad.npy");
+    std::fs::write(&bad, b"not an npy file").unwrap();
+    let out = run(&["--target", bad.to_str().unwrap(), "--model", &model]);
+    assert_eq!(out.status.code(), Some(1));
+    assert!(stderr(&out).contains("bad.npy"), "{}", stderr(&out));
+}
