@@ -26,11 +26,15 @@ pub struct ActionSpace {
     /// How far the grip centre may leave the object's footprint (the xy bounding box of its
     /// particles), m.
     pub center_margin: f32,
+    /// How far the grip centre may be from the particles' centroid along x and y, m (the
+    /// behaviour policy's ±1.5 cm: beyond it the learned model has seen no grip, and a planner
+    /// exploits its errors there). The centre's range is the intersection of both.
+    pub center_reach: f32,
     /// Range of the fingertips' height above the table, m; equal ends fix it (the training
     /// data's tips are 2 mm up).
     pub z: [f32; 2],
     /// Range of the closed gap between the fingers' surfaces, m (the training data's
-    /// 1.5–3.5 cm, widened to 1.2–5 cm; the opening is 8 cm).
+    /// 1.5–3.5 cm, widened to lighter grips up to 4.5 cm; the opening is 8 cm).
     pub d: [f32; 2],
 }
 
@@ -38,8 +42,9 @@ impl Default for ActionSpace {
     fn default() -> Self {
         ActionSpace {
             center_margin: 0.005,
+            center_reach: 0.015,
             z: [0.002, 0.002],
-            d: [0.012, 0.05],
+            d: [0.015, 0.045],
         }
     }
 }
@@ -48,11 +53,15 @@ impl ActionSpace {
     /// Refuses ranges no grip fits.
     pub fn validate(&self, opening: f32) -> Result<()> {
         let bad = |s: String| Err(PlannerError::Config(s));
-        if !(self.center_margin.is_finite() && self.center_margin >= 0.0) {
-            return bad(format!(
-                "action space: center_margin = {} m must be finite and non-negative",
-                self.center_margin
-            ));
+        for (name, v) in [
+            ("center_margin", self.center_margin),
+            ("center_reach", self.center_reach),
+        ] {
+            if !(v.is_finite() && v >= 0.0) {
+                return bad(format!(
+                    "action space: {name} = {v} m must be finite and non-negative"
+                ));
+            }
         }
         for (name, r) in [("z", self.z), ("d", self.d)] {
             if !(r[0].is_finite() && r[1].is_finite() && r[0] >= 0.0 && r[0] <= r[1]) {
@@ -76,10 +85,21 @@ impl ActionSpace {
         let (lo, hi) = robocraft_geom::points::bounds(object).ok_or_else(|| {
             PlannerError::Config("the object has no particles to bound grips by".into())
         })?;
-        let m = self.center_margin;
+        let n = object.len() as f32;
+        let centroid: [f32; 2] =
+            std::array::from_fn(|a| object.iter().map(|p| p[a]).sum::<f32>() / n);
+        let (m, r) = (self.center_margin, self.center_reach);
+        // The centroid lies inside the bounding box, so the two ranges always meet.
+        let range = |a: usize| {
+            (
+                (lo[a] - m).max(centroid[a] - r),
+                (hi[a] + m).min(centroid[a] + r),
+            )
+        };
+        let ((x0, x1), (y0, y1)) = (range(0), range(1));
         Ok(Bounds {
-            lo: [lo[0] - m, lo[1] - m, self.z[0], 0.0, self.d[0]],
-            hi: [hi[0] + m, hi[1] + m, self.z[1], PI, self.d[1]],
+            lo: [x0, y0, self.z[0], 0.0, self.d[0]],
+            hi: [x1, y1, self.z[1], PI, self.d[1]],
         })
     }
 }

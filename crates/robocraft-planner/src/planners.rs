@@ -63,7 +63,8 @@ impl PlannerKind {
 
 /// Budgets and settings of every planner. `Default` plans a two-grip look-ahead in under 20 s
 /// on two cores with the shipped model (one two-grip rollout takes about 1 s there, one with
-/// gradients about 4 s).
+/// gradients about 4 s): 8 random samples, a gradient at the best and a line search of 4
+/// trial steps along it.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct PlannerConfig {
@@ -101,7 +102,7 @@ impl Default for PlannerConfig {
     fn default() -> Self {
         PlannerConfig {
             kind: PlannerKind::RsLbfgs,
-            budget: 20.0,
+            budget: 16.0,
             seed: 0,
             cem_iterations: 4,
             cem_elite_fraction: 0.125,
@@ -563,8 +564,10 @@ fn lbfgs(
         // pairs switch), so the best decreasing trial is taken rather than the first that
         // passes a sufficient-decrease test.
         let trials_per_run = config.line_search_trials + 1;
-        let room = search.left() - search.objective.gradient_cost() * active.len() as f64;
-        let per_run = ((room / active.len() as f64).floor().max(0.0) as usize).min(trials_per_run);
+        // Trials the budget still affords; the best of them counts even when no gradient can
+        // follow it.
+        let per_run =
+            ((search.left() / active.len() as f64).floor().max(0.0) as usize).min(trials_per_run);
         if per_run == 0 {
             break;
         }

@@ -210,11 +210,14 @@ fn rz_wraps_around_and_the_others_clamp() {
 
 #[test]
 fn action_space_bounds_follow_the_object_and_refuse_bad_ranges() {
-    let object = vec![[-0.02f32, -0.01, 0.0], [0.03, 0.02, 0.025]];
+    // A long object: along x the reach about the centroid (0.005) binds, along y the footprint.
+    let object = vec![[-0.04f32, -0.005, 0.0], [0.05, 0.003, 0.025]];
     let space = ActionSpace::default();
     let b = space.bounds(&object).unwrap();
-    assert_eq!(b.lo[0], -0.02 - space.center_margin);
-    assert_eq!(b.hi[1], 0.02 + space.center_margin);
+    assert!((b.lo[0] - (0.005 - space.center_reach)).abs() < 1e-7);
+    assert!((b.hi[0] - (0.005 + space.center_reach)).abs() < 1e-7);
+    assert!((b.lo[1] - (-0.005 - space.center_margin)).abs() < 1e-7);
+    assert!((b.hi[1] - (0.003 + space.center_margin)).abs() < 1e-7);
     assert_eq!((b.lo[3], b.hi[3]), (0.0, PI));
     assert_eq!(b.free(), [true, true, false, true, true]);
     assert!(space.bounds(&[]).is_err());

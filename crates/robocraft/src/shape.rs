@@ -61,7 +61,7 @@ pub struct ShapeSettings {
     /// Grips planned ahead (default 2; 1 for the sim planner).
     #[arg(long)]
     pub horizon: Option<usize>,
-    /// Rollouts each plan may spend (default 20, a gradient counting 4; 8 simulations for the
+    /// Rollouts each plan may spend (default 16, a gradient counting 4; 8 simulations for the
     /// sim planner).
     #[arg(long)]
     pub budget: Option<f64>,
