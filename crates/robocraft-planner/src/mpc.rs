@@ -11,7 +11,7 @@ use robocraft_render::{default_rig, FrameSet, RenderParams, Renderer, RigParams,
 use robocraft_sim::{Grip, Scene, Simulator};
 use serde::{Deserialize, Serialize};
 
-use crate::action::{grip_of, ActionSpace, GripParams};
+use crate::action::{grip_of, ActionSpace, GripParams, Plan};
 use crate::error::{PlannerError, Result};
 use crate::objective::{
     shape_cost, CostWeights, ModelObjective, Objective, PlanningModel, SimObjective,
@@ -236,6 +236,8 @@ pub enum PlanWith<'a> {
     Model(&'a PlanningModel),
     /// The MPM simulator, on a copy of the world's state.
     Simulator,
+    /// Nothing: for the random-grip baseline, whose planner evaluates no plan.
+    Nothing,
 }
 
 /// The controller.
@@ -318,6 +320,10 @@ impl Mpc<'_> {
                     // The simulator's prediction is the execution itself: none is stored.
                     (planner.plan(&mut objective, &bounds)?, Vec::new())
                 }
+                PlanWith::Nothing => {
+                    let mut objective = NoObjective { horizon };
+                    (planner.plan(&mut objective, &bounds)?, Vec::new())
+                }
             };
             let plan_seconds = t0.elapsed().as_secs_f64();
             let grip = outcome.plan[0];
@@ -355,5 +361,44 @@ impl Mpc<'_> {
             steps,
             stopped,
         })
+    }
+}
+
+/// The objective of [`PlanWith::Nothing`]: it has a horizon and refuses every evaluation.
+struct NoObjective {
+    horizon: usize,
+}
+
+impl NoObjective {
+    fn refuse<T>(&self) -> Result<T> {
+        Err(PlannerError::Config(
+            "this planner evaluates plans; give it a model or the simulator to plan with".into(),
+        ))
+    }
+}
+
+impl Objective for NoObjective {
+    fn horizon(&self) -> usize {
+        self.horizon
+    }
+
+    fn costs(&mut self, _plans: &[Plan]) -> Result<Vec<f64>> {
+        self.refuse()
+    }
+
+    fn costs_and_gradients(&mut self, _plans: &[Plan]) -> Result<Option<(Vec<f64>, Vec<Plan>)>> {
+        self.refuse()
+    }
+
+    fn gradient_cost(&self) -> f64 {
+        f64::INFINITY
+    }
+
+    fn spent(&self) -> f64 {
+        0.0
+    }
+
+    fn predict(&mut self, _plan: &Plan) -> Result<Vec<[f32; 3]>> {
+        self.refuse()
     }
 }

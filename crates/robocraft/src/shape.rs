@@ -12,7 +12,7 @@ use robocraft_geom::io::write_atomic;
 use robocraft_geom::Points;
 use robocraft_planner::{
     grip_of, CostWeights, ModelObjective, Mpc, MpcConfig, MpcResult, MpcStep, Objective, Observe,
-    PlanWith, Planner, PlannerConfig, PlannerKind, PlanningModel, Scores,
+    PlanWith, Planner, PlannerConfig, PlannerKind, PlanningModel,
 };
 use robocraft_shapes::{canonical_name, resolve_target, target_names, TargetSpec};
 use robocraft_sim::objects::fill_object;
@@ -210,7 +210,8 @@ impl Shaper {
             plan_with: match (&self.model, self.use_sim) {
                 (_, true) => PlanWith::Simulator,
                 (Some(m), false) => PlanWith::Model(m),
-                (None, false) => PlanWith::Simulator,
+                // Only the random baseline comes without a model.
+                (None, false) => PlanWith::Nothing,
             },
             spacing: self.spacing,
         };
@@ -231,24 +232,15 @@ impl Shaper {
         let picture = Picture::new(points);
         let mut failure: Option<anyhow::Error> = None;
         let mut index = 0usize;
-        let result = if self.planner.kind == PlannerKind::Random && !self.use_sim {
-            random_loop(&mut world, points, &self.mpc, &self.planner, &mut |s| {
-                index += 1;
-                if let Err(e) = write_step(out, index, s, &picture, &self.scene) {
-                    failure.get_or_insert(e);
-                }
-                bar.inc(1);
-            })?
-        } else {
-            mpc.run(&mut world, points, &mut |s| {
+        let result = mpc
+            .run(&mut world, points, &mut |s| {
                 index += 1;
                 if let Err(e) = write_step(out, index, s, &picture, &self.scene) {
                     failure.get_or_insert(e);
                 }
                 bar.inc(1);
             })
-            .with_context(|| format!("shaping toward {}", target.name()))?
-        };
+            .with_context(|| format!("shaping toward {}", target.name()))?;
         bar.finish_and_clear();
         if let Some(e) = failure {
             return Err(e);
@@ -264,51 +256,6 @@ impl Shaper {
         write_json(&out.join("result.json"), &report)?;
         Ok(report)
     }
-}
-
-/// The random-grip baseline: uniform grips within the action space, no model.
-fn random_loop(
-    world: &mut robocraft_planner::World,
-    target: &Points,
-    config: &MpcConfig,
-    planner: &PlannerConfig,
-    hook: &mut dyn FnMut(&MpcStep),
-) -> Result<MpcResult> {
-    use rand::{Rng, SeedableRng};
-    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(planner.seed);
-    let initial = world.true_particles()?;
-    let initial_scores = Scores::of(&initial, target)?;
-    let mut observed = world.observe()?;
-    let mut steps = Vec::new();
-    for _ in 0..config.max_grips {
-        let bounds = config.action_space.bounds(&observed)?;
-        let u: [f32; 5] = std::array::from_fn(|_| rng.random::<f32>());
-        let grip = bounds.from_unit(&u);
-        let t = Instant::now();
-        world.execute(&grip_of(&grip))?;
-        observed = world.observe()?;
-        let truth = world.true_particles()?;
-        let step = MpcStep {
-            grip,
-            planned: vec![grip],
-            planned_cost: f64::NAN,
-            predicted: Vec::new(),
-            observed: observed.clone(),
-            scores: Scores::of(&truth, target)?,
-            truth,
-            plan_seconds: 0.0,
-            spent: 0.0,
-            execute_seconds: t.elapsed().as_secs_f64(),
-        };
-        hook(&step);
-        steps.push(step);
-    }
-    Ok(MpcResult {
-        initial,
-        initial_scores,
-        steps,
-        stopped: format!("{} random grips done", config.max_grips),
-    })
 }
 
 fn write_json<T: Serialize>(path: &Path, value: &T) -> Result<()> {
@@ -645,7 +592,7 @@ pub fn run_benchmark(args: &BenchmarkArgs) -> Result<()> {
     write_json(&args.out.join("results.json"), &results)?;
     let mut md = String::new();
     md.push_str(&format!(
-        "# Shaping benchmark: planner {}, observe {}, budget {} rollouts\n\nDistances in particle spacings ({:.2} mm), final true state against the target.\n\n| target | grips | CD | EMD | HD | CD before | plan s/grip |\n|---|---|---|---|---|---|---|\n",
+        "# Shaping benchmark: planner {}, observe {}, budget {} rollouts\n\nDistances in particle spacings ({:.2} mm), final true state against the target.\n\n| target | grips | CD | EMD | HD | CD before | EMD before | plan s/grip |\n|---|---|---|---|---|---|---|---|\n",
         shaper.planner_name(),
         args.settings.observe,
         shaper.planner.budget,
@@ -662,13 +609,14 @@ pub fn run_benchmark(args: &BenchmarkArgs) -> Result<()> {
                 .collect::<Vec<_>>(),
         );
         md.push_str(&format!(
-            "| {} | {} | {:.3} | {:.3} | {:.3} | {:.3} | {:.1} |\n",
+            "| {} | {} | {:.3} | {:.3} | {:.3} | {:.3} | {:.3} | {:.1} |\n",
             v["target"].as_str().unwrap_or("?"),
             v["grips"],
             get(v, "cd_s"),
             get(v, "emd_s"),
             get(v, "hd_s"),
             get(v, "initial_cd_s"),
+            get(v, "initial_emd_s"),
             ps.0
         ));
     }
@@ -681,12 +629,13 @@ pub fn run_benchmark(args: &BenchmarkArgs) -> Result<()> {
             )
         };
         format!(
-            "| **{label}** ({} targets) | | {} | {} | {} | {} | {} |\n",
+            "| **{label}** ({} targets) | | {} | {} | {} | {} | {} | {} |\n",
             s["targets"],
             ms("cd_s"),
             ms("emd_s"),
             ms("hd_s"),
             ms("initial_cd_s"),
+            ms("initial_emd_s"),
             ms("plan_seconds")
         )
     };
