@@ -266,9 +266,9 @@ fn planning_through_the_model_recovers_a_known_grip() {
     let untouched = objective.costs(&[vec![[KNOWN[0], KNOWN[1], KNOWN[2], KNOWN[3], 0.05]]]);
     let untouched = untouched.unwrap()[0];
     let untouched_state = Scores::of(&start, &target).unwrap();
-    // Measured with 40 rollouts, from CD 1.04 spacings untouched: CEM reaches 0.60, RS +
-    // L-BFGS 0.86; the bounds leave room for other seeds' luck, not for a broken search.
-    for (kind, fraction) in [(PlannerKind::Cem, 0.7), (PlannerKind::RsLbfgs, 0.9)] {
+    // Measured with 40 rollouts, from CD 1.04 spacings untouched: CEM reaches 0.43, RS +
+    // L-BFGS 0.70; the bounds leave room for other seeds' luck, not for a broken search.
+    for (kind, fraction) in [(PlannerKind::Cem, 0.6), (PlannerKind::RsLbfgs, 0.8)] {
         let bound = fraction * untouched_state.cd / spacing;
         let config = PlannerConfig {
             kind,
