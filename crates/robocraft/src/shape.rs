@@ -270,14 +270,8 @@ struct Picture {
 }
 
 impl Picture {
-    fn new(target: &[[f32; 3]]) -> Picture {
-        let n = target.len().max(1) as f32;
-        let mut c = [0.0f32; 3];
-        for p in target {
-            for a in 0..3 {
-                c[a] += p[a] / n;
-            }
-        }
+    fn new(target: &Points) -> Picture {
+        let c = target.centroid().unwrap_or([0.0; 3]);
         Picture {
             target: target.to_vec(),
             center: [c[0], c[1], 0.0],
