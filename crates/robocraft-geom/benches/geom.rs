@@ -7,6 +7,7 @@ use std::path::{Path, PathBuf};
 use std::time::Instant;
 
 use rand::{Rng, SeedableRng};
+use robocraft_geom::lap::LapWorkspace;
 use robocraft_geom::metrics::{chamfer, EmdWorkspace};
 use robocraft_geom::ops::{
     crop_box, estimate_normals, farthest_point_sampling, orient_outward, segment_plane,
@@ -25,6 +26,10 @@ fn time<T>(reps: usize, mut f: impl FnMut() -> T) -> (f64, f64, T) {
     }
     times.sort_by(f64::total_cmp);
     (times[reps / 2], times[0], out.expect("reps > 0"))
+}
+
+fn distance(p: &[f32; 3], q: &[f32; 3]) -> f32 {
+    ((p[0] - q[0]).powi(2) + (p[1] - q[1]).powi(2) + (p[2] - q[2]).powi(2)).sqrt()
 }
 
 fn load(dir: &Path, name: &str) -> Points {
@@ -46,10 +51,21 @@ fn main() {
         let mut ws = EmdWorkspace::new();
         let (emd_med, emd_min, e) = time(reps, || ws.emd(&a, &b).unwrap());
         let (cd_med, cd_min, cd) = time(reps * 4, || chamfer(&a, &b).unwrap());
+        // The two assignment stages apart, and the shortest-path solver alone, on one matrix.
+        let cost: Vec<f32> = a
+            .iter()
+            .flat_map(|p| b.iter().map(move |q| distance(p, q)))
+            .collect();
+        let mut lap = LapWorkspace::new();
+        let (auction_med, _, _) = time(reps, || lap.solve(n, &cost).len());
+        let stats = lap.stats;
+        let (jv_med, _, _) = time(reps.min(10), || lap.solve_shortest_paths(n, &cost).len());
         println!(
             "{}",
             serde_json::json!({"bench": "geom_emd_chamfer", "n": n, "threads": threads,
                 "emd_ms_med": emd_med, "emd_ms_min": emd_min, "emd": e.distance,
+                "lap_ms_med": auction_med, "lap_phases": stats.phases, "lap_bids": stats.bids,
+                "lap_augmented": stats.augmented, "lap_shortest_paths_ms_med": jv_med,
                 "chamfer_ms_med": cd_med, "chamfer_ms_min": cd_min, "chamfer": cd})
         );
     }

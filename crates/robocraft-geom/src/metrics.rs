@@ -146,10 +146,17 @@ fn cost(a: &[f32; 3], b: &[f32; 3]) -> f64 {
     (dx * dx + dy * dy + dz * dz).sqrt()
 }
 
+/// The assignment matrix's entry: the same distance in `f32`, which vectorises.
+#[inline]
+fn cost_f32(a: &[f32; 3], b: &[f32; 3]) -> f32 {
+    let (dx, dy, dz) = (a[0] - b[0], a[1] - b[1], a[2] - b[2]);
+    (dx * dx + dy * dy + dz * dz).sqrt()
+}
+
 /// Reusable buffers for [`emd`]: the cost matrix and the assignment solver's scratch.
 #[derive(Default, Debug)]
 pub struct EmdWorkspace {
-    cost: Vec<f64>,
+    cost: Vec<f32>,
     lap: LapWorkspace,
 }
 
@@ -170,10 +177,10 @@ impl EmdWorkspace {
         }
         let n = a.len();
         self.cost.resize(n * n, 0.0);
-        let fill = |(i, row): (usize, &mut [f64])| {
+        let fill = |(i, row): (usize, &mut [f32])| {
             let p = &a[i];
             for (c, q) in row.iter_mut().zip(b) {
-                *c = cost(p, q);
+                *c = cost_f32(p, q);
             }
         };
         if n >= 512 {
@@ -182,10 +189,11 @@ impl EmdWorkspace {
             self.cost.chunks_mut(n).enumerate().for_each(fill);
         }
         let assignment = self.lap.solve(n, &self.cost).to_vec();
+        // The assignment is optimal for the f32 matrix; its distance is summed in f64.
         let total: f64 = assignment
             .iter()
             .enumerate()
-            .map(|(i, &j)| self.cost[i * n + j])
+            .map(|(i, &j)| cost(&a[i], &b[j]))
             .sum();
         Ok(Emd {
             distance: total / n as f64,
@@ -195,7 +203,8 @@ impl EmdWorkspace {
 }
 
 /// Exact Earth Mover's distance: the mean distance under the optimal one-to-one assignment of
-/// `a` to `b` (Jonker–Volgenant on the dense `f64` distance matrix). Equal counts are required.
+/// `a` to `b` (an auction with an exact Jonker–Volgenant finish on the dense distance matrix,
+/// [`crate::lap`]). Equal counts are required.
 pub fn emd(a: &[[f32; 3]], b: &[[f32; 3]]) -> Result<Emd> {
     EmdWorkspace::new().emd(a, b)
 }
