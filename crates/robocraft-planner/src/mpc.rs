@@ -135,7 +135,9 @@ pub struct MpcConfig {
     pub horizon: usize,
     /// Grips executed at most.
     pub max_grips: usize,
-    /// Stop once the observed cost is under this many particle spacings.
+    /// Stop once the observed cost is under this many particle spacings. Two independent
+    /// 300-particle samplings of one target shape already score 0.63 (0.9·EMD 0.59 + 0.1·CD
+    /// 1.02, the mean over the 31 targets), so a threshold under that never stops.
     pub stop_cost_spacings: f64,
     /// The shape cost.
     pub weights: CostWeights,
@@ -148,7 +150,7 @@ impl Default for MpcConfig {
         MpcConfig {
             horizon: 2,
             max_grips: 5,
-            stop_cost_spacings: 0.5,
+            stop_cost_spacings: 0.75,
             weights: CostWeights::default(),
             action_space: ActionSpace::default(),
         }
