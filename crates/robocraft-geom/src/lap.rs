@@ -3,9 +3,9 @@
 //! [`LapWorkspace::solve`] runs in two stages:
 //! 1. **Auction** (Bertsekas 1988) with ε-scaling: unassigned rows bid for their cheapest column
 //!    against the second cheapest, raising its price. Each bid is one contiguous scan of a cost
-//!    row, which runs 8 columns at a time with AVX2 where the CPU has it. It ends with every row
-//!    within ε of its cheapest column (ε-complementary slackness), which is near-optimal but not
-//!    yet provably optimal.
+//!    row, 16 columns a step in two AVX2 lane sets where the CPU has AVX2 (detected at run time).
+//!    A phase ends with every row within ε of its cheapest column (ε-complementary slackness),
+//!    which is near-optimal but not yet provably optimal.
 //! 2. **Exact finish** (Jonker & Volgenant 1987). The auction's prices become the column duals;
 //!    each assigned column's dual is raised by its row's remaining slack so that row is tight; rows
 //!    that the raise left infeasible are freed, and every free row is then inserted by a
