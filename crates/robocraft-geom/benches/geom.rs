@@ -13,6 +13,7 @@ use robocraft_geom::ops::{
     crop_box, estimate_normals, farthest_point_sampling, orient_outward, segment_plane,
     statistical_outlier_removal, voxel_downsample, OutlierParams, RansacParams,
 };
+use robocraft_geom::points::dist2;
 use robocraft_geom::Points;
 
 /// Median and minimum wall time of `reps` runs, milliseconds.
@@ -26,10 +27,6 @@ fn time<T>(reps: usize, mut f: impl FnMut() -> T) -> (f64, f64, T) {
     }
     times.sort_by(f64::total_cmp);
     (times[reps / 2], times[0], out.expect("reps > 0"))
-}
-
-fn distance(p: &[f32; 3], q: &[f32; 3]) -> f32 {
-    ((p[0] - q[0]).powi(2) + (p[1] - q[1]).powi(2) + (p[2] - q[2]).powi(2)).sqrt()
 }
 
 fn load(dir: &Path, name: &str) -> Points {
@@ -54,7 +51,7 @@ fn main() {
         // The two assignment stages apart, and the shortest-path solver alone, on one matrix.
         let cost: Vec<f32> = a
             .iter()
-            .flat_map(|p| b.iter().map(move |q| distance(p, q)))
+            .flat_map(|p| b.iter().map(move |q| dist2(p, q).sqrt()))
             .collect();
         let mut lap = LapWorkspace::new();
         let (auction_med, _, _) = time(reps, || lap.solve(n, &cost).len());

@@ -82,7 +82,8 @@ impl LapWorkspace {
         Self::default()
     }
 
-    fn reset(&mut self, n: usize, cost: &[f32]) {
+    /// Sizes the scratch for `n` rows; returns `true` when `n ≤ 1` and `x` is already the answer.
+    fn reset(&mut self, n: usize, cost: &[f32]) -> bool {
         assert_eq!(cost.len(), n * n, "cost matrix must be n × n");
         debug_assert!(cost.iter().all(|c| c.is_finite()), "costs must be finite");
         self.x.clear();
@@ -101,6 +102,10 @@ impl LapWorkspace {
         self.unique.clear();
         self.unique.resize(n, true);
         self.stats = LapStats::default();
+        if n == 1 {
+            self.x[0] = 0;
+        }
+        n <= 1
     }
 
     /// Solves the assignment problem for the row-major `n × n` matrix `cost` and returns, for
@@ -110,9 +115,7 @@ impl LapWorkspace {
     /// # Shapes
     /// `cost`: `n * n`, row `i` at `cost[i * n..(i + 1) * n]`.
     pub fn solve(&mut self, n: usize, cost: &[f32]) -> &[usize] {
-        self.reset(n, cost);
-        if n <= 1 {
-            self.x.iter_mut().for_each(|x| *x = 0);
+        if self.reset(n, cost) {
             return &self.x;
         }
         let largest = cost.iter().fold(0.0f32, |m, &c| m.max(c.abs()));
@@ -132,9 +135,7 @@ impl LapWorkspace {
     /// Solves the same problem by Jonker–Volgenant alone (column reduction, reduction transfer,
     /// shortest augmenting paths): the reference [`solve`](Self::solve) is checked against.
     pub fn solve_shortest_paths(&mut self, n: usize, cost: &[f32]) -> &[usize] {
-        self.reset(n, cost);
-        if n <= 1 {
-            self.x.iter_mut().for_each(|x| *x = 0);
+        if self.reset(n, cost) {
             return &self.x;
         }
         self.column_reduction(n, cost);

@@ -6,6 +6,7 @@ use rayon::prelude::*;
 
 use crate::error::{GeomError, Result};
 use crate::lap::LapWorkspace;
+use crate::points::dist2;
 use crate::spatial::KdTree;
 
 /// Above this many point pairs the nearest-neighbour search uses k-d trees instead of a scan.
@@ -146,13 +147,6 @@ fn cost(a: &[f32; 3], b: &[f32; 3]) -> f64 {
     (dx * dx + dy * dy + dz * dz).sqrt()
 }
 
-/// The assignment matrix's entry: the same distance in `f32`, which vectorises.
-#[inline]
-fn cost_f32(a: &[f32; 3], b: &[f32; 3]) -> f32 {
-    let (dx, dy, dz) = (a[0] - b[0], a[1] - b[1], a[2] - b[2]);
-    (dx * dx + dy * dy + dz * dz).sqrt()
-}
-
 /// Reusable buffers for [`emd`]: the cost matrix and the assignment solver's scratch.
 #[derive(Default, Debug)]
 pub struct EmdWorkspace {
@@ -180,7 +174,7 @@ impl EmdWorkspace {
         let fill = |(i, row): (usize, &mut [f32])| {
             let p = &a[i];
             for (c, q) in row.iter_mut().zip(b) {
-                *c = cost_f32(p, q);
+                *c = dist2(p, q).sqrt();
             }
         };
         if n >= 512 {

@@ -67,7 +67,7 @@ pub struct ShapeSettings {
     pub budget: Option<f64>,
     /// Stop once the observed cost is under this many particle spacings (two samplings of one
     /// target score 0.63: 0.9·EMD 0.59 + 0.1·CD 1.02).
-    #[arg(long, default_value_t = 0.75)]
+    #[arg(long, default_value_t = MpcConfig::default().stop_cost_spacings)]
     pub stop: f64,
     /// Planner seed.
     #[arg(long, default_value_t = 0)]
