@@ -6,7 +6,7 @@ use rayon::prelude::*;
 
 use crate::error::{GeomError, Result};
 use crate::lap::LapWorkspace;
-use crate::points::dist2;
+use crate::points::{check_finite, dist2};
 use crate::spatial::KdTree;
 
 /// Above this many point pairs the nearest-neighbour search uses k-d trees instead of a scan.
@@ -163,6 +163,9 @@ impl EmdWorkspace {
     /// Exact EMD of `a` and `b` (see [`emd`]), reusing this workspace's memory.
     pub fn emd(&mut self, a: &[[f32; 3]], b: &[[f32; 3]]) -> Result<Emd> {
         check_nonempty(a, b)?;
+        // A NaN cost would poison the auction's prices: refuse it with the point that has it.
+        check_finite(a, "first cloud")?;
+        check_finite(b, "second cloud")?;
         if a.len() != b.len() {
             return Err(GeomError::CountMismatch {
                 n_a: a.len(),
@@ -257,6 +260,14 @@ mod tests {
                 assert!((e.distance - brute_emd(&a, &b)).abs() < 1e-9);
             }
         }
+    }
+
+    #[test]
+    fn emd_refuses_non_finite_points() {
+        let a = [[0.0, 0.0, 0.0], [1.0, 0.0, 0.0]];
+        let b = [[0.0, 0.0, 0.0], [0.0, f32::NAN, 0.0]];
+        let err = emd(&a, &b).unwrap_err().to_string();
+        assert!(err.contains("second cloud") && err.contains('1'), "{err}");
     }
 
     #[test]

@@ -63,21 +63,7 @@ impl Points {
         if self.0.is_empty() {
             return Err(GeomError::Empty { what: what.into() });
         }
-        if let Some((index, p)) = self
-            .0
-            .iter()
-            .enumerate()
-            .find(|(_, p)| !p.iter().all(|v| v.is_finite()))
-        {
-            return Err(GeomError::NonFinite {
-                what: what.into(),
-                index,
-                x: p[0],
-                y: p[1],
-                z: p[2],
-            });
-        }
-        Ok(())
+        check_finite(&self.0, what)
     }
 
     /// Reads an (N, 3) `.npy` (float32 or float64) or a `.ply` file, chosen by extension.
@@ -163,6 +149,24 @@ pub fn bounds(points: &[[f32; 3]]) -> Option<([f32; 3], [f32; 3])> {
         }
         (lo, hi)
     }))
+}
+
+/// An error naming `what` and its first point with a non-finite coordinate, if any.
+pub(crate) fn check_finite(points: &[[f32; 3]], what: &str) -> Result<()> {
+    match points
+        .iter()
+        .enumerate()
+        .find(|(_, p)| !p.iter().all(|v| v.is_finite()))
+    {
+        Some((index, p)) => Err(GeomError::NonFinite {
+            what: what.into(),
+            index,
+            x: p[0],
+            y: p[1],
+            z: p[2],
+        }),
+        None => Ok(()),
+    }
 }
 
 /// Squared Euclidean distance.
