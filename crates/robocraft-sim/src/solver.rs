@@ -85,6 +85,27 @@ impl ColliderShape {
         }
     }
 
+    /// A box, m, outside which [`collide`] leaves a node's velocity alone: the shape's bounds
+    /// grown by the distance where the soft layer's weight `exp(−softness·s)` falls to 0.1, and
+    /// a margin for rounding.
+    fn reach(&self, softness: f32) -> ([f32; 3], [f32; 3]) {
+        // A cylinder lies inside the capsule of its axis and radius.
+        let (a, b, r) = match self {
+            ColliderShape::Capsule(c) => (c.a, c.b, c.radius),
+            ColliderShape::Cylinder(c) => (c.a, c.b, c.radius),
+        };
+        let layer = if softness > 0.0 {
+            std::f32::consts::LN_10 / softness
+        } else {
+            0.0
+        };
+        let grow = r + layer * 1.01 + 1e-5;
+        (
+            [0, 1, 2].map(|i| a[i].min(b[i]) - grow),
+            [0, 1, 2].map(|i| a[i].max(b[i]) + grow),
+        )
+    }
+
     /// Signed distance, m.
     pub fn distance(&self, p: &[f32; 3]) -> f32 {
         let p = nalgebra::Vector3::from(*p);
@@ -193,6 +214,8 @@ pub struct Mpm {
     tile_cursor: Vec<u32>,
     colour_tiles: [Vec<u32>; 4],
     substeps: u64,
+    /// Run the particle-to-grid lanes on AVX2 (detected once; same results either way).
+    wide_lanes: bool,
 }
 
 impl Mpm {
@@ -221,6 +244,7 @@ impl Mpm {
             tile_cursor: vec![0; tiles_per_axis * tiles_per_axis],
             colour_tiles: Default::default(),
             substeps: 0,
+            wide_lanes: has_wide_lanes(),
         }
     }
 
@@ -350,7 +374,9 @@ impl Mpm {
             .for_each(|((p, base), tile)| {
                 let mut b = [0i32; 3];
                 for a in 0..3 {
-                    b[a] = ((p.x[a] - spec.lower[a]) * inv_dx - 0.5).floor() as i32;
+                    // Particles stay at least one cell inside the grid, so the value is
+                    // positive and truncation is the floor (without a libm call).
+                    b[a] = ((p.x[a] - spec.lower[a]) * inv_dx - 0.5) as i32;
                 }
                 *base = b;
                 *tile = (b[0] as usize / TILE * tiles_per_axis + b[1] as usize / TILE) as u32;
@@ -403,17 +429,16 @@ impl Mpm {
         let base = &self.base;
         let order = &self.order;
         let starts = &self.tile_start;
+        let wide = self.wide_lanes;
         for tiles in &self.colour_tiles {
             tiles.par_iter().for_each(|&t| {
                 let range = starts[t as usize] as usize..starts[t as usize + 1] as usize;
-                for chunk in order[range].chunks(LANES) {
-                    // SAFETY: each particle index is in exactly one column, and each column is
-                    // handled by one task, so no other thread touches these particles; columns
-                    // of one colour are 2·TILE cells apart and a particle writes the 3×3×3
-                    // nodes from its base cell, so they write disjoint nodes, and colours run
-                    // one after the other.
-                    unsafe { scatter_chunk(chunk, particles, base, lower, n, grid, k) };
-                }
+                // SAFETY: each particle index is in exactly one column, and each column is
+                // handled by one task, so no other thread touches these particles; columns
+                // of one colour are 2·TILE cells apart and a particle writes the 3×3×3 nodes
+                // from its base cell, so they write disjoint nodes, and colours run one after
+                // the other. `wide` is only set on a CPU with AVX2 and FMA.
+                unsafe { scatter_column(&order[range], particles, base, lower, n, grid, k, wide) };
             });
         }
     }
@@ -427,6 +452,10 @@ impl Mpm {
         }
         let plane = n * n;
         let bound = spec.boundary;
+        let reach: Vec<([f32; 3], [f32; 3])> = colliders
+            .iter()
+            .map(|c| c.shape.reach(k.softness))
+            .collect();
         self.grid[b.lo[0] * plane..b.hi[0] * plane]
             .par_chunks_mut(plane)
             .enumerate()
@@ -447,8 +476,11 @@ impl Mpm {
                         ];
                         if !colliders.is_empty() {
                             let x = spec.node_position(i, j, kk);
-                            for c in colliders {
-                                v = collide(c, &x, v, k.softness);
+                            for (c, (lo, hi)) in colliders.iter().zip(&reach) {
+                                let near = (0..3).all(|a| x[a] >= lo[a] && x[a] <= hi[a]);
+                                if near {
+                                    v = collide(c, &x, v, k.softness);
+                                }
                             }
                         }
                         let idx = [i, j, kk];
@@ -486,60 +518,12 @@ impl Mpm {
 
     fn grid_to_particle(&mut self, k: &StepConstants) {
         let spec = self.grid_spec;
-        let n = spec.cells;
         let grid = &self.grid;
-        let (lo, hi) = spec.particle_bounds();
+        let wide = self.wide_lanes;
         self.particles
-            .par_iter_mut()
-            .zip(self.base.par_iter())
-            .with_min_len(512)
-            .for_each(|(p, b)| {
-                let mut fx = [0.0f32; 3];
-                let mut w = [[0.0f32; 3]; 3];
-                for a in 0..3 {
-                    fx[a] = (p.x[a] - spec.lower[a]) * k.inv_dx - b[a] as f32;
-                    w[a] = weights(fx[a]);
-                }
-                // Accumulated as 4-wide columns (x, y, z, unused) so each node is a few
-                // vector operations: v = Σ w g, B[:, c] = Σ w g d_c.
-                let mut v4 = [0.0f32; 4];
-                let mut b4 = [[0.0f32; 4]; 3];
-                let (bi, bj, bk) = (b[0] as usize, b[1] as usize, b[2] as usize);
-                for oi in 0..3 {
-                    let di = oi as f32 - fx[0];
-                    for oj in 0..3 {
-                        let dj = oj as f32 - fx[1];
-                        let wij = w[0][oi] * w[1][oj];
-                        let row = ((bi + oi) * n + bj + oj) * n + bk;
-                        for ok in 0..3 {
-                            let dk = ok as f32 - fx[2];
-                            let g = grid[row + ok];
-                            let wt = wij * w[2][ok];
-                            let d = [di, dj, dk];
-                            for a in 0..4 {
-                                let wg = wt * g[a];
-                                v4[a] += wg;
-                                for (c, col) in b4.iter_mut().enumerate() {
-                                    col[a] += wg * d[c];
-                                }
-                            }
-                        }
-                    }
-                }
-                let scale = 4.0 * k.inv_dx;
-                let v = [v4[0], v4[1], v4[2]];
-                let mut bmat = [[0.0f32; 3]; 3];
-                for a in 0..3 {
-                    for c in 0..3 {
-                        bmat[a][c] = b4[c][a] * scale;
-                    }
-                }
-                p.v = v;
-                p.c = bmat;
-                for a in 0..3 {
-                    p.x[a] = (p.x[a] + k.dt * v[a]).clamp(lo[a], hi[a]);
-                }
-            });
+            .par_chunks_mut(G2P_CHUNK)
+            .zip(self.base.par_chunks(G2P_CHUNK))
+            .for_each(|(ps, bs)| gather_chunk(ps, bs, grid, &spec, k, wide));
     }
 
     /// Whether every particle's state is finite; the first offender otherwise.
@@ -552,6 +536,106 @@ impl Mpm {
                     .all(|v| v.is_finite());
             (!ok).then(|| format!("particle {i} has position {:?}, velocity {:?}", p.x, p.v))
         })
+    }
+}
+
+/// Particles per grid-to-particle task.
+const G2P_CHUNK: usize = 512;
+
+/// [`gather_particle`] for each particle of a chunk, with AVX registers where `wide`.
+#[inline(always)]
+fn gather_chunk(
+    particles: &mut [Particle],
+    base: &[[i32; 3]],
+    grid: &[[f32; 4]],
+    spec: &GridSpec,
+    k: &StepConstants,
+    wide: bool,
+) {
+    #[cfg(target_arch = "x86_64")]
+    if wide {
+        // SAFETY: `wide` is only set on a CPU with AVX2 and FMA.
+        return unsafe { gather_chunk_avx2(particles, base, grid, spec, k) };
+    }
+    let _ = wide;
+    for (p, b) in particles.iter_mut().zip(base) {
+        gather_particle(p, b, grid, spec, k);
+    }
+}
+
+/// [`gather_chunk`] compiled for AVX2 (bitwise the same results, as [`scatter_column_avx2`]).
+///
+/// # Safety
+/// Only on a CPU with AVX2 and FMA.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,fma")]
+unsafe fn gather_chunk_avx2(
+    particles: &mut [Particle],
+    base: &[[i32; 3]],
+    grid: &[[f32; 4]],
+    spec: &GridSpec,
+    k: &StepConstants,
+) {
+    for (p, b) in particles.iter_mut().zip(base) {
+        gather_particle(p, b, grid, spec, k);
+    }
+}
+
+/// The APIC gather of one particle: new velocity and affine field from the grid, then its move.
+#[inline(always)]
+fn gather_particle(
+    p: &mut Particle,
+    b: &[i32; 3],
+    grid: &[[f32; 4]],
+    spec: &GridSpec,
+    k: &StepConstants,
+) {
+    let n = spec.cells;
+    let (lo, hi) = spec.particle_bounds();
+    let mut fx = [0.0f32; 3];
+    let mut w = [[0.0f32; 3]; 3];
+    for a in 0..3 {
+        fx[a] = (p.x[a] - spec.lower[a]) * k.inv_dx - b[a] as f32;
+        w[a] = weights(fx[a]);
+    }
+    // Accumulated as 4-wide columns (x, y, z, unused) so each node is a few vector
+    // operations: v = Σ w g, B[:, c] = Σ w g d_c.
+    let mut v4 = [0.0f32; 4];
+    let mut b4 = [[0.0f32; 4]; 3];
+    let (bi, bj, bk) = (b[0] as usize, b[1] as usize, b[2] as usize);
+    for oi in 0..3 {
+        let di = oi as f32 - fx[0];
+        for oj in 0..3 {
+            let dj = oj as f32 - fx[1];
+            let wij = w[0][oi] * w[1][oj];
+            let row = ((bi + oi) * n + bj + oj) * n + bk;
+            for ok in 0..3 {
+                let dk = ok as f32 - fx[2];
+                let g = grid[row + ok];
+                let wt = wij * w[2][ok];
+                let d = [di, dj, dk];
+                for a in 0..4 {
+                    let wg = wt * g[a];
+                    v4[a] += wg;
+                    for (c, col) in b4.iter_mut().enumerate() {
+                        col[a] += wg * d[c];
+                    }
+                }
+            }
+        }
+    }
+    let scale = 4.0 * k.inv_dx;
+    let v = [v4[0], v4[1], v4[2]];
+    let mut bmat = [[0.0f32; 3]; 3];
+    for a in 0..3 {
+        for c in 0..3 {
+            bmat[a][c] = b4[c][a] * scale;
+        }
+    }
+    p.v = v;
+    p.c = bmat;
+    for a in 0..3 {
+        p.x[a] = (p.x[a] + k.dt * v[a]).clamp(lo[a], hi[a]);
     }
 }
 
@@ -602,6 +686,66 @@ unsafe fn scatter_chunk(
             }
         }
         scatter_particle(p, &a, base[pi as usize], lower, n, grid.get(), k);
+    }
+}
+
+/// [`scatter_chunk`] over one column's particles, with 8-wide AVX registers where `wide`.
+///
+/// # Safety
+/// As [`scatter_chunk`], for every particle of `column`; `wide` only on a CPU with AVX2 and FMA.
+#[allow(clippy::too_many_arguments)]
+#[inline(always)]
+unsafe fn scatter_column(
+    column: &[u32],
+    particles: SyncPtr<Particle>,
+    base: &[[i32; 3]],
+    lower: [f32; 3],
+    n: usize,
+    grid: SyncPtr<[f32; 4]>,
+    k: &StepConstants,
+    wide: bool,
+) {
+    #[cfg(target_arch = "x86_64")]
+    if wide {
+        return scatter_column_avx2(column, particles, base, lower, n, grid, k);
+    }
+    let _ = wide;
+    for chunk in column.chunks(LANES) {
+        scatter_chunk(chunk, particles, base, lower, n, grid, k);
+    }
+}
+
+/// The same code compiled for AVX2: one instruction per lane operation instead of two SSE
+/// ones. Rust never fuses a multiply and an add on its own, so the results are bitwise those
+/// of the portable build.
+///
+/// # Safety
+/// As [`scatter_column`], on a CPU with AVX2 and FMA.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,fma")]
+unsafe fn scatter_column_avx2(
+    column: &[u32],
+    particles: SyncPtr<Particle>,
+    base: &[[i32; 3]],
+    lower: [f32; 3],
+    n: usize,
+    grid: SyncPtr<[f32; 4]>,
+    k: &StepConstants,
+) {
+    for chunk in column.chunks(LANES) {
+        scatter_chunk(chunk, particles, base, lower, n, grid, k);
+    }
+}
+
+/// Whether this CPU runs [`scatter_column_avx2`].
+fn has_wide_lanes() -> bool {
+    #[cfg(target_arch = "x86_64")]
+    {
+        std::arch::is_x86_feature_detected!("avx2") && std::arch::is_x86_feature_detected!("fma")
+    }
+    #[cfg(not(target_arch = "x86_64"))]
+    {
+        false
     }
 }
 
@@ -781,4 +925,129 @@ fn collide(c: &Collider, x: &[f32; 3], v: [f32; 3], softness: f32) -> [f32; 3] {
         c.velocity[1] + rel[1] * keep + tangential[1] * influence,
         c.velocity[2] + rel[2] * keep + tangential[2] * influence,
     ]
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use rand::{Rng, SeedableRng};
+
+    /// A 2 cm block of 4,096 particles with random velocities and affine fields, squeezed by a
+    /// capsule and a cylinder moving into it.
+    fn squeezed_block() -> (Mpm, [Collider; 2]) {
+        let spec = GridSpec {
+            lower: [-0.05, -0.05, -3.0 * 0.1 / 32.0],
+            dx: 0.1 / 32.0,
+            cells: 32,
+            boundary: 3,
+        };
+        let mut positions = Vec::new();
+        for i in 0..16 {
+            for j in 0..16 {
+                for k in 0..16 {
+                    let at = |v: usize| -0.01 + (v as f32 + 0.5) * 0.02 / 16.0;
+                    positions.push([at(i), at(j), at(k) + 0.011]);
+                }
+            }
+        }
+        let mut mpm = Mpm::new(
+            MpmParams::default(),
+            spec,
+            &positions,
+            (0.02f32 / 16.0).powi(3),
+        );
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(3);
+        for p in mpm.particles_mut() {
+            p.v = [0, 1, 2].map(|_| rng.random_range(-0.05..0.05));
+            for row in p.c.iter_mut() {
+                for x in row.iter_mut() {
+                    *x = rng.random_range(-5.0..5.0);
+                }
+            }
+        }
+        let capsule = ColliderShape::Capsule(Capsule {
+            a: [-0.012, 0.0, 0.004].into(),
+            b: [-0.012, 0.0, 0.04].into(),
+            radius: 0.004,
+        });
+        let cylinder = ColliderShape::Cylinder(Cylinder {
+            a: [0.012, 0.003, 0.002].into(),
+            b: [0.012, 0.003, 0.04].into(),
+            radius: 0.004,
+        });
+        let colliders = [
+            Collider {
+                shape: capsule,
+                velocity: [0.25, 0.0, 0.0],
+                friction: 0.5,
+            },
+            Collider {
+                shape: cylinder,
+                velocity: [-0.25, 0.0, -0.05],
+                friction: 0.5,
+            },
+        ];
+        (mpm, colliders)
+    }
+
+    #[test]
+    fn wide_lanes_give_bitwise_the_portable_result() {
+        if !has_wide_lanes() {
+            eprintln!("no AVX2 and FMA on this CPU: nothing to compare");
+            return;
+        }
+        let (mut wide, colliders) = squeezed_block();
+        let mut portable = wide.clone();
+        wide.wide_lanes = true;
+        portable.wide_lanes = false;
+        for _ in 0..30 {
+            wide.substep(&colliders, TableContact::Sticky);
+            portable.substep(&colliders, TableContact::Sticky);
+        }
+        let moved = wide
+            .particles()
+            .iter()
+            .filter(|p| p.f != identity())
+            .count();
+        assert!(moved > 1000, "only {moved} particles deformed");
+        for (i, (a, b)) in wide
+            .particles()
+            .iter()
+            .zip(portable.particles())
+            .enumerate()
+        {
+            let bits = |p: &Particle| {
+                p.x.iter()
+                    .chain(&p.v)
+                    .chain(p.c.iter().flatten())
+                    .chain(p.f.iter().flatten())
+                    .map(|v| v.to_bits())
+                    .collect::<Vec<_>>()
+            };
+            assert_eq!(bits(a), bits(b), "particle {i}");
+        }
+    }
+
+    #[test]
+    fn a_collider_moves_no_node_outside_its_reach() {
+        let (_, colliders) = squeezed_block();
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(4);
+        for softness in [2664.0f32, 500.0, 0.0] {
+            let mut inside_layer = 0;
+            for c in &colliders {
+                let (lo, hi) = c.shape.reach(softness);
+                for _ in 0..200_000 {
+                    let x = [0, 1, 2].map(|a| rng.random_range(lo[a] - 0.004..hi[a] + 0.004));
+                    let v = [0.1, -0.2, 0.3];
+                    let out = collide(c, &x, v, softness);
+                    let within = (0..3).all(|a| x[a] >= lo[a] && x[a] <= hi[a]);
+                    if out != v {
+                        inside_layer += 1;
+                        assert!(within, "{x:?} was moved but lies outside {lo:?}..{hi:?}");
+                    }
+                }
+            }
+            assert!(inside_layer > 1000, "softness {softness}: {inside_layer}");
+        }
+    }
 }
