@@ -124,11 +124,7 @@ impl Simulator {
     fn clear(&self, poses: &[Pose; 2]) -> bool {
         let shapes: [ColliderShape; 2] =
             [0, 1].map(|i| finger_shape(&poses[i], &self.scene.fingers[i]));
-        let clearance = self.scene.gripper.clearance;
-        self.mpm
-            .particles()
-            .iter()
-            .all(|p| shapes.iter().all(|s| s.distance(&p.x) > clearance))
+        self.mpm.clear_of(&shapes, self.scene.gripper.clearance)
     }
 
     fn top(&self) -> f32 {

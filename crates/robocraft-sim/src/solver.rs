@@ -89,17 +89,22 @@ impl ColliderShape {
     /// grown by the distance where the soft layer's weight `exp(−softness·s)` falls to 0.1, and
     /// a margin for rounding.
     fn reach(&self, softness: f32) -> ([f32; 3], [f32; 3]) {
-        // A cylinder lies inside the capsule of its axis and radius.
-        let (a, b, r) = match self {
-            ColliderShape::Capsule(c) => (c.a, c.b, c.radius),
-            ColliderShape::Cylinder(c) => (c.a, c.b, c.radius),
-        };
         let layer = if softness > 0.0 {
             std::f32::consts::LN_10 / softness
         } else {
             0.0
         };
-        let grow = r + layer * 1.01 + 1e-5;
+        self.bounds(layer * 1.01 + 1e-5)
+    }
+
+    /// The shape's axis-aligned bounds grown by `grow`, m.
+    fn bounds(&self, grow: f32) -> ([f32; 3], [f32; 3]) {
+        // A cylinder lies inside the capsule of its axis and radius.
+        let (a, b, r) = match self {
+            ColliderShape::Capsule(c) => (c.a, c.b, c.radius),
+            ColliderShape::Cylinder(c) => (c.a, c.b, c.radius),
+        };
+        let grow = r + grow;
         (
             [0, 1, 2].map(|i| a[i].min(b[i]) - grow),
             [0, 1, 2].map(|i| a[i].max(b[i]) + grow),
@@ -336,11 +341,15 @@ impl Mpm {
     /// Advances one substep of `params.dt` with `colliders` acting on the grid.
     pub fn substep(&mut self, colliders: &[Collider], table: TableContact) {
         let k = self.constants();
-        self.clear_touched();
-        self.bin();
-        self.particle_to_grid(&k);
-        self.update_grid(&k, colliders, table);
-        self.grid_to_particle(&k);
+        // The eight parallel phases run from inside the pool: called from a thread outside
+        // it, each would hand its work over and put the caller to sleep until it is done.
+        rayon::scope(|_| {
+            self.clear_touched();
+            self.bin();
+            self.particle_to_grid(&k);
+            self.update_grid(&k, colliders, table);
+            self.grid_to_particle(&k);
+        });
         self.substeps += 1;
     }
 
@@ -524,6 +533,20 @@ impl Mpm {
             .par_chunks_mut(G2P_CHUNK)
             .zip(self.base.par_chunks(G2P_CHUNK))
             .for_each(|(ps, bs)| gather_chunk(ps, bs, grid, &spec, k, wide));
+    }
+
+    /// Whether every particle is more than `clearance` (m) outside each of `shapes`.
+    pub fn clear_of(&self, shapes: &[ColliderShape], clearance: f32) -> bool {
+        let near: Vec<_> = shapes
+            .iter()
+            .map(|s| (s, s.bounds(clearance * 1.01 + 1e-6)))
+            .collect();
+        self.particles.par_iter().with_min_len(1024).all(|p| {
+            near.iter().all(|(s, (lo, hi))| {
+                let inside = (0..3).all(|a| p.x[a] >= lo[a] && p.x[a] <= hi[a]);
+                !inside || s.distance(&p.x) > clearance
+            })
+        })
     }
 
     /// Whether every particle's state is finite; the first offender otherwise.
