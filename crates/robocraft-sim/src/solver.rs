@@ -375,29 +375,37 @@ impl Mpm {
         let spec = self.grid_spec;
         let inv_dx = 1.0 / spec.dx;
         let tiles_per_axis = spec.cells.div_ceil(TILE);
-        self.particles
+        let (lo, hi) = self
+            .particles
             .par_iter()
             .zip(self.base.par_iter_mut())
             .zip(self.tile_of.par_iter_mut())
             .with_min_len(1024)
-            .for_each(|((p, base), tile)| {
-                let mut b = [0i32; 3];
-                for a in 0..3 {
-                    // Particles stay at least one cell inside the grid, so the value is
-                    // positive and truncation is the floor (without a libm call).
-                    b[a] = ((p.x[a] - spec.lower[a]) * inv_dx - 0.5) as i32;
-                }
-                *base = b;
-                *tile = (b[0] as usize / TILE * tiles_per_axis + b[1] as usize / TILE) as u32;
-            });
-        let mut lo = [i32::MAX; 3];
-        let mut hi = [i32::MIN; 3];
-        for b in &self.base {
-            for a in 0..3 {
-                lo[a] = lo[a].min(b[a]);
-                hi[a] = hi[a].max(b[a]);
-            }
-        }
+            .fold(
+                || ([i32::MAX; 3], [i32::MIN; 3]),
+                |(mut lo, mut hi), ((p, base), tile)| {
+                    let mut b = [0i32; 3];
+                    for a in 0..3 {
+                        // Particles stay at least one cell inside the grid, so the value is
+                        // positive and truncation is the floor (without a libm call).
+                        b[a] = ((p.x[a] - spec.lower[a]) * inv_dx - 0.5) as i32;
+                        lo[a] = lo[a].min(b[a]);
+                        hi[a] = hi[a].max(b[a]);
+                    }
+                    *base = b;
+                    *tile = (b[0] as usize / TILE * tiles_per_axis + b[1] as usize / TILE) as u32;
+                    (lo, hi)
+                },
+            )
+            .reduce(
+                || ([i32::MAX; 3], [i32::MIN; 3]),
+                |(l0, h0), (l1, h1)| {
+                    (
+                        [0, 1, 2].map(|a| l0[a].min(l1[a])),
+                        [0, 1, 2].map(|a| h0[a].max(h1[a])),
+                    )
+                },
+            );
         self.touched = if self.particles.is_empty() {
             NodeBox::EMPTY
         } else {
