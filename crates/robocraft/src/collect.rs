@@ -161,12 +161,24 @@ pub fn run(args: &CollectArgs) -> Result<()> {
     bar.set_message(format!("episodes 0/{mine}"));
     let start = Instant::now();
     // Frames are rendered and written on a worker thread while the simulator runs on: the
-    // simulation leaves part of the second core idle (binning, grid update), which rendering
-    // fills. The channel is short, so a slow disk holds the simulation back instead of memory
+    // simulation leaves part of the cores idle (binning, grid update, phase barriers), which
+    // rendering fills. The channel is short, so a slow disk holds the simulation back instead of memory
     // filling up.
     let (jobs, inbox) = std::sync::mpsc::sync_channel::<Job>(4);
     let (summary, times) = std::thread::scope(|scope| -> Result<_> {
-        let worker = renderer.map(|r| scope.spawn(move || render_worker(r, inbox)));
+        // Rendering gets its own pool: sharing the simulator's, a worker that stole a frame's
+        // shading held a substep's phase back until it was done (3 episodes: 72 s against
+        // 83–88 s shared).
+        let worker = renderer
+            .map(|r| -> Result<_> {
+                let pool = rayon::ThreadPoolBuilder::new()
+                    .num_threads(rayon::current_num_threads())
+                    .thread_name(|i| format!("render-{i}"))
+                    .build()
+                    .context("starting the rendering threads")?;
+                Ok(scope.spawn(move || pool.install(|| render_worker(r, inbox))))
+            })
+            .transpose()?;
         let summary = collect(&args.out, &config, args.shard, &mut |event| {
             match event {
                 CollectEvent::Skipped { frames, .. } => {
