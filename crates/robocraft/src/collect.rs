@@ -162,8 +162,8 @@ pub fn run(args: &CollectArgs) -> Result<()> {
     let start = Instant::now();
     // Frames are rendered and written on a worker thread while the simulator runs on: the
     // simulation leaves part of the cores idle (binning, grid update, phase barriers), which
-    // rendering fills. The channel is short, so a slow disk holds the simulation back instead of memory
-    // filling up.
+    // rendering fills. The channel is short, so a slow disk holds the simulation back instead
+    // of memory filling up.
     let (jobs, inbox) = std::sync::mpsc::sync_channel::<Job>(4);
     let (summary, times) = std::thread::scope(|scope| -> Result<_> {
         // Rendering gets its own pool: sharing the simulator's, a worker that stole a frame's
