@@ -454,8 +454,16 @@ impl Mpm {
                 // handled by one task, so no other thread touches these particles; columns
                 // of one colour are 2·TILE cells apart and a particle writes the 3×3×3 nodes
                 // from its base cell, so they write disjoint nodes, and colours run one after
-                // the other. `wide` is only set on a CPU with AVX2 and FMA.
-                unsafe { scatter_column(&order[range], particles, base, lower, n, grid, k, wide) };
+                // the other.
+                with_lanes(
+                    wide,
+                    #[inline(always)]
+                    || {
+                        for chunk in order[range].chunks(LANES) {
+                            unsafe { scatter_chunk(chunk, particles, base, lower, n, grid, k) };
+                        }
+                    },
+                );
             });
         }
     }
@@ -540,7 +548,17 @@ impl Mpm {
         self.particles
             .par_chunks_mut(G2P_CHUNK)
             .zip(self.base.par_chunks(G2P_CHUNK))
-            .for_each(|(ps, bs)| gather_chunk(ps, bs, grid, &spec, k, wide));
+            .for_each(|(ps, bs)| {
+                with_lanes(
+                    wide,
+                    #[inline(always)]
+                    || {
+                        for (p, b) in ps.iter_mut().zip(bs) {
+                            gather_particle(p, b, grid, &spec, k);
+                        }
+                    },
+                )
+            });
     }
 
     /// Whether every particle is more than `clearance` (m) outside each of `shapes`.
@@ -572,45 +590,6 @@ impl Mpm {
 
 /// Particles per grid-to-particle task.
 const G2P_CHUNK: usize = 512;
-
-/// [`gather_particle`] for each particle of a chunk, with AVX registers where `wide`.
-#[inline(always)]
-fn gather_chunk(
-    particles: &mut [Particle],
-    base: &[[i32; 3]],
-    grid: &[[f32; 4]],
-    spec: &GridSpec,
-    k: &StepConstants,
-    wide: bool,
-) {
-    #[cfg(target_arch = "x86_64")]
-    if wide {
-        // SAFETY: `wide` is only set on a CPU with AVX2 and FMA.
-        return unsafe { gather_chunk_avx2(particles, base, grid, spec, k) };
-    }
-    let _ = wide;
-    for (p, b) in particles.iter_mut().zip(base) {
-        gather_particle(p, b, grid, spec, k);
-    }
-}
-
-/// [`gather_chunk`] compiled for AVX2 (bitwise the same results, as [`scatter_column_avx2`]).
-///
-/// # Safety
-/// Only on a CPU with AVX2 and FMA.
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx2,fma")]
-unsafe fn gather_chunk_avx2(
-    particles: &mut [Particle],
-    base: &[[i32; 3]],
-    grid: &[[f32; 4]],
-    spec: &GridSpec,
-    k: &StepConstants,
-) {
-    for (p, b) in particles.iter_mut().zip(base) {
-        gather_particle(p, b, grid, spec, k);
-    }
-}
 
 /// The APIC gather of one particle: new velocity and affine field from the grid, then its move.
 #[inline(always)]
@@ -720,55 +699,32 @@ unsafe fn scatter_chunk(
     }
 }
 
-/// [`scatter_chunk`] over one column's particles, with 8-wide AVX registers where `wide`.
-///
-/// # Safety
-/// As [`scatter_chunk`], for every particle of `column`; `wide` only on a CPU with AVX2 and FMA.
-#[allow(clippy::too_many_arguments)]
+/// Runs `work`, compiled for AVX2 where `wide`: each eight-lane operation is then one
+/// instruction instead of two SSE ones. `work` must be `#[inline(always)]` so that it is compiled
+/// into [`run_avx2`]. Rust never fuses a multiply and an add on its own, so the results are
+/// bitwise those of the portable code.
 #[inline(always)]
-unsafe fn scatter_column(
-    column: &[u32],
-    particles: SyncPtr<Particle>,
-    base: &[[i32; 3]],
-    lower: [f32; 3],
-    n: usize,
-    grid: SyncPtr<[f32; 4]>,
-    k: &StepConstants,
-    wide: bool,
-) {
+fn with_lanes(wide: bool, work: impl FnOnce()) {
     #[cfg(target_arch = "x86_64")]
     if wide {
-        return scatter_column_avx2(column, particles, base, lower, n, grid, k);
+        // SAFETY: `wide` is only set where `has_wide_lanes` found AVX2 and FMA.
+        return unsafe { run_avx2(work) };
     }
     let _ = wide;
-    for chunk in column.chunks(LANES) {
-        scatter_chunk(chunk, particles, base, lower, n, grid, k);
-    }
+    work()
 }
 
-/// The same code compiled for AVX2: one instruction per lane operation instead of two SSE
-/// ones. Rust never fuses a multiply and an add on its own, so the results are bitwise those
-/// of the portable build.
+/// `work`, inlined into a function compiled with AVX2 and FMA.
 ///
 /// # Safety
-/// As [`scatter_column`], on a CPU with AVX2 and FMA.
+/// Only on a CPU with AVX2 and FMA.
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2,fma")]
-unsafe fn scatter_column_avx2(
-    column: &[u32],
-    particles: SyncPtr<Particle>,
-    base: &[[i32; 3]],
-    lower: [f32; 3],
-    n: usize,
-    grid: SyncPtr<[f32; 4]>,
-    k: &StepConstants,
-) {
-    for chunk in column.chunks(LANES) {
-        scatter_chunk(chunk, particles, base, lower, n, grid, k);
-    }
+unsafe fn run_avx2(work: impl FnOnce()) {
+    work()
 }
 
-/// Whether this CPU runs [`scatter_column_avx2`].
+/// Whether this CPU runs [`run_avx2`].
 fn has_wide_lanes() -> bool {
     #[cfg(target_arch = "x86_64")]
     {
