@@ -28,6 +28,11 @@ pub struct GnnConfig {
     pub tool_radius: f32,
     /// Largest predicted displacement of a particle in one step, m, per axis.
     pub motion_bound: f32,
+    /// Recorded frames one model step spans (the reference's `time_step`; 1: every frame).
+    /// Longer steps carry more motion per step against the resampling noise of perceived
+    /// particles, and a grip takes fewer steps to roll out. It must divide a grip's frames.
+    #[serde(default = "one")]
+    pub time_step: usize,
     /// Feed the object particles' own past displacements to the model. Off, as in the reference
     /// code, which zeroes them so that only the tools carry velocity.
     pub object_history: bool,
@@ -44,6 +49,10 @@ pub struct GnnConfig {
     pub ring_spacing: f32,
 }
 
+fn one() -> usize {
+    1
+}
+
 impl Default for GnnConfig {
     fn default() -> Self {
         GnnConfig {
@@ -54,6 +63,7 @@ impl Default for GnnConfig {
             neighbor_radius: 0.012,
             tool_radius: 0.012,
             motion_bound: 0.005,
+            time_step: 1,
             object_history: false,
             gate_without_contact: true,
             rigid_head: false,
@@ -84,8 +94,13 @@ impl GnnConfig {
     /// Checks the values are usable.
     pub fn validate(&self) -> Result<()> {
         let bad = |what: &str| Err(DynamicsError::Config(format!("GnnConfig: {what}")));
-        if self.particles == 0 || self.n_his == 0 || self.hidden == 0 || self.pstep == 0 {
-            return bad("particles, n_his, hidden and pstep must be positive");
+        if self.particles == 0
+            || self.n_his == 0
+            || self.hidden == 0
+            || self.pstep == 0
+            || self.time_step == 0
+        {
+            return bad("particles, n_his, hidden, pstep and time_step must be positive");
         }
         for (name, v) in [
             ("neighbor_radius", self.neighbor_radius),

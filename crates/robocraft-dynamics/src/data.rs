@@ -200,31 +200,33 @@ impl DynamicsData {
         self.episodes.iter().map(|e| e.name.clone()).collect()
     }
 
-    /// Displacement statistics of the given episodes' consecutive frames within a grip.
+    /// Displacement statistics over one model step (`time_step` frames) within a grip of the
+    /// given episodes.
     ///
     /// Object displacements need the same particle in both frames, which only the simulator's
     /// tracked particles give: perceived particles are sampled afresh every frame, and their
     /// index-wise differences are a spacing wide. Without tracked particles (a real recording)
     /// the object's scale is taken from the tool's, which drives the motion.
-    pub fn normalization(&self, episodes: &[usize]) -> Result<Normalization> {
+    pub fn normalization(&self, episodes: &[usize], time_step: usize) -> Result<Normalization> {
+        let k = time_step.max(1);
         let mut obj = Moments::default();
         let mut tool = Moments::default();
         for &i in episodes {
             let ep = &self.episodes[i];
-            for t in 0..ep.frames().saturating_sub(1) {
-                if ep.grip_start[t + 1] != ep.grip_start[t] {
+            for t in 0..ep.frames().saturating_sub(k) {
+                if t + k > ep.grip_end[t] {
                     continue;
                 }
                 if let Some(tracked) = &ep.tracked {
                     let (a, b) = (
                         &tracked[t * ep.n..(t + 1) * ep.n],
-                        &tracked[(t + 1) * ep.n..(t + 2) * ep.n],
+                        &tracked[(t + k) * ep.n..(t + k + 1) * ep.n],
                     );
                     for (p, q) in a.iter().zip(b) {
                         obj.add(p, q);
                     }
                 }
-                for (a, b) in ep.tool_at(t).iter().zip(ep.tool_at(t + 1)) {
+                for (a, b) in ep.tool_at(t).iter().zip(ep.tool_at(t + k)) {
                     tool.add(a, b);
                 }
             }
@@ -254,13 +256,20 @@ impl DynamicsData {
         })
     }
 
-    /// Every `(episode, frame)` whose next `steps` frames are in the same grip.
-    pub fn samples(&self, episodes: &[usize], steps: usize) -> Vec<(usize, usize)> {
+    /// Every `(episode, frame)` whose next `steps` model steps of `time_step` frames are in
+    /// the same grip.
+    pub fn samples(
+        &self,
+        episodes: &[usize],
+        steps: usize,
+        time_step: usize,
+    ) -> Vec<(usize, usize)> {
+        let span = steps * time_step.max(1);
         let mut out = Vec::new();
         for &e in episodes {
             let ep = &self.episodes[e];
             for t in 0..ep.frames() {
-                if t + steps <= ep.grip_end[t] {
+                if t + span <= ep.grip_end[t] {
                     out.push((e, t));
                 }
             }
@@ -269,26 +278,30 @@ impl DynamicsData {
     }
 
     /// The tensors of a batch of samples: the object's last `n_his` states `[B, n_his, N, 3]`,
-    /// the tool particles `[B, n_his + steps, M, 3]` and the observed states `[B, steps, N, 3]`.
-    /// Frames before a grip's start repeat its first frame. `noise` (m, per axis) perturbs the
-    /// input states, drawn from `rng`.
+    /// the tool particles `[B, n_his + steps, M, 3]` and the observed states `[B, steps, N, 3]`,
+    /// states `time_step` frames apart. Frames before a grip's start repeat its first frame.
+    /// `noise` (m, per axis) perturbs the input states, drawn from `rng`.
+    #[allow(clippy::too_many_arguments)]
     pub fn batch(
         &self,
         samples: &[(usize, usize)],
         n_his: usize,
         steps: usize,
+        time_step: usize,
         noise: Option<([f32; 3], &mut rand_chacha::ChaCha8Rng)>,
         device: &Device,
     ) -> (Tensor<4>, Tensor<4>, Tensor<4>) {
         let b = samples.len();
+        let stride = time_step.max(1);
         let (n, m) = (self.episodes[0].n, self.episodes[0].m);
         let mut past: Vec<f32> = Vec::with_capacity(b * n_his * n * 3);
         let mut tool: Vec<f32> = Vec::with_capacity(b * (n_his + steps) * m * 3);
         let mut target: Vec<f32> = Vec::with_capacity(b * steps * n * 3);
         for &(e, t) in samples {
             let ep = &self.episodes[e];
-            let frame =
-                |k: isize| -> usize { (t as isize + k).max(ep.grip_start[t] as isize) as usize };
+            let frame = |k: isize| -> usize {
+                (t as isize + k * stride as isize).max(ep.grip_start[t] as isize) as usize
+            };
             for j in 0..n_his {
                 past.extend(
                     ep.object_at(frame(j as isize + 1 - n_his as isize))
@@ -304,7 +317,7 @@ impl DynamicsData {
                 );
             }
             for k in 1..=steps {
-                target.extend(ep.object_at(t + k).iter().flatten());
+                target.extend(ep.object_at(t + k * stride).iter().flatten());
             }
         }
         if let Some((sigma, rng)) = noise {

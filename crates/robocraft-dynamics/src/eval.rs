@@ -8,10 +8,10 @@ use crate::data::DynamicsData;
 use crate::error::Result;
 use crate::model::{to_points, DynamicsModel};
 
-/// Mean metrics at one horizon (steps after the grip's first frame).
+/// Mean metrics at one horizon (frames after the grip's first frame).
 #[derive(Clone, Debug, Serialize)]
 pub struct HorizonRow {
-    /// Steps predicted.
+    /// Frames predicted ahead: a multiple of the model's `time_step`.
     pub step: usize,
     /// Mean Chamfer distance, m.
     pub cd: f64,
@@ -30,7 +30,7 @@ pub struct Example {
     pub episode: String,
     /// Grip index within the episode.
     pub grip: usize,
-    /// Steps predicted.
+    /// Frames predicted ahead.
     pub step: usize,
     /// The model's particles, m.
     pub predicted: Vec<[f32; 3]>,
@@ -81,6 +81,7 @@ pub fn evaluate(
 ) -> Result<EvalReport> {
     let device = model.device();
     let his = model.config.n_his;
+    let stride = model.config.time_step.max(1);
     let mut per_frame: Vec<(usize, [f64; 3])> = Vec::new();
     let mut still = [0.0f64; 3];
     let mut examples = Vec::new();
@@ -90,19 +91,19 @@ pub fn evaluate(
         let mut starts: Vec<usize> = ep.grip_start.clone();
         starts.dedup();
         for (g, &s) in starts.iter().enumerate() {
-            let steps = ep.grip_end[s] - s;
+            let steps = (ep.grip_end[s] - s) / stride;
             if steps == 0 {
                 continue;
             }
             grips += 1;
-            let (past, tool, _) = data.batch(&[(e, s)], his, steps, None, &device);
+            let (past, tool, _) = data.batch(&[(e, s)], his, steps, stride, None, &device);
             let (pred, _) = model.rollout(past, tool, steps);
             let pred: Vec<Vec<[f32; 3]>> = pred.iter().map(to_points).collect();
             let scores: Vec<Result<([f64; 3], [f64; 3])>> = pred
                 .par_iter()
                 .enumerate()
                 .map_init(EmdWorkspace::new, |work, (k, p)| {
-                    let truth = ep.object_at(s + k + 1);
+                    let truth = ep.object_at(s + (k + 1) * stride);
                     let mut score = |p: &[[f32; 3]]| -> Result<[f64; 3]> {
                         let (cd, hd) = chamfer_and_hausdorff(p, truth)?;
                         let emd = work.emd(p, truth)?.distance;
@@ -113,7 +114,7 @@ pub fn evaluate(
                 .collect();
             for (k, sc) in scores.into_iter().enumerate() {
                 let (model_score, still_score) = sc?;
-                per_frame.push((k + 1, model_score));
+                per_frame.push(((k + 1) * stride, model_score));
                 for (acc, v) in still.iter_mut().zip(still_score) {
                     *acc += v;
                 }
@@ -124,9 +125,9 @@ pub fn evaluate(
                     examples.push(Example {
                         episode: ep.name.clone(),
                         grip: g,
-                        step: k,
+                        step: k * stride,
                         predicted: pred[k - 1].clone(),
-                        observed: ep.object_at(s + k).to_vec(),
+                        observed: ep.object_at(s + k * stride).to_vec(),
                     });
                 }
             }
@@ -161,6 +162,8 @@ pub fn evaluate(
         row.hd += v[2];
         row.count += 1;
     }
+    // With a time_step above 1 only every time_step-th frame is predicted.
+    horizon.retain(|row| row.count > 0);
     for row in &mut horizon {
         let c = row.count.max(1) as f64;
         row.cd /= c;

@@ -29,7 +29,7 @@ pub use error::{DynamicsError, Result};
 pub use eval::{evaluate, EvalReport};
 pub use model::{from_points, to_points, DynamicsModel, Gnn};
 pub use store::{load_model, save_model};
-pub use tools::{grip_tool_trajectory, ToolPoints};
+pub use tools::{every_time_step, grip_tool_trajectory, ToolPoints};
 pub use train::{train, TrainEvent, TrainRun, TrainState};
 
 /// Re-exported so callers build tensors for [`DynamicsModel`] without naming burn themselves.

@@ -158,6 +158,18 @@ pub fn grip_tool_trajectory(
     Tensor::cat(per_finger, 2)
 }
 
+/// Frames `0, k, 2k, …` of a trajectory `[B, F, M, 3]`: the states a model with
+/// `time_step = k` steps through. Gradients pass to the frames kept.
+pub fn every_time_step(traj: Tensor<4>, time_step: usize) -> Tensor<4> {
+    if time_step <= 1 {
+        return traj;
+    }
+    let frames = traj.dims()[1];
+    let keep: Vec<i32> = (0..frames).step_by(time_step).map(|f| f as i32).collect();
+    let index = Tensor::<1, Int>::from_ints(keep.as_slice(), &traj.device());
+    traj.select(1, index)
+}
+
 /// The same trajectory on the CPU through the simulator's [`GripperTrajectory`]: `[frames + 1]`
 /// sets of tool particles. The reference for [`grip_tool_trajectory`].
 pub fn grip_tool_points(

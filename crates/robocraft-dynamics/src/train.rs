@@ -144,7 +144,7 @@ pub fn train(run: &TrainRun, hook: &mut dyn FnMut(TrainEvent)) -> Result<TrainSt
         return Err(DynamicsError::Data("no training episodes".into()));
     }
     let pick = |idx: &[usize]| idx.iter().map(|&i| names[i].clone()).collect::<Vec<_>>();
-    let normalization = data.normalization(&split.train)?;
+    let normalization = data.normalization(&split.train, run.gnn.time_step)?;
     let mut model_config = ModelConfig {
         format: MODEL_FORMAT,
         gnn: run.gnn.clone(),
@@ -211,12 +211,13 @@ pub fn train(run: &TrainRun, hook: &mut dyn FnMut(TrainEvent)) -> Result<TrainSt
         )
     };
 
-    let train_samples = data.samples(&split.train, cfg.seq_len);
-    let valid_samples = data.samples(&split.valid, cfg.seq_len);
+    let time_step = run.gnn.time_step;
+    let train_samples = data.samples(&split.train, cfg.seq_len, time_step);
+    let valid_samples = data.samples(&split.valid, cfg.seq_len, time_step);
     if train_samples.is_empty() {
         return Err(DynamicsError::Data(format!(
-            "no grip in the training episodes is longer than seq_len = {}",
-            cfg.seq_len
+            "no grip in the training episodes is longer than seq_len = {} steps of {} frames",
+            cfg.seq_len, time_step
         )));
     }
     let per_epoch = if cfg.max_samples_per_epoch > 0 {
@@ -253,6 +254,7 @@ pub fn train(run: &TrainRun, hook: &mut dyn FnMut(TrainEvent)) -> Result<TrainSt
                 chunk,
                 run.gnn.n_his,
                 cfg.seq_len,
+                time_step,
                 (cfg.noise > 0.0).then_some((noise_sigma, &mut noise_rng)),
                 &device,
             );
@@ -354,8 +356,14 @@ fn validate(
     let mut sums = [0.0f64; 4];
     let mut batches = 0usize;
     for chunk in samples.chunks(cfg.batch.max(8)) {
-        let (past, tool, target) =
-            data.batch(chunk, model.config.n_his, cfg.seq_len, None, &device);
+        let (past, tool, target) = data.batch(
+            chunk,
+            model.config.n_his,
+            cfg.seq_len,
+            model.config.time_step,
+            None,
+            &device,
+        );
         let (pred, _) = model.rollout(past, tool, cfg.seq_len);
         let mut step = [0.0f64; 4];
         for (k, p) in pred.into_iter().enumerate() {
@@ -380,7 +388,13 @@ fn sample_degree(data: &DynamicsData, samples: &[(usize, usize)], gnn: &GnnConfi
     let stride = (samples.len() / 64).max(1);
     for &(e, t) in samples.iter().step_by(stride) {
         let ep = &data.episodes[e];
-        crate::graph::build_relations(gnn, ep.object_at(t), ep.tool_at(t + 1), 0, &mut rel);
+        crate::graph::build_relations(
+            gnn,
+            ep.object_at(t),
+            ep.tool_at(t + gnn.time_step),
+            0,
+            &mut rel,
+        );
     }
     crate::graph::mean_degree(&rel, gnn.particles)
 }

@@ -663,3 +663,72 @@ fn a_model_that_moves_nothing_scores_the_still_baseline() {
         report.spacing
     );
 }
+
+#[test]
+fn a_model_with_a_longer_time_step_steps_over_frames() {
+    let dir = tempfile::tempdir().unwrap();
+    let data_dir = dir.path().join("data");
+    tiny_dataset(&data_dir);
+    let config = GnnConfig {
+        time_step: 4,
+        ..GnnConfig::default()
+    };
+    let data = robocraft_dynamics::DynamicsData::open(&[data_dir], Source::Gt, &config).unwrap();
+    let device = Device::flex();
+
+    // Samples need their steps of 4 frames inside one grip; batches hold frames 4 apart.
+    let ep = &data.episodes[0];
+    let samples = data.samples(&[0], 2, 4);
+    assert_eq!(samples.len(), ep.grip_end[0] + 1 - 8);
+    let (past, tool, target) = data.batch(&[(0, 9)], 4, 2, 4, None, &device);
+    let flat = |t: Tensor<4>| t.into_data().try_to_vec::<f32>().unwrap();
+    let frames = |ts: &[usize], at: &dyn Fn(usize) -> Vec<[f32; 3]>| -> Vec<f32> {
+        ts.iter().flat_map(|&t| at(t)).flatten().collect()
+    };
+    let object = |t: usize| ep.object_at(t).to_vec();
+    let tools = |t: usize| ep.tool_at(t).to_vec();
+    // History 9 − 12, 9 − 8, 9 − 4, 9: the first two clamp to the grip's first frame.
+    assert_eq!(flat(past), frames(&[0, 1, 5, 9], &object));
+    assert_eq!(flat(tool), frames(&[0, 1, 5, 9, 13, 17], &tools));
+    assert_eq!(flat(target), frames(&[13, 17], &object));
+
+    // Statistics are of 4-frame displacements: wider than those of one frame.
+    let one = data.normalization(&[0, 1, 2], 1).unwrap();
+    let four = data.normalization(&[0, 1, 2], 4).unwrap();
+    for k in 0..2 {
+        assert!(
+            four.tool_displacement_std[k] > 3.0 * one.tool_displacement_std[k],
+            "{:?} against {:?}",
+            four.tool_displacement_std,
+            one.tool_displacement_std
+        );
+    }
+
+    // A still model scored every 4th frame: 10 frames a 40-frame grip, the still baseline.
+    let mut gnn = seeded_gnn(&config, &device, 11);
+    silence_predictor(&mut gnn);
+    let norm = Normalization {
+        displacement_mean: [0.0; 3],
+        ..Normalization::default()
+    };
+    let still = DynamicsModel::new(gnn, config, norm);
+    let report = robocraft_dynamics::evaluate(&still, &data, &[0, 1, 2], &mut |_| {}).unwrap();
+    assert_eq!(report.frames, 30);
+    let steps: Vec<usize> = report.horizon.iter().map(|r| r.step).collect();
+    assert_eq!(steps, (1..=10).map(|k| 4 * k).collect::<Vec<_>>());
+    for (got, want) in [report.cd, report.emd, report.hd].iter().zip(report.still) {
+        assert!((got - want).abs() < 1e-9, "{got} against {want}");
+    }
+
+    // The planner's keyframes of a 41-frame trajectory.
+    let traj = Tensor::<1>::from_floats(
+        (0..41 * 3).map(|v| v as f32).collect::<Vec<_>>().as_slice(),
+        &device,
+    )
+    .reshape([1, 41, 1, 3]);
+    let kept = robocraft_dynamics::every_time_step(traj, 4);
+    assert_eq!(kept.dims(), [1, 11, 1, 3]);
+    let kept = kept.into_data().try_to_vec::<f32>().unwrap();
+    assert_eq!(kept[3..6], [12.0, 13.0, 14.0]);
+    assert_eq!(kept[30..33], [120.0, 121.0, 122.0]);
+}

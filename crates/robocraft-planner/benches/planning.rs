@@ -26,7 +26,8 @@ fn main() {
     let device = Device::flex().autodiff();
     let (model, config) = load_model(&dir, &device).expect("the shipped model");
     let scene = Scene::default();
-    let planning = PlanningModel::new(model, &config, scene.gripper.clone());
+    let planning =
+        PlanningModel::new(model, &config, scene.gripper.clone()).expect("a planning model");
     let world = World::new(&scene, Observe::Gt, 300, 0).expect("world");
     let start = world.true_particles().expect("particles");
     let target = build_target("C", &TargetParams::default()).expect("target");

@@ -10,7 +10,8 @@ use rayon::prelude::*;
 use robocraft_dynamics::burn;
 use robocraft_dynamics::loss::set_losses;
 use robocraft_dynamics::{
-    from_points, grip_tool_trajectory, to_points, DynamicsModel, ModelConfig, ToolPoints,
+    every_time_step, from_points, grip_tool_trajectory, to_points, DynamicsModel, ModelConfig,
+    ToolPoints,
 };
 use robocraft_geom::ops::farthest_point_sampling;
 use robocraft_geom::{chamfer, EmdWorkspace};
@@ -91,18 +92,32 @@ pub struct PlanningModel {
 }
 
 impl PlanningModel {
-    /// Prepares `model` (on an autodiff device) to plan grips executed with `gripper`.
-    pub fn new(model: DynamicsModel, config: &ModelConfig, gripper: GripperSpec) -> PlanningModel {
+    /// Prepares `model` (on an autodiff device) to plan grips executed with `gripper`. A model
+    /// whose `time_step` does not divide a grip's frames cannot roll a grip out.
+    pub fn new(
+        model: DynamicsModel,
+        config: &ModelConfig,
+        gripper: GripperSpec,
+    ) -> Result<PlanningModel> {
+        let frames = gripper.close_frames + gripper.open_frames;
+        let step = model.config.time_step.max(1);
+        if frames % step != 0 {
+            return Err(PlannerError::Config(format!(
+                "the model steps {step} frames at a time, which does not divide a grip's {frames} \
+                 frames ({} closing + {} opening)",
+                gripper.close_frames, gripper.open_frames
+            )));
+        }
         let mut autodiff = model;
         autodiff.gnn = autodiff.gnn.no_grad();
         let plain = autodiff.valid();
-        PlanningModel {
+        Ok(PlanningModel {
             tools: ToolPoints::new(&autodiff.config, &config.fingers),
             fingers: config.fingers.clone(),
             gripper,
             autodiff,
             plain,
-        }
+        })
     }
 
     /// The predicted particles after each plan's grips: `params` `[B, 5·H]` on `model`'s device,
@@ -122,6 +137,7 @@ impl PlanningModel {
         for h in 0..horizon {
             let p = params.clone().slice([0..b, 5 * h..5 * h + 5]);
             let traj = grip_tool_trajectory(p, &self.tools, &self.gripper, &self.fingers);
+            let traj = every_time_step(traj, model.config.time_step);
             let [_, frames, m, _] = traj.dims();
             // The open gripper stands still for the history before the grip starts.
             let first = traj.clone().slice([0..b, 0..1, 0..m, 0..3]);

@@ -237,7 +237,7 @@ fn action_space_bounds_follow_the_object_and_refuse_bad_ranges() {
 fn shipped_model() -> PlanningModel {
     let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../models/default");
     let (model, config) = load_model(&dir, &Device::flex().autodiff()).expect("models/default");
-    PlanningModel::new(model, &config, Scene::default().gripper)
+    PlanningModel::new(model, &config, Scene::default().gripper).expect("a planning model")
 }
 
 fn block_particles(sim: &Simulator) -> Vec<[f32; 3]> {
@@ -326,4 +326,15 @@ fn simulator_objective_ranks_a_known_grip_first() {
     let untouched = Scores::of(&start, &target).unwrap().emd;
     assert!(costs[2] < 0.5 * untouched, "{costs:?} against {untouched}");
     assert!(objective.costs_and_gradients(&plans).unwrap().is_none());
+}
+
+#[test]
+fn a_model_whose_time_step_does_not_divide_a_grip_is_refused() {
+    let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../models/default");
+    let (mut model, config) = load_model(&dir, &Device::flex().autodiff()).expect("models/default");
+    model.config.time_step = 3;
+    let err = PlanningModel::new(model.clone(), &config, Scene::default().gripper).unwrap_err();
+    assert!(err.to_string().contains("does not divide"), "{err}");
+    model.config.time_step = 4;
+    assert!(PlanningModel::new(model, &config, Scene::default().gripper).is_ok());
 }

@@ -67,6 +67,13 @@ pub struct TrainArgs {
     /// Message-passing steps.
     #[arg(long, default_value_t = GnnConfig::default().pstep)]
     pstep: usize,
+    /// Recorded frames per model step (must divide a grip's 40 frames to plan with).
+    #[arg(long, default_value_t = GnnConfig::default().time_step)]
+    time_step: usize,
+    /// Largest displacement of a particle in one model step, m, per axis (default: 5 mm times
+    /// --time-step).
+    #[arg(long)]
+    motion_bound: Option<f32>,
     /// Print the final state as JSON instead of a progress bar.
     #[arg(long)]
     json: bool,
@@ -79,6 +86,10 @@ pub fn run_train(args: &TrainArgs) -> Result<()> {
         out: args.out.clone(),
         gnn: GnnConfig {
             pstep: args.pstep,
+            time_step: args.time_step,
+            motion_bound: args
+                .motion_bound
+                .unwrap_or(GnnConfig::default().motion_bound * args.time_step.max(1) as f32),
             ..GnnConfig::default()
         },
         train: TrainConfig {

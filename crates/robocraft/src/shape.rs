@@ -137,7 +137,10 @@ impl Shaper {
             let (model, config) = load_model(&dir, &device)
                 .with_context(|| format!("loading the model {}", dir.display()))?;
             (
-                Some(PlanningModel::new(model, &config, scene.gripper.clone())),
+                Some(
+                    PlanningModel::new(model, &config, scene.gripper.clone())
+                        .with_context(|| format!("planning with the model {}", dir.display()))?,
+                ),
                 Some(dir),
             )
         } else {
