@@ -1,6 +1,7 @@
 //! Random-grip data collection: episodes in disjoint shards, resumable after a kill.
 
 use std::path::{Path, PathBuf};
+use std::sync::atomic::{AtomicUsize, Ordering};
 use std::time::Instant;
 
 use robocraft_geom::io::write_atomic;
@@ -190,6 +191,20 @@ pub fn collect(
     shard: Shard,
     hook: &mut dyn FnMut(CollectEvent<'_>) -> Result<(), HookError>,
 ) -> Result<CollectSummary, DataError> {
+    collect_shared(root, config, shard, &AtomicUsize::new(0), hook)
+}
+
+/// [`collect`] for one of several threads sharing a shard: each takes the shard's next
+/// episode from `next` (a count of episodes taken, shared by the threads, from 0) until none
+/// is left, so the threads split the episodes as they finish them. The data do not depend on
+/// which thread ran an episode.
+pub fn collect_shared(
+    root: &Path,
+    config: &CollectConfig,
+    shard: Shard,
+    next: &AtomicUsize,
+    hook: &mut dyn FnMut(CollectEvent<'_>) -> Result<(), HookError>,
+) -> Result<CollectSummary, DataError> {
     config.validate()?;
     let io = |path: &Path, e: std::io::Error| DataError::File {
         path: path.to_path_buf(),
@@ -201,7 +216,10 @@ pub fn collect(
     let per_grip = config.scene.gripper.close_frames + config.scene.gripper.open_frames;
     let frames = 1 + per_grip * config.grips_per_episode;
     let mut summary = CollectSummary::default();
-    for episode in (0..config.episodes).filter(|&i| shard.contains(i)) {
+    let mine: Vec<usize> = (0..config.episodes)
+        .filter(|&i| shard.contains(i))
+        .collect();
+    while let Some(&episode) = mine.get(next.fetch_add(1, Ordering::Relaxed)) {
         let dir = episode_dir(root, episode);
         if Episode::is_complete(&dir) {
             summary.skipped += 1;

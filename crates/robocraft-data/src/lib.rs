@@ -14,7 +14,8 @@ pub mod policy;
 pub mod record;
 
 pub use collect::{
-    collect, episode_dir, frame_dir, CollectConfig, CollectEvent, CollectSummary, Shard,
+    collect, collect_shared, episode_dir, frame_dir, CollectConfig, CollectEvent, CollectSummary,
+    Shard,
 };
 pub use dataset::{Dataset, MeanStd, Split, SplitParams, Stats};
 pub use episode::{DataError, Episode, EpisodeMeta, FrameMeta, EPISODE_FORMAT};

@@ -2,12 +2,16 @@
 //! [--grips-per-episode K]`: the paper's random-grip data collection.
 
 use std::path::PathBuf;
+use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
+use std::sync::mpsc::SyncSender;
 use std::time::Instant;
 
 use anyhow::{Context, Result};
 use clap::Args;
 use indicatif::{ProgressBar, ProgressStyle};
-use robocraft_data::{collect, frame_dir, CollectConfig, CollectEvent, HookError, Shard};
+use robocraft_data::{
+    collect_shared, frame_dir, CollectConfig, CollectEvent, CollectSummary, HookError, Shard,
+};
 use robocraft_render::noise::mix;
 use robocraft_render::{
     default_rig, write_frame_set, RenderParams, Renderer, RigParams, SceneState, ToolState,
@@ -41,6 +45,11 @@ pub struct CollectArgs {
     /// Material points to fill the object with (the scene's count otherwise).
     #[arg(long)]
     pub particles: Option<usize>,
+    /// Episodes simulated at once, each on its share of the cores (0: one per core). One
+    /// simulation leaves part of two cores idle (phase barriers, serial binning); two
+    /// single-threaded ones keep both busy. Any value gives the same data.
+    #[arg(long, default_value_t = 0)]
+    pub jobs: usize,
     /// Print the run's totals as JSON on stdout.
     #[arg(long)]
     pub json: bool,
@@ -117,6 +126,79 @@ fn render_worker(mut renderer: Renderer, inbox: std::sync::mpsc::Receiver<Job>) 
     times
 }
 
+/// How a job that stopped because another failed reports it.
+const STOPPED: &str = "stopped because another episode failed";
+
+/// Handles one event of a simulation job: progress, and each frame handed to the renderer.
+fn on_event(
+    event: CollectEvent<'_>,
+    args: &CollectArgs,
+    scene: &Scene,
+    jobs: &SyncSender<Job>,
+    bar: &ProgressBar,
+    done: &AtomicUsize,
+    mine: usize,
+) -> Result<(), HookError> {
+    match event {
+        CollectEvent::Skipped { frames, .. } => {
+            let n = done.fetch_add(1, Ordering::Relaxed) + 1;
+            // Skipped frames are not throughput: move the bar without counting them.
+            bar.set_length(bar.length().unwrap_or(0).saturating_sub(frames as u64));
+            bar.set_message(format!("episodes {n}/{mine}"));
+        }
+        CollectEvent::Started { episode, .. } => {
+            tracing::info!(episode, "recording");
+        }
+        CollectEvent::Frame {
+            episode,
+            dir,
+            info,
+            mpm,
+        } => {
+            if args.render {
+                let tools: Vec<ToolState> = info
+                    .fingers
+                    .iter()
+                    .zip(&scene.fingers)
+                    .enumerate()
+                    .map(|(k, (pose, spec))| ToolState::finger(k, pose, spec))
+                    .collect();
+                // Each frame's noise from (seed, episode, frame): shards render alike.
+                let noise_seed = mix(mix(args.seed ^ mix(episode as u64)) ^ info.index as u64);
+                jobs.send(Job::Frame {
+                    dir: frame_dir(dir, info.index),
+                    positions: mpm.positions(),
+                    particle_volume: mpm.particle_volume(),
+                    tools,
+                    noise_seed,
+                })
+                .map_err(|_| "the rendering thread stopped")?;
+            }
+            bar.inc(1);
+        }
+        CollectEvent::Recorded { .. } => {
+            if args.render {
+                // The episode's completion mark must follow its frame sets: the flush answers
+                // once every frame sent before it (of any job) is on disk.
+                let (reply, answer) = std::sync::mpsc::channel();
+                jobs.send(Job::Flush(reply))
+                    .map_err(|_| "the rendering thread stopped")?;
+                answer
+                    .recv()
+                    .map_err(|_| "the rendering thread stopped")??;
+            }
+        }
+        CollectEvent::Finished {
+            episode, seconds, ..
+        } => {
+            let n = done.fetch_add(1, Ordering::Relaxed) + 1;
+            bar.set_message(format!("episodes {n}/{mine}"));
+            tracing::info!(episode, seconds, "episode written");
+        }
+    }
+    Ok(())
+}
+
 /// Runs the collection.
 pub fn run(args: &CollectArgs) -> Result<()> {
     let mut scene = Scene::resolve(&args.scene)
@@ -157,95 +239,98 @@ pub fn run(args: &CollectArgs) -> Result<()> {
     if args.json {
         bar.set_draw_target(indicatif::ProgressDrawTarget::hidden());
     }
-    let mut done = 0usize;
+    let done = AtomicUsize::new(0);
     bar.set_message(format!("episodes 0/{mine}"));
+    let cores = rayon::current_num_threads();
+    let jobs = if args.jobs == 0 { cores } else { args.jobs }.clamp(1, mine.max(1));
+    let threads_per_job = (cores / jobs).max(1);
+    tracing::info!(jobs, threads_per_job, "simulating episodes in parallel");
+    let failed = AtomicBool::new(false);
+    // The jobs take this shard's episodes one at a time as they finish the last.
+    let next = AtomicUsize::new(0);
     let start = Instant::now();
-    // Frames are rendered and written on a worker thread while the simulator runs on: the
-    // simulation leaves part of the cores idle (binning, grid update, phase barriers), which
-    // rendering fills. The channel is short, so a slow disk holds the simulation back instead
-    // of memory filling up.
-    let (jobs, inbox) = std::sync::mpsc::sync_channel::<Job>(4);
-    let (summary, times) = std::thread::scope(|scope| -> Result<_> {
+    // Frames are rendered and written on a worker thread while the simulators run on: they
+    // leave part of the cores idle, which rendering fills. The channel is short, so a slow
+    // disk holds the simulation back instead of memory filling up.
+    let (jobs_tx, inbox) = std::sync::mpsc::sync_channel::<Job>(4);
+    let (summaries, times) = std::thread::scope(|scope| -> Result<_> {
         // Rendering gets its own pool: sharing the simulator's, a worker that stole a frame's
         // shading held a substep's phase back until it was done (3 episodes: 72 s against
         // 83–88 s shared).
         let worker = renderer
             .map(|r| -> Result<_> {
                 let pool = rayon::ThreadPoolBuilder::new()
-                    .num_threads(rayon::current_num_threads())
+                    .num_threads(cores)
                     .thread_name(|i| format!("render-{i}"))
                     .build()
                     .context("starting the rendering threads")?;
                 Ok(scope.spawn(move || pool.install(|| render_worker(r, inbox))))
             })
             .transpose()?;
-        let summary = collect(&args.out, &config, args.shard, &mut |event| {
-            match event {
-                CollectEvent::Skipped { frames, .. } => {
-                    done += 1;
-                    // Skipped frames are not throughput: move the bar without counting them.
-                    bar.set_length(bar.length().unwrap_or(0).saturating_sub(frames as u64));
-                    bar.set_message(format!("episodes {done}/{mine}"));
-                }
-                CollectEvent::Started { episode, .. } => {
-                    tracing::info!(episode, "recording");
-                }
-                CollectEvent::Frame {
-                    episode,
-                    dir,
-                    info,
-                    mpm,
-                } => {
-                    if args.render {
-                        let tools: Vec<ToolState> = info
-                            .fingers
-                            .iter()
-                            .zip(&scene.fingers)
-                            .enumerate()
-                            .map(|(k, (pose, spec))| ToolState::finger(k, pose, spec))
-                            .collect();
-                        // Each frame's noise from (seed, episode, frame): shards render alike.
-                        let noise_seed =
-                            mix(mix(args.seed ^ mix(episode as u64)) ^ info.index as u64);
-                        jobs.send(Job::Frame {
-                            dir: frame_dir(dir, info.index),
-                            positions: mpm.positions(),
-                            particle_volume: mpm.particle_volume(),
-                            tools,
-                            noise_seed,
-                        })
-                        .map_err(|_| "the rendering thread stopped")?;
+        let runners: Vec<_> = (0..jobs)
+            .map(|j| {
+                let (tx, bar, done, failed, next, scene, config) = (
+                    jobs_tx.clone(),
+                    bar.clone(),
+                    &done,
+                    &failed,
+                    &next,
+                    &scene,
+                    &config,
+                );
+                scope.spawn(move || -> Result<_> {
+                    let pool = rayon::ThreadPoolBuilder::new()
+                        .num_threads(threads_per_job)
+                        .thread_name(move |i| format!("sim-{j}-{i}"))
+                        .build()
+                        .context("starting the simulation threads")?;
+                    let mut hook = |event: CollectEvent<'_>| -> Result<(), HookError> {
+                        if failed.load(Ordering::Relaxed) {
+                            return Err(STOPPED.into());
+                        }
+                        on_event(event, args, scene, &tx, &bar, done, mine)
+                    };
+                    let r = pool
+                        .install(|| collect_shared(&args.out, config, args.shard, next, &mut hook));
+                    if r.is_err() {
+                        failed.store(true, Ordering::Relaxed);
                     }
-                    bar.inc(1);
-                }
-                CollectEvent::Recorded { .. } => {
-                    if args.render {
-                        // The episode's completion mark must follow its frame sets.
-                        let (reply, answer) = std::sync::mpsc::channel();
-                        jobs.send(Job::Flush(reply))
-                            .map_err(|_| "the rendering thread stopped")?;
-                        answer
-                            .recv()
-                            .map_err(|_| "the rendering thread stopped")??;
-                    }
-                }
-                CollectEvent::Finished {
-                    episode, seconds, ..
-                } => {
-                    done += 1;
-                    bar.set_message(format!("episodes {done}/{mine}"));
-                    tracing::info!(episode, seconds, "episode written");
-                }
-            }
-            Ok(())
-        });
-        drop(jobs);
+                    Ok(r)
+                })
+            })
+            .collect();
+        drop(jobs_tx);
+        let mut summaries = Vec::with_capacity(jobs);
+        for r in runners {
+            summaries.push(r.join().expect("a simulation thread does not panic")?);
+        }
         let times = match worker {
             Some(w) => w.join().expect("the rendering thread does not panic"),
             None => RenderTimes::default(),
         };
-        Ok((summary, times))
+        Ok((summaries, times))
     })?;
+    let mut summary = CollectSummary::default();
+    let mut errors = Vec::new();
+    for s in summaries {
+        match s {
+            Ok(s) => {
+                summary.recorded += s.recorded;
+                summary.skipped += s.skipped;
+                summary.frames += s.frames;
+                summary.seconds += s.seconds;
+                summary.simulation_seconds += s.simulation_seconds;
+                summary.hook_seconds += s.hook_seconds;
+            }
+            Err(e) => errors.push(e),
+        }
+    }
+    // The cause is the failure that is not another job being stopped by it.
+    errors.sort_by_key(|e| e.to_string().contains(STOPPED));
+    let summary = match errors.into_iter().next() {
+        Some(e) => Err(e),
+        None => Ok(summary),
+    };
     let summary = summary.with_context(|| format!("collecting into {}", args.out.display()))?;
     bar.finish_and_clear();
     let wall = start.elapsed().as_secs_f64();

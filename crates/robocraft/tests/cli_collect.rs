@@ -1,5 +1,5 @@
-//! `robocraft collect` as a user runs it: shards equal one run, a killed run resumes to the
-//! same data, rendered frame sets, refused settings.
+//! `robocraft collect` as a user runs it: shards and parallel jobs equal one serial run, a
+//! killed run resumes to the same data, rendered frame sets, refused settings.
 
 use std::path::Path;
 use std::process::{Command, Output, Stdio};
@@ -39,14 +39,15 @@ fn shards_equal_one_run_and_a_killed_run_resumes_to_the_same_data() {
         root.join("sharded"),
         root.join("killed"),
     );
-    let o = collect(&whole, &["--json"]);
+    // One episode at a time here; the sharded and killed runs below simulate two at once.
+    let o = collect(&whole, &["--json", "--jobs", "1"]);
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     let report: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
     assert_eq!(report["recorded"], 3);
     assert_eq!(report["frames"], 3 * 41);
 
     for shard in ["1/2", "0/2"] {
-        let o = collect(&sharded, &["--shard", shard]);
+        let o = collect(&sharded, &["--shard", shard, "--jobs", "2"]);
         assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     }
     for i in 0..3 {
@@ -61,7 +62,7 @@ fn shards_equal_one_run_and_a_killed_run_resumes_to_the_same_data() {
 
     // Kill a run once its first episode is on disk, mid-way through the second.
     let mut child = Command::new(env!("CARGO_BIN_EXE_robocraft"))
-        .args(["collect", "--out", killed.to_str().unwrap()])
+        .args(["collect", "--out", killed.to_str().unwrap(), "--jobs", "2"])
         .args(SMALL)
         .stdout(Stdio::null())
         .stderr(Stdio::null())
