@@ -630,6 +630,17 @@ fn rigid_head_adds_a_rigid_motion_and_trains() {
     assert!(rigid.layers[2].weight.val().grad(&grads).is_some());
 }
 
+/// A model that predicts no motion at all.
+fn still_model(config: GnnConfig, device: &Device) -> DynamicsModel {
+    let mut gnn = seeded_gnn(&config, device, 11);
+    silence_predictor(&mut gnn);
+    let norm = Normalization {
+        displacement_mean: [0.0; 3],
+        ..Normalization::default()
+    };
+    DynamicsModel::new(gnn, config, norm)
+}
+
 #[test]
 fn a_model_that_moves_nothing_scores_the_still_baseline() {
     let dir = tempfile::tempdir().unwrap();
@@ -638,13 +649,7 @@ fn a_model_that_moves_nothing_scores_the_still_baseline() {
     let config = GnnConfig::default();
     let data = robocraft_dynamics::DynamicsData::open(&[data_dir], Source::Gt, &config).unwrap();
     let device = Device::flex();
-    let mut gnn = seeded_gnn(&config, &device, 11);
-    silence_predictor(&mut gnn);
-    let norm = Normalization {
-        displacement_mean: [0.0; 3],
-        ..Normalization::default()
-    };
-    let still = DynamicsModel::new(gnn, config, norm);
+    let still = still_model(config, &device);
     let mut seen = 0;
     let report =
         robocraft_dynamics::evaluate(&still, &data, &[0, 1, 2], &mut |d| seen = d).unwrap();
@@ -705,13 +710,7 @@ fn a_model_with_a_longer_time_step_steps_over_frames() {
     }
 
     // A still model scored every 4th frame: 10 frames a 40-frame grip, the still baseline.
-    let mut gnn = seeded_gnn(&config, &device, 11);
-    silence_predictor(&mut gnn);
-    let norm = Normalization {
-        displacement_mean: [0.0; 3],
-        ..Normalization::default()
-    };
-    let still = DynamicsModel::new(gnn, config, norm);
+    let still = still_model(config, &device);
     let report = robocraft_dynamics::evaluate(&still, &data, &[0, 1, 2], &mut |_| {}).unwrap();
     assert_eq!(report.frames, 30);
     let steps: Vec<usize> = report.horizon.iter().map(|r| r.step).collect();
