@@ -321,7 +321,7 @@ pub fn run_eval(args: &EvalArgs) -> Result<()> {
     line_chart(
         &out.join("error_horizon.png"),
         "Rollout error",
-        "Steps predicted",
+        "Frames predicted",
         "Spacings",
         &[
             Series {
