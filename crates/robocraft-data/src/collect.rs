@@ -174,6 +174,18 @@ pub struct CollectSummary {
     pub hook_seconds: f64,
 }
 
+impl CollectSummary {
+    /// Adds another run's totals (one of several jobs sharing a shard) to these.
+    pub fn add(&mut self, other: &CollectSummary) {
+        self.recorded += other.recorded;
+        self.skipped += other.skipped;
+        self.frames += other.frames;
+        self.seconds += other.seconds;
+        self.simulation_seconds += other.simulation_seconds;
+        self.hook_seconds += other.hook_seconds;
+    }
+}
+
 /// The xy centre the policy grips around (see [`FilledObject::center_xy`]).
 ///
 /// [`FilledObject::center_xy`]: robocraft_sim::objects::FilledObject::center_xy

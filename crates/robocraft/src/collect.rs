@@ -2,7 +2,7 @@
 //! [--grips-per-episode K]`: the paper's random-grip data collection.
 
 use std::path::PathBuf;
-use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
+use std::sync::atomic::{AtomicUsize, Ordering};
 use std::sync::mpsc::SyncSender;
 use std::time::Instant;
 
@@ -245,7 +245,8 @@ pub fn run(args: &CollectArgs) -> Result<()> {
     let jobs = if args.jobs == 0 { cores } else { args.jobs }.clamp(1, mine.max(1));
     let threads_per_job = (cores / jobs).max(1);
     tracing::info!(jobs, threads_per_job, "simulating episodes in parallel");
-    let failed = AtomicBool::new(false);
+    // The job whose episode failed first; the others stop at their next event.
+    let first_failure = AtomicUsize::new(usize::MAX);
     // The jobs take this shard's episodes one at a time as they finish the last.
     let next = AtomicUsize::new(0);
     let start = Instant::now();
@@ -269,11 +270,11 @@ pub fn run(args: &CollectArgs) -> Result<()> {
             .transpose()?;
         let runners: Vec<_> = (0..jobs)
             .map(|j| {
-                let (tx, bar, done, failed, next, scene, config) = (
+                let (tx, bar, done, first_failure, next, scene, config) = (
                     jobs_tx.clone(),
                     bar.clone(),
                     &done,
-                    &failed,
+                    &first_failure,
                     &next,
                     &scene,
                     &config,
@@ -285,7 +286,7 @@ pub fn run(args: &CollectArgs) -> Result<()> {
                         .build()
                         .context("starting the simulation threads")?;
                     let mut hook = |event: CollectEvent<'_>| -> Result<(), HookError> {
-                        if failed.load(Ordering::Relaxed) {
+                        if first_failure.load(Ordering::Relaxed) != usize::MAX {
                             return Err(STOPPED.into());
                         }
                         on_event(event, args, scene, &tx, &bar, done, mine)
@@ -293,7 +294,12 @@ pub fn run(args: &CollectArgs) -> Result<()> {
                     let r = pool
                         .install(|| collect_shared(&args.out, config, args.shard, next, &mut hook));
                     if r.is_err() {
-                        failed.store(true, Ordering::Relaxed);
+                        let _ = first_failure.compare_exchange(
+                            usize::MAX,
+                            j,
+                            Ordering::Relaxed,
+                            Ordering::Relaxed,
+                        );
                     }
                     Ok(r)
                 })
@@ -310,24 +316,18 @@ pub fn run(args: &CollectArgs) -> Result<()> {
         };
         Ok((summaries, times))
     })?;
+    // The first job's failure is the cause; the others' are its consequence.
+    let first = first_failure.load(Ordering::Relaxed);
     let mut summary = CollectSummary::default();
-    let mut errors = Vec::new();
-    for s in summaries {
+    let mut cause = None;
+    for (j, s) in summaries.into_iter().enumerate() {
         match s {
-            Ok(s) => {
-                summary.recorded += s.recorded;
-                summary.skipped += s.skipped;
-                summary.frames += s.frames;
-                summary.seconds += s.seconds;
-                summary.simulation_seconds += s.simulation_seconds;
-                summary.hook_seconds += s.hook_seconds;
-            }
-            Err(e) => errors.push(e),
+            Ok(s) => summary.add(&s),
+            Err(e) if j == first => cause = Some(e),
+            Err(_) => {}
         }
     }
-    // The cause is the failure that is not another job being stopped by it.
-    errors.sort_by_key(|e| e.to_string().contains(STOPPED));
-    let summary = match errors.into_iter().next() {
+    let summary = match cause {
         Some(e) => Err(e),
         None => Ok(summary),
     };
