@@ -20,6 +20,8 @@
 //! Costs are `f32` (the points are); duals and the exact finish are `f64`, so the assignment is
 //! optimal for the `f32` matrix given.
 
+use crate::cpu::has_avx2;
+
 /// Settings of the auction stage. The defaults were tuned on the geometry benchmark's 300- and
 /// 1000-point clouds (BENCHMARKS.md); any values give the same, optimal, assignment.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -410,17 +412,6 @@ fn min_reduced(row: &[f32], v: &[f64]) -> f64 {
         }
     }
     min
-}
-
-fn has_avx2() -> bool {
-    #[cfg(target_arch = "x86_64")]
-    {
-        std::arch::is_x86_feature_detected!("avx2")
-    }
-    #[cfg(not(target_arch = "x86_64"))]
-    {
-        false
-    }
 }
 
 /// The column minimising `row[j] + price[j]`, that value, and the second smallest value.

@@ -5,6 +5,7 @@
 //! Units are SI (metres); frames follow DESIGN.md (world z up, OpenCV cameras).
 
 pub mod camera;
+pub mod cpu;
 pub mod error;
 pub mod io;
 pub mod lap;

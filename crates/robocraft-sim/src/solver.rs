@@ -726,14 +726,7 @@ unsafe fn run_avx2(work: impl FnOnce()) {
 
 /// Whether this CPU runs [`run_avx2`].
 fn has_wide_lanes() -> bool {
-    #[cfg(target_arch = "x86_64")]
-    {
-        std::arch::is_x86_feature_detected!("avx2") && std::arch::is_x86_feature_detected!("fma")
-    }
-    #[cfg(not(target_arch = "x86_64"))]
-    {
-        false
-    }
+    robocraft_geom::cpu::has_avx2_fma()
 }
 
 /// `F ← (I + dt C) F`, the von Mises return mapping on the log strain, and the APIC affine
