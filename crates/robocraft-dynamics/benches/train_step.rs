@@ -11,6 +11,7 @@ use std::time::Instant;
 use burn::optim::{AdamConfig, GradientsParams};
 use burn::prelude::*;
 use rand::{Rng, SeedableRng};
+use robocraft_dynamics::direct::DirectModel;
 use robocraft_dynamics::graph::{build_relations, Relations};
 use robocraft_dynamics::loss::set_losses;
 use robocraft_dynamics::tools::ToolPoints;
@@ -124,9 +125,40 @@ fn main() {
         let _ = (l.emd + l.cd).backward();
         loss_ms.push(1e3 * t2.elapsed().as_secs_f64());
     }
+    // The direct path `train` takes: weights copied out, forward and backward on the host,
+    // gradients handed to the same Adam.
+    let history_host: Vec<f32> = history
+        .clone()
+        .into_data()
+        .try_to_vec::<f32>()
+        .expect("f32");
+    let target_host = robocraft_dynamics::to_points(&target);
+    let object_host: Vec<[f32; 3]> = objects.concat();
+    let tool_host: Vec<[f32; 3]> = tool_sets.concat();
+    let mut direct_ms = Vec::new();
+    let mut direct_fwd_ms = Vec::new();
+    for _ in 0..3 * reps + 2 {
+        let m = DynamicsModel::new(gnn, config.clone(), Normalization::default());
+        let t0 = Instant::now();
+        let direct = DirectModel::from_model(&m);
+        let (next, tape) = direct.step(b, &object_host, &tool_host, &history_host);
+        let t1 = Instant::now();
+        let scale = 2.0 / (next.len() * 3) as f32;
+        let g_next: Vec<[f32; 3]> = next
+            .iter()
+            .zip(&target_host)
+            .map(|(p, t)| [0, 1, 2].map(|a| (p[a] - t[a]) * scale))
+            .collect();
+        let mut grads = direct.weights.zeros_like();
+        direct.step_backward(&tape, &g_next, &mut grads, false);
+        let grads = grads.to_gradients(&m.gnn);
+        gnn = optimizer.step(1e-4, m.gnn, grads);
+        direct_ms.push(1e3 * t0.elapsed().as_secs_f64());
+        direct_fwd_ms.push(1e3 * (t1 - t0).as_secs_f64());
+    }
     let drop2 = |v: Vec<f64>| median(v[2..].to_vec());
     println!(
-        "{{\"bench\":\"robocraft_dynamics\",\"batch\":{b},\"n_obj\":{},\"n_tool\":{},\"edges_per_graph\":{edges_per_graph:.1},\"pstep\":{},\"threads\":{},\"forward_ms\":{:.2},\"fwd_bwd_adam_ms\":{:.2},\"emd_plus_chamfer_fwd_bwd_ms\":{:.2}}}",
+        "{{\"bench\":\"robocraft_dynamics\",\"batch\":{b},\"n_obj\":{},\"n_tool\":{},\"edges_per_graph\":{edges_per_graph:.1},\"pstep\":{},\"threads\":{},\"forward_ms\":{:.2},\"fwd_bwd_adam_ms\":{:.2},\"emd_plus_chamfer_fwd_bwd_ms\":{:.2},\"direct_forward_ms\":{:.2},\"direct_fwd_bwd_adam_ms\":{:.2}}}",
         config.particles,
         tools.len(),
         config.pstep,
@@ -134,6 +166,8 @@ fn main() {
         drop2(fwd_ms),
         drop2(step_ms),
         drop2(loss_ms),
+        drop2(direct_fwd_ms),
+        drop2(direct_ms),
     );
     println!(
         "anchor: MALLOC_MMAP_MAX_=0 MALLOC_TRIM_THRESHOLD_=100000000000 MALLOC_TOP_PAD_=268435456 python3 ../shared/anchors/gnn_torch.py --graph random --n-edges {:.0} --n-obj {} --n-grip {} --pstep {} --plan 10",

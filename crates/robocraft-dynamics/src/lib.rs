@@ -9,11 +9,13 @@
 //! - [`tools`]: tool particles, placed on recorded finger poses or, differentiably, on a grip.
 //! - [`graph`]: relations by radius.
 //! - [`model`]: the network and [`DynamicsModel::rollout`].
+//! - [`direct`]: the same network's forward and backward on host buffers, for fast training.
 //! - [`loss`]: CD, EMD and HD as differentiable losses.
 //! - [`data`], [`train`], [`eval`], [`store`]: samples, training, evaluation, model folders.
 
 pub mod config;
 pub mod data;
+pub mod direct;
 pub mod error;
 pub mod eval;
 pub mod graph;

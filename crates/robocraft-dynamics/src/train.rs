@@ -239,6 +239,8 @@ pub fn train(run: &TrainRun, hook: &mut dyn FnMut(TrainEvent)) -> Result<TrainSt
         .displacement_std
         .map(|s| (s as f64 * cfg.noise) as f32);
     let need_emd = cfg.loss.weights().0 > 0.0;
+    // The hand-derived path where it covers the network (BENCHMARKS.md); burn's autodiff else.
+    let direct = crate::direct::supports(&run.gnn);
 
     for epoch in state.epochs_done..cfg.epochs {
         let started = Instant::now();
@@ -258,13 +260,25 @@ pub fn train(run: &TrainRun, hook: &mut dyn FnMut(TrainEvent)) -> Result<TrainSt
                 (cfg.noise > 0.0).then_some((noise_sigma, &mut noise_rng)),
                 &device,
             );
-            let (pred, _) = model.rollout(past, tool, cfg.seq_len);
-            let mut loss = Tensor::<1>::zeros([1], &device);
-            for (k, p) in pred.into_iter().enumerate() {
-                loss =
-                    loss + set_losses(p, observed_step(&target, k), need_emd)?.combined(cfg.loss);
-            }
-            let value = f64::from(loss.clone().into_scalar::<f32>());
+            let targets: Vec<Tensor<3>> = (0..cfg.seq_len)
+                .map(|k| observed_step(&target, k))
+                .collect();
+            let (value, grads) = if direct {
+                crate::direct::loss_and_gradients(
+                    &model, &past, &tool, &targets, cfg.loss, need_emd,
+                )?
+            } else {
+                let (pred, _) = model.rollout(past, tool, cfg.seq_len);
+                let mut loss = Tensor::<1>::zeros([1], &device);
+                for (p, t) in pred.into_iter().zip(targets) {
+                    loss = loss + set_losses(p, t, need_emd)?.combined(cfg.loss);
+                }
+                let value = f64::from(loss.clone().into_scalar::<f32>());
+                (
+                    value,
+                    GradientsParams::from_grads(loss.backward(), &model.gnn),
+                )
+            };
             if !value.is_finite() {
                 return Err(DynamicsError::Data(format!(
                     "the loss became {value} at epoch {} step {}; lower the learning rate",
@@ -272,7 +286,6 @@ pub fn train(run: &TrainRun, hook: &mut dyn FnMut(TrainEvent)) -> Result<TrainSt
                     i + 1
                 )));
             }
-            let grads = GradientsParams::from_grads(loss.backward(), &model.gnn);
             model.gnn = optimizer.step(state.lr, model.gnn, grads);
             total += value;
             hook(TrainEvent::Batch {
@@ -353,6 +366,8 @@ fn validate(
         return Ok(None);
     }
     let device = model.device();
+    let direct = crate::direct::supports(&model.config)
+        .then(|| crate::direct::DirectModel::from_model(model));
     let mut sums = [0.0f64; 4];
     let mut batches = 0usize;
     for chunk in samples.chunks(cfg.batch.max(8)) {
@@ -364,7 +379,10 @@ fn validate(
             None,
             &device,
         );
-        let (pred, _) = model.rollout(past, tool, cfg.seq_len);
+        let pred = match &direct {
+            Some(d) => d.rollout_tensors(&past, &tool, cfg.seq_len),
+            None => model.rollout(past, tool, cfg.seq_len).0,
+        };
         let mut step = [0.0f64; 4];
         for (k, p) in pred.into_iter().enumerate() {
             let l = set_losses(p, observed_step(&target, k), true)?;
