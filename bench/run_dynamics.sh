@@ -13,6 +13,9 @@ echo "$theirs"
 python3 - "$ours" "$theirs" <<'PY'
 import json, sys
 a, b = json.loads(sys.argv[1]), json.loads(sys.argv[2])
-for k in ["forward_ms", "fwd_bwd_adam_ms", "emd_plus_chamfer_fwd_bwd_ms"]:
-    print(f"{k}: ours {a[k]:.1f} ms, PyTorch {b[k]:.1f} ms, ratio {a[k] / b[k]:.2f}")
+pairs = [("forward_ms", "forward_ms"), ("fwd_bwd_adam_ms", "fwd_bwd_adam_ms"),
+         ("emd_plus_chamfer_fwd_bwd_ms", "emd_plus_chamfer_fwd_bwd_ms"),
+         ("direct_forward_ms", "forward_ms"), ("direct_fwd_bwd_adam_ms", "fwd_bwd_adam_ms")]
+for ours, theirs in pairs:
+    print(f"{ours}: ours {a[ours]:.1f} ms, PyTorch {theirs} {b[theirs]:.1f} ms, ratio {a[ours] / b[theirs]:.2f}")
 PY

@@ -1495,7 +1495,7 @@ impl DirectModel {
 }
 
 /// Points of a `[.., K, 3]` tensor, in row-major order.
-fn host_points<const D: usize>(t: &Tensor<D>) -> Vec<[f32; 3]> {
+pub(crate) fn host_points<const D: usize>(t: &Tensor<D>) -> Vec<[f32; 3]> {
     let values: Vec<f32> = t.to_data().try_to_vec::<f32>().expect("float tensor");
     values.chunks_exact(3).map(|c| [c[0], c[1], c[2]]).collect()
 }

@@ -5,6 +5,7 @@ use robocraft_geom::metrics::{chamfer_and_hausdorff, EmdWorkspace};
 use serde::Serialize;
 
 use crate::data::DynamicsData;
+use crate::direct::host_points;
 use crate::error::Result;
 use crate::model::{to_points, DynamicsModel};
 
@@ -86,6 +87,8 @@ pub fn evaluate(
     let mut still = [0.0f64; 3];
     let mut examples = Vec::new();
     let mut grips = 0;
+    let direct = crate::direct::supports(&model.config)
+        .then(|| crate::direct::DirectModel::from_model(model));
     for (done, &e) in episodes.iter().enumerate() {
         let ep = &data.episodes[e];
         let mut starts: Vec<usize> = ep.grip_start.clone();
@@ -97,8 +100,18 @@ pub fn evaluate(
             }
             grips += 1;
             let (past, tool, _) = data.batch(&[(e, s)], his, steps, stride, None, &device);
-            let (pred, _) = model.rollout(past, tool, steps);
-            let pred: Vec<Vec<[f32; 3]>> = pred.iter().map(to_points).collect();
+            let pred: Vec<Vec<[f32; 3]>> = match &direct {
+                Some(d) => {
+                    let (past, tool) = (host_points(&past), host_points(&tool));
+                    d.rollout(1, &past, &tool, steps).predictions.clone()
+                }
+                None => model
+                    .rollout(past, tool, steps)
+                    .0
+                    .iter()
+                    .map(to_points)
+                    .collect(),
+            };
             let scores: Vec<Result<([f64; 3], [f64; 3])>> = pred
                 .par_iter()
                 .enumerate()
