@@ -8,6 +8,7 @@ use burn::module::Module;
 use burn::prelude::*;
 use rayon::prelude::*;
 use robocraft_dynamics::burn;
+use robocraft_dynamics::direct::{supports, DirectModel};
 use robocraft_dynamics::loss::set_losses;
 use robocraft_dynamics::{
     every_time_step, from_points, grip_tool_trajectory, to_points, DynamicsModel, ModelConfig,
@@ -83,6 +84,9 @@ pub struct PlanningModel {
     pub autodiff: DynamicsModel,
     /// The same weights without gradient tracking.
     pub plain: DynamicsModel,
+    /// The same weights on the host, for forward rollouts without gradients where the direct
+    /// path covers the network (it predicts the same states, faster).
+    pub direct: Option<DirectModel>,
     /// The tool particles of the fingers it was trained with.
     pub tools: ToolPoints,
     /// Those fingers.
@@ -111,7 +115,9 @@ impl PlanningModel {
         let mut autodiff = model;
         autodiff.gnn = autodiff.gnn.no_grad();
         let plain = autodiff.valid();
+        let direct = supports(&plain.config).then(|| DirectModel::from_model(&plain));
         Ok(PlanningModel {
+            direct,
             tools: ToolPoints::new(&autodiff.config, &config.fingers),
             fingers: config.fingers.clone(),
             gripper,
@@ -121,10 +127,12 @@ impl PlanningModel {
     }
 
     /// The predicted particles after each plan's grips: `params` `[B, 5·H]` on `model`'s device,
-    /// `start` the particles now. Returns `[B, N, 3]`.
+    /// `start` the particles now. Returns `[B, N, 3]`; `tracked` when they must carry gradients
+    /// to `params`.
     fn final_states(
         &self,
         model: &DynamicsModel,
+        tracked: bool,
         start: &[[f32; 3]],
         params: Tensor<2>,
         horizon: usize,
@@ -145,7 +153,10 @@ impl PlanningModel {
             parts.push(traj);
             let tool = Tensor::cat(parts, 1);
             let past = Tensor::stack::<4>(vec![state.clone(); his], 1);
-            let (mut predictions, _) = model.rollout(past, tool, frames - 1);
+            let mut predictions = match &self.direct {
+                Some(direct) if !tracked => direct.rollout_tensors(&past, &tool, frames - 1),
+                _ => model.rollout(past, tool, frames - 1).0,
+            };
             state = predictions.pop().expect("a grip has frames");
         }
         state
@@ -244,7 +255,7 @@ impl Objective for ModelObjective<'_> {
             let params = self.params(chunk, &device)?;
             let states = self
                 .model
-                .final_states(model, &self.start, params, self.horizon);
+                .final_states(model, false, &self.start, params, self.horizon);
             out.extend(self.host_costs(&states)?);
             self.spent += chunk.len() as f64;
         }
@@ -259,9 +270,9 @@ impl Objective for ModelObjective<'_> {
         for chunk in plans.chunks(self.gradient_batch.max(1)) {
             let b = chunk.len();
             let params = self.params(chunk, &device)?.require_grad();
-            let states = self
-                .model
-                .final_states(model, &self.start, params.clone(), self.horizon);
+            let states =
+                self.model
+                    .final_states(model, true, &self.start, params.clone(), self.horizon);
             costs.extend(self.host_costs(&states)?);
             let sets: Vec<&[[f32; 3]]> = vec![&self.target; b];
             let target = from_points(&sets, &device);
@@ -299,7 +310,7 @@ impl Objective for ModelObjective<'_> {
         let params = self.params(std::slice::from_ref(plan), &model.device())?;
         let states = self
             .model
-            .final_states(model, &self.start, params, self.horizon);
+            .final_states(model, false, &self.start, params, self.horizon);
         Ok(to_points(&states))
     }
 }
