@@ -272,6 +272,8 @@ pub fn burn_params(gnn: &Gnn, grads: Option<&GradientsParams>) -> Vec<(ParamId, 
 static POOL: std::sync::Mutex<Vec<Vec<f32>>> = std::sync::Mutex::new(Vec::new());
 /// Most buffers the pool keeps.
 const POOL_BUFFERS: usize = 256;
+/// Most elements the pool keeps in all (1 GiB of `f32`).
+const POOL_ELEMENTS: usize = 1 << 28;
 
 /// A buffer of `len` elements with unspecified (initialised) contents.
 fn buffer(len: usize) -> Vec<f32> {
@@ -301,8 +303,13 @@ fn buffer(len: usize) -> Vec<f32> {
 /// Returns buffers to the pool.
 fn recycle(buffers: impl IntoIterator<Item = Vec<f32>>) {
     let mut pool = POOL.lock().unwrap_or_else(|e| e.into_inner());
+    let mut held: usize = pool.iter().map(|v| v.capacity()).sum();
     for v in buffers {
-        if pool.len() < POOL_BUFFERS && v.capacity() >= 1 << 14 {
+        if pool.len() < POOL_BUFFERS
+            && v.capacity() >= 1 << 14
+            && held + v.capacity() <= POOL_ELEMENTS
+        {
+            held += v.capacity();
             pool.push(v);
         }
     }
@@ -1355,6 +1362,32 @@ impl DirectModel {
         tool: &[[f32; 3]],
         steps: usize,
     ) -> RolloutTape {
+        self.rollout_keeping(b, object_past, tool, steps, true)
+    }
+
+    /// The states [`rollout`](Self::rollout) predicts, without keeping what a backward pass
+    /// needs: each step's buffers are freed for the next.
+    pub fn predict(
+        &self,
+        b: usize,
+        object_past: &[[f32; 3]],
+        tool: &[[f32; 3]],
+        steps: usize,
+    ) -> Vec<Vec<[f32; 3]>> {
+        self.rollout_keeping(b, object_past, tool, steps, false)
+            .predictions
+    }
+
+    /// [`rollout`](Self::rollout), keeping each step's tape only if `keep` (a forward-only
+    /// rollout frees each step's buffers for the next).
+    fn rollout_keeping(
+        &self,
+        b: usize,
+        object_past: &[[f32; 3]],
+        tool: &[[f32; 3]],
+        steps: usize,
+        keep: bool,
+    ) -> RolloutTape {
         let cfg = &self.config;
         let his = cfg.n_his;
         let n = object_past.len() / (b * his);
@@ -1425,7 +1458,9 @@ impl DirectModel {
             let (pred, step) = self.step(b, &states[current], &tool_next, &history);
             states.push(pred.clone());
             tape.predictions.push(pred);
-            tape.steps.push(step);
+            if keep {
+                tape.steps.push(step);
+            }
             tape.history_states.push(slots);
         }
         tape
@@ -1555,8 +1590,7 @@ impl DirectModel {
     ) -> Vec<Tensor<3>> {
         let [b, _, n, _] = past.dims();
         let device = past.device();
-        self.rollout(b, &host_points(past), &host_points(tool), steps)
-            .predictions
+        self.predict(b, &host_points(past), &host_points(tool), steps)
             .iter()
             .map(|p| {
                 let flat: Vec<f32> = p.iter().flatten().copied().collect();

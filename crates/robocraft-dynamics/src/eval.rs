@@ -103,7 +103,7 @@ pub fn evaluate(
             let pred: Vec<Vec<[f32; 3]>> = match &direct {
                 Some(d) => {
                     let (past, tool) = (host_points(&past), host_points(&tool));
-                    d.rollout(1, &past, &tool, steps).predictions.clone()
+                    d.predict(1, &past, &tool, steps)
                 }
                 None => model
                     .rollout(past, tool, steps)
