@@ -208,7 +208,9 @@ impl<'a> ModelObjective<'a> {
             weights,
             batch: 16,
             gradient_batch: 4,
-            // Measured: a rollout with gradients takes 4.0–4.7 times a forward one.
+            // Measured when both ran through burn: a rollout with gradients took 4.0–4.7 times
+            // a forward one. Forward rollouts now take the direct path, about twice as fast;
+            // the count stays 4 so that budgets mean what they meant before.
             gradient_rollouts: 4.0,
             spent: 0.0,
         })
