@@ -571,8 +571,8 @@ fn message_nodes_body(span: Span, rs: &[f32], code: &[f32], passed: &mut [u8], a
 
 two_builds!(
     /// Backward of [`message_nodes`] on the receivers' side: adds each relation's message
-    /// gradient to its code's gradient `gc` (writes it there if `first`) and writes their sums, the receiver term's gradient,
-    /// into the first half of each node's row of `grs`.
+    /// gradient to its code's gradient `gc` (writes it there if `first`), and writes their sums,
+    /// the receiver term's gradient, into the first half of each node's row of `grs`.
     fn receiver_nodes => receiver_nodes_body(
         span: Span, g_agg: &[f32], passed: &[u8],
         first: bool, gc: &mut [f32], grs: &mut [f32],

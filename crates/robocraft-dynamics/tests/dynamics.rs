@@ -2,7 +2,7 @@
 
 use std::path::{Path, PathBuf};
 
-use burn::module::Param;
+use burn::module::{Param, ParamId};
 use burn::optim::{AdamConfig, GradientsParams};
 use burn::prelude::*;
 use rand::{Rng, SeedableRng};
@@ -803,8 +803,13 @@ fn direct_against_burn(object_history: bool) {
         })
         .collect();
     let ours = direct.rollout_backward(&tape, &g_pred).params(&model.gnn);
-    assert_eq!(ours.len(), burn_grads.len());
-    for (i, ((id_a, a), (id_b, g))) in ours.iter().zip(&burn_grads).enumerate() {
+    assert_gradients_close(&ours, &burn_grads);
+}
+
+/// Each parameter's gradient within 3e-3 of the norm of burn's (see [`direct_against_burn`]).
+fn assert_gradients_close(ours: &[(ParamId, Vec<f32>)], burn: &[(ParamId, Vec<f32>)]) {
+    assert_eq!(ours.len(), burn.len());
+    for (i, ((id_a, a), (id_b, g))) in ours.iter().zip(burn).enumerate() {
         assert_eq!(id_a, id_b, "parameter {i}: order");
         assert_eq!(a.len(), g.len(), "parameter {i}: size");
         let norm = g.iter().map(|x| (*x as f64).powi(2)).sum::<f64>().sqrt();
@@ -876,19 +881,10 @@ fn direct_training_loss_and_gradients_match_burn() {
         (value - burn_value).abs() <= 1e-6 * burn_value,
         "loss {value} against burn's {burn_value}"
     );
-    let ours = burn_params(&model.gnn, Some(&grads));
-    let theirs = burn_params(&model.gnn, Some(&burn_grads));
-    for (i, ((_, a), (_, g))) in ours.iter().zip(&theirs).enumerate() {
-        let norm = g.iter().map(|x| (*x as f64).powi(2)).sum::<f64>().sqrt();
-        let diff = a
-            .iter()
-            .zip(g)
-            .map(|(x, y)| (*x as f64 - *y as f64).powi(2))
-            .sum::<f64>()
-            .sqrt();
-        assert!(norm > 0.0 && a.len() == g.len(), "parameter {i}");
-        assert!(diff <= 3e-3 * norm, "parameter {i}: {diff} against {norm}");
-    }
+    assert_gradients_close(
+        &burn_params(&model.gnn, Some(&grads)),
+        &burn_params(&model.gnn, Some(&burn_grads)),
+    );
 }
 
 #[test]
