@@ -150,7 +150,7 @@ fn main() {
             .map(|(p, t)| [0, 1, 2].map(|a| (p[a] - t[a]) * scale))
             .collect();
         let mut grads = direct.weights.zeros_like();
-        direct.step_backward(&tape, &g_next, &mut grads, false);
+        direct.step_backward(&tape, &g_next, Some(&mut grads), false);
         let grads = grads.to_gradients(&m.gnn);
         gnn = optimizer.step(1e-4, m.gnn, grads);
         direct_ms.push(1e3 * t0.elapsed().as_secs_f64());

@@ -707,8 +707,8 @@ fn chain_forward(layers: &[Link], x: &[f32], rows: usize) -> Vec<Vec<f32>> {
 }
 
 /// Backward of [`chain_forward`]: `g_out` is the gradient of the last layer's output (before its
-/// ReLU's mask). Adds the weight gradients to `grads` and returns the input's gradient if
-/// `want_input` (else an empty vector). `acts` are the forward outputs; one whose layer has no
+/// ReLU's mask). Adds the weight gradients to `grads` (none if it is empty: a planner needs only
+/// the inputs') and returns the input's gradient if `want_input` (else an empty vector). `acts` are the forward outputs; one whose layer has no
 /// ReLU may be empty, except as the next layer's input.
 fn chain_backward(
     layers: &[Link],
@@ -739,11 +739,16 @@ fn chain_backward(
     } else {
         (0..cuts.len() - 1).map(|_| None).collect()
     };
+    let weights = !grads.is_empty();
     let partials: Vec<Vec<HostLinear>> = in_pieces
         .into_par_iter()
         .enumerate()
         .map(|(grp, mut g_in)| {
-            let mut partial: Vec<HostLinear> = layers.iter().map(|(l, _)| l.zeros_like()).collect();
+            let mut partial: Vec<HostLinear> = if weights {
+                layers.iter().map(|(l, _)| l.zeros_like()).collect()
+            } else {
+                Vec::new()
+            };
             let mut g = vec![0.0f32; CHUNK * widest];
             let mut dx = vec![0.0f32; CHUNK * widest];
             let start = cuts[grp];
@@ -755,15 +760,18 @@ fn chain_backward(
                 for (i, &(layer, relu)) in layers.iter().enumerate().rev() {
                     let (ni, no) = (layer.inputs, layer.outputs);
                     let gs = &mut g[..len * no];
-                    let p = &mut partial[i];
                     let a = relu.then(|| &acts[i][r * no..(r + len) * no]);
-                    mask_rows(gs, a, no, p.bias.as_deref_mut());
-                    let x = if i == 0 {
-                        &x[r * inputs..(r + len) * inputs]
+                    if let Some(p) = partial.get_mut(i) {
+                        mask_rows(gs, a, no, p.bias.as_deref_mut());
+                        let x = if i == 0 {
+                            &x[r * inputs..(r + len) * inputs]
+                        } else {
+                            &acts[i - 1][r * ni..(r + len) * ni]
+                        };
+                        matmul(ni, no, len, x, true, gs, false, &mut p.weight, true);
                     } else {
-                        &acts[i - 1][r * ni..(r + len) * ni]
-                    };
-                    matmul(ni, no, len, x, true, gs, false, &mut p.weight, true);
+                        mask_rows(gs, a, no, None);
+                    }
                     if i > 0 || want_input {
                         matmul(len, ni, no, gs, false, &layer.weight, true, &mut dx, false);
                         std::mem::swap(&mut g, &mut dx);
@@ -791,6 +799,14 @@ fn chain_backward(
         }
     }
     g_in.pop().expect("one vector")
+}
+
+/// The one layer's gradient `pick` selects, as [`chain_backward`] takes it: none without `grads`.
+fn one<'a>(
+    grads: &'a mut Option<&mut HostGnn>,
+    pick: impl FnOnce(&'a mut HostGnn) -> &'a mut HostLinear,
+) -> Vec<&'a mut HostLinear> {
+    grads.as_deref_mut().map(pick).into_iter().collect()
 }
 
 /// Zeroes `g` where the ReLU output `a` is zero (element-wise, in parallel).
@@ -935,6 +951,8 @@ pub struct StepInputGrads {
     pub object: Vec<[f32; 3]>,
     /// `[B·V, 3·n_his]`: of the history.
     pub history: Vec<f32>,
+    /// `[B·M, 3]`: of the tool's positions at the next frame (the graph's tool nodes).
+    pub tool: Vec<[f32; 3]>,
 }
 
 /// A model on the host: weights, settings and statistics.
@@ -1146,14 +1164,15 @@ impl DirectModel {
         (next, tape)
     }
 
-    /// Backward of [`step`](Self::step): adds the weight gradients to `grads` and returns the
-    /// gradients of the inputs, given `g_next` `[B·N]`, the gradient of the next positions.
-    /// `inputs` skips the inputs' gradients (when nothing upstream needs them).
+    /// Backward of [`step`](Self::step): adds the weight gradients to `grads` (skipped if
+    /// `None`) and returns the gradients of the inputs, given `g_next` `[B·N]`, the gradient of
+    /// the next positions. `inputs` false skips the inputs' gradients (when nothing upstream
+    /// needs them).
     pub fn step_backward(
         &self,
         tape: &StepTape,
         g_next: &[[f32; 3]],
-        grads: &mut HostGnn,
+        mut grads: Option<&mut HostGnn>,
         inputs: bool,
     ) -> StepInputGrads {
         let cfg = &self.config;
@@ -1165,10 +1184,12 @@ impl DirectModel {
         let mut out = StepInputGrads {
             object: g_next.to_vec(),
             history: Vec::new(),
+            tool: Vec::new(),
         };
         if tape.skipped {
             if inputs {
                 out.history = vec![0.0; rows * his];
+                out.tool = vec![[0.0; 3]; rows - b * n];
             }
             return out;
         }
@@ -1184,7 +1205,9 @@ impl DirectModel {
             }
         }
         let acts: Vec<&[f32]> = tape.pred_act[1..].iter().map(|a| a.as_slice()).collect();
-        let mut layer_grads: Vec<&mut HostLinear> = grads.predictor.iter_mut().collect();
+        let mut layer_grads: Vec<&mut HostLinear> = grads
+            .as_deref_mut()
+            .map_or_else(Vec::new, |g| g.predictor.iter_mut().collect());
         let g_object = chain_backward(
             &links(&w.predictor, false),
             &tape.pred_act[0],
@@ -1223,7 +1246,7 @@ impl DirectModel {
                 &[&[]],
                 rows,
                 &g_effect,
-                &mut [&mut grads.particle_effect],
+                &mut one(&mut grads, |g| &mut g.particle_effect),
                 true,
             );
             let passed = &tape.passed[p];
@@ -1251,7 +1274,7 @@ impl DirectModel {
                 &[&[]],
                 rows,
                 &g_rs,
-                &mut [&mut grads.relation_effects],
+                &mut one(&mut grads, |g| &mut g.relation_effects),
                 true,
             );
         }
@@ -1263,12 +1286,14 @@ impl DirectModel {
             &[&[]],
             rows,
             &g_particle_code,
-            &mut [&mut grads.particle_code],
+            &mut one(&mut grads, |g| &mut g.particle_code),
             true,
         );
         g_effect.iter_mut().zip(&dx).for_each(|(a, d)| *a += d);
         let acts: Vec<&[f32]> = tape.node_act.iter().map(|a| a.as_slice()).collect();
-        let mut layer_grads: Vec<&mut HostLinear> = grads.node_encoder.iter_mut().collect();
+        let mut layer_grads: Vec<&mut HostLinear> = grads
+            .as_deref_mut()
+            .map_or_else(Vec::new, |g| g.node_encoder.iter_mut().collect());
         let g_node_in = chain_backward(
             &links(&w.node_encoder, true),
             &tape.node_in,
@@ -1281,11 +1306,12 @@ impl DirectModel {
 
         // The relation encoder and codes.
         let acts: Vec<&[f32]> = tape.rel_act.iter().map(|a| a.as_slice()).collect();
-        let mut layer_grads: Vec<&mut HostLinear> = grads
-            .relation_encoder
-            .iter_mut()
-            .chain(std::iter::once(&mut grads.relation_code))
-            .collect();
+        let mut layer_grads: Vec<&mut HostLinear> = grads.map_or_else(Vec::new, |g| {
+            g.relation_encoder
+                .iter_mut()
+                .chain(std::iter::once(&mut g.relation_code))
+                .collect()
+        });
         let g_rel_in = chain_backward(
             &self.relation_links(),
             &tape.rel_in,
@@ -1327,6 +1353,7 @@ impl DirectModel {
                 gp.iter_mut().zip(d).for_each(|(g, d)| *g -= d);
             }
         }
+        out.tool = Vec::with_capacity(rows - b * n);
         for gi in 0..b {
             for i in 0..n {
                 let gp = g_positions[gi * v + i];
@@ -1335,6 +1362,8 @@ impl DirectModel {
                     .zip(gp)
                     .for_each(|(o, g)| *o += g);
             }
+            out.tool
+                .extend_from_slice(&g_positions[gi * v + n..(gi + 1) * v]);
         }
         out
     }
@@ -1345,6 +1374,7 @@ impl DirectModel {
 pub struct RolloutTape {
     b: usize,
     n: usize,
+    m: usize,
     steps: Vec<StepTape>,
     /// Per step: which states fed each object-history slot (`j`: `(newer, older)`).
     history_states: Vec<Vec<(usize, usize)>>,
@@ -1418,6 +1448,7 @@ impl DirectModel {
         let mut tape = RolloutTape {
             b,
             n,
+            m,
             steps: Vec::with_capacity(steps),
             history_states: Vec::with_capacity(steps),
             predictions: Vec::with_capacity(steps),
@@ -1470,16 +1501,47 @@ impl DirectModel {
     /// with respect to prediction `k` is `g_predictions[k]` (`[B·N]`), through the later steps
     /// that start from it.
     pub fn rollout_backward(&self, tape: &RolloutTape, g_predictions: &[Vec<[f32; 3]>]) -> HostGnn {
+        let mut grads = self.weights.zeros_like();
+        self.rollout_backward_into(tape, g_predictions, Some(&mut grads), false);
+        grads
+    }
+
+    /// Backward of [`rollout`](Self::rollout) to its inputs only (no weight gradients, which a
+    /// planner does not need): the gradients of the loss that [`rollout_backward`]
+    /// (Self::rollout_backward) describes with respect to `object_past` and `tool`.
+    pub fn rollout_input_gradients(
+        &self,
+        tape: &RolloutTape,
+        g_predictions: &[Vec<[f32; 3]>],
+    ) -> RolloutInputGrads {
+        self.rollout_backward_into(tape, g_predictions, None, true)
+    }
+
+    /// The backward pass behind both: weight gradients into `grads` where given, the inputs'
+    /// gradients where `want_inputs` (else empty).
+    fn rollout_backward_into(
+        &self,
+        tape: &RolloutTape,
+        g_predictions: &[Vec<[f32; 3]>],
+        mut grads: Option<&mut HostGnn>,
+        want_inputs: bool,
+    ) -> RolloutInputGrads {
         let his = self.config.n_his;
         let steps = tape.steps.len();
         assert_eq!(
             g_predictions.len(),
             steps,
-            "one gradient per predicted step"
+            "one gradient per predicted step (a rollout taped by `rollout`)"
         );
-        let mut grads = self.weights.zeros_like();
-        // Gradients of the states; the first `his` are data and need none.
-        let mut g_states: Vec<Vec<[f32; 3]>> = vec![vec![[0.0; 3]; tape.b * tape.n]; his + steps];
+        let (b, n, m) = (tape.b, tape.n, tape.m);
+        let frames = his + steps;
+        // Gradients of the states; the first `his` are data and need none unless asked for.
+        let mut g_states: Vec<Vec<[f32; 3]>> = vec![vec![[0.0; 3]; b * n]; his + steps];
+        let mut g_tool = if want_inputs {
+            vec![[0.0f32; 3]; b * frames * m]
+        } else {
+            Vec::new()
+        };
         for (k, g) in g_predictions.iter().enumerate() {
             for (s, x) in g_states[his + k].iter_mut().zip(g) {
                 for a in 0..3 {
@@ -1487,20 +1549,22 @@ impl DirectModel {
                 }
             }
         }
-        let object_scale = self
-            .normalization
-            .displacement_std
-            .map(|s| 1.0 / s.max(1e-9));
-        let v = tape.steps.first().map_or(0, |s| s.v);
+        let norm = &self.normalization;
+        let object_scale = norm.displacement_std.map(|s| 1.0 / s.max(1e-9));
+        let tool_scale = norm.tool_displacement_std.map(|s| 1.0 / s.max(1e-9));
+        let v = n + m;
+        let width = 3 * his;
         for k in (0..steps).rev() {
             let current = his + k - 1;
-            let g_next = std::mem::take(&mut g_states[his + k]);
-            // Inputs matter only where they are predictions.
-            let inputs = current >= his
+            let next = his + k;
+            let g_next = std::mem::take(&mut g_states[next]);
+            // Inputs matter only where they are predictions, or where the caller wants them.
+            let inputs = want_inputs
+                || current >= his
                 || tape.history_states[k]
                     .iter()
                     .any(|&(newer, _)| newer >= his);
-            let g = self.step_backward(&tape.steps[k], &g_next, &mut grads, inputs);
+            let g = self.step_backward(&tape.steps[k], &g_next, grads.as_deref_mut(), inputs);
             if !inputs {
                 continue;
             }
@@ -1509,24 +1573,63 @@ impl DirectModel {
                     s[a] += x[a];
                 }
             }
-            if !g.history.is_empty() {
-                let width = 3 * his;
-                for (j, &(newer, older)) in tape.history_states[k].iter().enumerate() {
-                    for gi in 0..tape.b {
-                        for i in 0..tape.n {
-                            let row = &g.history[(gi * v + i) * width..(gi * v + i + 1) * width];
-                            for a in 0..3 {
-                                let x = row[3 * (j + 1) + a] * object_scale[a];
-                                g_states[newer][gi * tape.n + i][a] += x;
-                                g_states[older][gi * tape.n + i][a] -= x;
-                            }
+            if g.history.is_empty() {
+                continue;
+            }
+            for (j, &(newer, older)) in tape.history_states[k].iter().enumerate() {
+                for gi in 0..b {
+                    for i in 0..n {
+                        let row = &g.history[(gi * v + i) * width..(gi * v + i + 1) * width];
+                        for a in 0..3 {
+                            let x = row[3 * (j + 1) + a] * object_scale[a];
+                            g_states[newer][gi * n + i][a] += x;
+                            g_states[older][gi * n + i][a] -= x;
+                        }
+                    }
+                }
+            }
+            if !want_inputs {
+                continue;
+            }
+            // The tool: its nodes' positions at `next`, and its displacements in the history
+            // (slot `j` is frame `next - j` less frame `next - j - 1`).
+            for gi in 0..b {
+                let frame = |f: usize| (gi * frames + f) * m;
+                for t in 0..m {
+                    let gt = g.tool[gi * m + t];
+                    let at = frame(next) + t;
+                    g_tool[at].iter_mut().zip(gt).for_each(|(o, x)| *o += x);
+                    let row = &g.history[(gi * v + n + t) * width..(gi * v + n + t + 1) * width];
+                    for j in 0..his {
+                        for a in 0..3 {
+                            let x = row[3 * j + a] * tool_scale[a];
+                            g_tool[frame(next - j) + t][a] += x;
+                            g_tool[frame(next - j - 1) + t][a] -= x;
                         }
                     }
                 }
             }
         }
-        grads
+        if !want_inputs {
+            return RolloutInputGrads::default();
+        }
+        let mut past = Vec::with_capacity(b * his * n);
+        for gi in 0..b {
+            for state in &g_states[..his] {
+                past.extend_from_slice(&state[gi * n..(gi + 1) * n]);
+            }
+        }
+        RolloutInputGrads { past, tool: g_tool }
     }
+}
+
+/// Gradients of a rollout's inputs, laid out as [`DirectModel::rollout`] takes them.
+#[derive(Clone, Debug, Default)]
+pub struct RolloutInputGrads {
+    /// `[B, n_his, N, 3]`: of `object_past`.
+    pub past: Vec<[f32; 3]>,
+    /// `[B, n_his + steps, M, 3]`: of `tool`.
+    pub tool: Vec<[f32; 3]>,
 }
 
 /// Points of a `[.., K, 3]` tensor, in row-major order.

@@ -777,9 +777,14 @@ fn direct_against_burn(object_history: bool) {
         .collect();
     let weights_t = Tensor::<1>::from_floats(weights.as_slice(), &device).reshape([b, n, 3]);
 
-    let (pred, relations) = model.rollout(past_t, tool_t, steps);
+    let (past_t, tool_t) = (past_t.require_grad(), tool_t.require_grad());
+    let (pred, relations) = model.rollout(past_t.clone(), tool_t.clone(), steps);
     assert!(relations.iter().all(|r| r.contact == vec![true, false]));
     let grads = probe(&pred, &weights_t).backward();
+    let burn_inputs = [past_t.grad(&grads), tool_t.grad(&grads)].map(|g| {
+        let g = g.expect("an input gradient");
+        g.into_data().try_to_vec::<f32>().unwrap()
+    });
     let grads = GradientsParams::from_grads(grads, &model.gnn);
     let burn_grads = burn_params(&model.gnn, Some(&grads));
 
@@ -804,6 +809,17 @@ fn direct_against_burn(object_history: bool) {
         .collect();
     let ours = direct.rollout_backward(&tape, &g_pred).params(&model.gnn);
     assert_gradients_close(&ours, &burn_grads);
+
+    // The inputs' gradients, which a planner follows to the grip: the tool's through the
+    // relations, floor proximity and history, the object's through its positions (and history).
+    let inputs = direct.rollout_input_gradients(&tape, &g_pred);
+    for (name, ours, theirs) in [
+        ("object_past", &inputs.past, &burn_inputs[0]),
+        ("tool", &inputs.tool, &burn_inputs[1]),
+    ] {
+        let ours: Vec<f32> = ours.iter().flatten().copied().collect();
+        assert_close(name, &ours, theirs);
+    }
 }
 
 /// Each parameter's gradient within 3e-3 of the norm of burn's (see [`direct_against_burn`]).
@@ -811,20 +827,25 @@ fn assert_gradients_close(ours: &[(ParamId, Vec<f32>)], burn: &[(ParamId, Vec<f3
     assert_eq!(ours.len(), burn.len());
     for (i, ((id_a, a), (id_b, g))) in ours.iter().zip(burn).enumerate() {
         assert_eq!(id_a, id_b, "parameter {i}: order");
-        assert_eq!(a.len(), g.len(), "parameter {i}: size");
-        let norm = g.iter().map(|x| (*x as f64).powi(2)).sum::<f64>().sqrt();
-        let diff = a
-            .iter()
-            .zip(g)
-            .map(|(x, y)| (*x as f64 - *y as f64).powi(2))
-            .sum::<f64>()
-            .sqrt();
-        assert!(norm > 0.0, "parameter {i}: burn's gradient is zero");
-        assert!(
-            diff <= 3e-3 * norm,
-            "parameter {i}: gradients differ by {diff} against a norm of {norm}"
-        );
+        assert_close(&format!("parameter {i}"), a, g);
     }
+}
+
+/// `ours` within 3e-3 of the norm of `burn`'s gradient, which is not zero.
+fn assert_close(name: &str, ours: &[f32], burn: &[f32]) {
+    assert_eq!(ours.len(), burn.len(), "{name}: size");
+    let norm = burn.iter().map(|x| (*x as f64).powi(2)).sum::<f64>().sqrt();
+    let diff = ours
+        .iter()
+        .zip(burn)
+        .map(|(x, y)| (*x as f64 - *y as f64).powi(2))
+        .sum::<f64>()
+        .sqrt();
+    assert!(norm > 0.0, "{name}: burn's gradient is zero");
+    assert!(
+        diff <= 3e-3 * norm,
+        "{name}: gradients differ by {diff} against a norm of {norm}"
+    );
 }
 
 #[test]

@@ -1,5 +1,6 @@
 //! Planning speed: rollouts of the shipped model through whole grips, forward and with
-//! gradients, and one default plan. Prints JSON. `cargo bench -p robocraft-planner`.
+//! gradients (by the direct path and by burn's autodiff), and one default plan. Prints JSON.
+//! `cargo bench -p robocraft-planner`.
 
 use std::path::Path;
 use std::time::Instant;
@@ -28,13 +29,19 @@ fn main() {
     let scene = Scene::default();
     let planning =
         PlanningModel::new(model, &config, scene.gripper.clone()).expect("a planning model");
+    let mut through_burn = planning.clone();
+    through_burn.direct = None;
     let world = World::new(&scene, Observe::Gt, 300, 0).expect("world");
     let start = world.true_particles().expect("particles");
     let target = build_target("C", &TargetParams::default()).expect("target");
     let bounds = ActionSpace::default().bounds(&start).expect("bounds");
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(0);
     let mut report = serde_json::Map::new();
-    let only = std::env::args().nth(1).unwrap_or_default();
+    // `cargo bench` passes `--bench`; the first other argument picks a part.
+    let only = std::env::args()
+        .skip(1)
+        .find(|a| !a.starts_with("--"))
+        .unwrap_or_default();
     for horizon in [1usize, 2] {
         let plans: Vec<_> = (0..16)
             .map(|_| bounds.plan_of(&Bounds::sample_unit(horizon, &mut rng)))
@@ -58,30 +65,52 @@ fn main() {
             }
         }
         if only.is_empty() || only == "gradient" {
-            let t = Instant::now();
-            objective.gradient_batch = 4;
-            objective
-                .costs_and_gradients(&plans[..4])
-                .expect("gradients");
-            let per = t.elapsed().as_secs_f64() / 4.0;
-            eprintln!("horizon {horizon}, gradient batch 4: {per:.3} s per plan");
-            report.insert(format!("gradient_h{horizon}_b4_s"), per.into());
+            // The direct path (the shipped model's), then burn's autodiff end to end.
+            for (path, model) in [("direct", &planning), ("burn", &through_burn)] {
+                let mut objective = ModelObjective::new(
+                    model,
+                    &start,
+                    &target.points,
+                    horizon,
+                    CostWeights::default(),
+                )
+                .expect("objective");
+                objective.gradient_batch = 4;
+                // The second call, as a planner's later ones: the first also pays for the
+                // fresh memory its tapes take (page faults), which the allocator then keeps.
+                let mut per = 0.0;
+                for _ in 0..2 {
+                    let t = Instant::now();
+                    objective
+                        .costs_and_gradients(&plans[..4])
+                        .expect("gradients");
+                    per = t.elapsed().as_secs_f64() / 4.0;
+                }
+                eprintln!("horizon {horizon}, gradient batch 4 ({path}): {per:.3} s per plan");
+                report.insert(format!("gradient_{path}_h{horizon}_b4_s"), per.into());
+            }
         }
     }
     if only.is_empty() || only == "plan" {
         let planner = PlannerConfig::default();
-        let mut objective =
-            ModelObjective::new(&planning, &start, &target.points, 2, CostWeights::default())
-                .expect("objective");
-        let outcome = planner.plan(&mut objective, &bounds).expect("plan");
-        eprintln!(
-            "default plan ({}, budget {}): {:.1} s, cost {:.4} m",
-            PlannerKind::RsLbfgs.name(),
-            planner.budget,
-            outcome.seconds,
-            outcome.cost
-        );
-        report.insert("default_plan_s".into(), outcome.seconds.into());
+        for (path, model) in [("direct", &planning), ("burn", &through_burn)] {
+            let mut objective =
+                ModelObjective::new(model, &start, &target.points, 2, CostWeights::default())
+                    .expect("objective");
+            let outcome = planner.plan(&mut objective, &bounds).expect("plan");
+            eprintln!(
+                "default plan ({}, budget {}, gradients by {path}): {:.1} s, cost {:.4} m",
+                PlannerKind::RsLbfgs.name(),
+                planner.budget,
+                outcome.seconds,
+                outcome.cost
+            );
+            let key = match path {
+                "direct" => "default_plan_s".to_string(),
+                _ => format!("default_plan_{path}_s"),
+            };
+            report.insert(key, outcome.seconds.into());
+        }
     }
     let _ = rng.random::<u8>();
     println!("{}", serde_json::Value::Object(report));

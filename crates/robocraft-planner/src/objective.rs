@@ -126,9 +126,23 @@ impl PlanningModel {
         })
     }
 
+    /// The tool particles of grip `h` of each plan in `params` `[B, 5·H]`, preceded by the
+    /// still open gripper over the history: `[B, n_his + steps, M, 3]`, as a rollout takes them.
+    fn grip_tool(&self, model: &DynamicsModel, params: &Tensor<2>, h: usize) -> Tensor<4> {
+        let [b, _] = params.dims();
+        let p = params.clone().slice([0..b, 5 * h..5 * h + 5]);
+        let traj = grip_tool_trajectory(p, &self.tools, &self.gripper, &self.fingers);
+        let traj = every_time_step(traj, model.config.time_step);
+        let m = traj.dims()[2];
+        let first = traj.clone().slice([0..b, 0..1, 0..m, 0..3]);
+        let mut parts = vec![first; model.config.n_his - 1];
+        parts.push(traj);
+        Tensor::cat(parts, 1)
+    }
+
     /// The predicted particles after each plan's grips: `params` `[B, 5·H]` on `model`'s device,
     /// `start` the particles now. Returns `[B, N, 3]`; `tracked` when they must carry gradients
-    /// to `params`.
+    /// to `params` (through burn's autodiff).
     fn final_states(
         &self,
         model: &DynamicsModel,
@@ -143,19 +157,12 @@ impl PlanningModel {
         let sets: Vec<&[[f32; 3]]> = vec![start; b];
         let mut state = from_points(&sets, &device);
         for h in 0..horizon {
-            let p = params.clone().slice([0..b, 5 * h..5 * h + 5]);
-            let traj = grip_tool_trajectory(p, &self.tools, &self.gripper, &self.fingers);
-            let traj = every_time_step(traj, model.config.time_step);
-            let [_, frames, m, _] = traj.dims();
-            // The open gripper stands still for the history before the grip starts.
-            let first = traj.clone().slice([0..b, 0..1, 0..m, 0..3]);
-            let mut parts = vec![first; his - 1];
-            parts.push(traj);
-            let tool = Tensor::cat(parts, 1);
+            let tool = self.grip_tool(model, &params, h);
+            let steps = tool.dims()[1] - his;
             let past = Tensor::stack::<4>(vec![state.clone(); his], 1);
             let mut predictions = match &self.direct {
-                Some(direct) if !tracked => direct.rollout_tensors(&past, &tool, frames - 1),
-                _ => model.rollout(past, tool, frames - 1).0,
+                Some(direct) if !tracked => direct.rollout_tensors(&past, &tool, steps),
+                _ => model.rollout(past, tool, steps).0,
             };
             state = predictions.pop().expect("a grip has frames");
         }
@@ -209,8 +216,9 @@ impl<'a> ModelObjective<'a> {
             batch: 16,
             gradient_batch: 4,
             // Measured when both ran through burn: a rollout with gradients took 4.0–4.7 times
-            // a forward one. Forward rollouts now take the direct path, about twice as fast;
-            // the count stays 4 so that budgets mean what they meant before.
+            // a forward one. Both now take the direct path where the model allows (forward
+            // about twice as fast, gradients 1.1–1.4 times); the count stays 4 so that budgets
+            // mean what they meant before.
             gradient_rollouts: 4.0,
             spent: 0.0,
         })
@@ -230,6 +238,80 @@ impl<'a> ModelObjective<'a> {
         }
         Ok(Tensor::<1>::from_floats(flat.as_slice(), device)
             .reshape([plans.len(), 5 * self.horizon]))
+    }
+
+    /// The summed costs of `states` `[B, N, 3]` as a differentiable scalar: the batch mean times
+    /// its size, so that each plan's gradient is that of its own cost.
+    fn cost_loss(&self, states: Tensor<3>) -> Result<Tensor<1>> {
+        let b = states.dims()[0];
+        let sets: Vec<&[[f32; 3]]> = vec![&self.target; b];
+        let target = from_points(&sets, &states.device());
+        let losses = set_losses(states, target, self.weights.emd != 0.0)?;
+        Ok((losses.emd.mul_scalar(self.weights.emd as f32)
+            + losses.cd.mul_scalar(self.weights.cd as f32))
+        .mul_scalar(b as f32))
+    }
+
+    /// Costs of the plans in `params` `[B, 5·H]` (tracked) and their gradient, with the network's
+    /// forward and backward passes on the host ([`DirectModel`]): the tool trajectories come from
+    /// burn, each grip is rolled out and differentiated to its start state and tool particles, and
+    /// the tool gradients return to the grip parameters through burn as `Σ ⟨tool, ∂cost/∂tool⟩`.
+    fn direct_gradients(
+        &self,
+        direct: &DirectModel,
+        params: &Tensor<2>,
+    ) -> Result<(Vec<f64>, Option<Tensor<2>>)> {
+        let model = &self.model.autodiff;
+        let device = params.device();
+        let [b, _] = params.dims();
+        let (his, n) = (model.config.n_his, self.start.len());
+        let mut state: Vec<[f32; 3]> = (0..b).flat_map(|_| self.start.iter().copied()).collect();
+        let mut tools = Vec::with_capacity(self.horizon);
+        let mut tapes = Vec::with_capacity(self.horizon);
+        for h in 0..self.horizon {
+            let tool = self.model.grip_tool(model, params, h);
+            let [_, frames, m, _] = tool.dims();
+            let tool_points = to_points(&tool.clone().reshape([b * frames, m, 3]));
+            let past: Vec<[f32; 3]> = state
+                .chunks_exact(n)
+                .flat_map(|s| std::iter::repeat_n(s, his).flatten().copied())
+                .collect();
+            let tape = direct.rollout(b, &past, &tool_points, frames - his);
+            state = tape.predictions.last().expect("a grip has frames").clone();
+            tools.push(tool);
+            tapes.push(tape);
+        }
+        let flat: Vec<f32> = state.iter().flatten().copied().collect();
+        let last = Tensor::<1>::from_floats(flat.as_slice(), &device)
+            .reshape([b, n, 3])
+            .require_grad();
+        let costs = self.host_costs(&last)?;
+        let g_last = last.grad(&self.cost_loss(last.clone())?.backward());
+        let Some(g_last) = g_last else {
+            return Ok((costs, None));
+        };
+        let mut g_state = to_points(&g_last);
+        let mut surrogate = Tensor::<1>::zeros([1], &device);
+        for (tool, tape) in tools.into_iter().zip(&tapes).rev() {
+            let steps = tape.predictions.len();
+            let mut g_predictions = vec![vec![[0.0f32; 3]; b * n]; steps];
+            g_predictions[steps - 1] = g_state;
+            let inputs = direct.rollout_input_gradients(tape, &g_predictions);
+            // The grip started from one state copied over the history: its gradient is the sum.
+            g_state = (0..b * n)
+                .map(|r| {
+                    let (g, i) = (r / n, r % n);
+                    (0..his).fold([0.0f32; 3], |acc, j| {
+                        let x = inputs.past[(g * his + j) * n + i];
+                        [acc[0] + x[0], acc[1] + x[1], acc[2] + x[2]]
+                    })
+                })
+                .collect();
+            let g_tool: Vec<f32> = inputs.tool.iter().flatten().copied().collect();
+            let g_tool = Tensor::<1>::from_floats(g_tool.as_slice(), &device).reshape(tool.dims());
+            surrogate = surrogate + (tool * g_tool).sum();
+        }
+        Ok((costs, params.grad(&surrogate.backward())))
     }
 
     fn host_costs(&self, states: &Tensor<3>) -> Result<Vec<f64>> {
@@ -272,19 +354,26 @@ impl Objective for ModelObjective<'_> {
         for chunk in plans.chunks(self.gradient_batch.max(1)) {
             let b = chunk.len();
             let params = self.params(chunk, &device)?.require_grad();
-            let states =
-                self.model
-                    .final_states(model, true, &self.start, params.clone(), self.horizon);
-            costs.extend(self.host_costs(&states)?);
-            let sets: Vec<&[[f32; 3]]> = vec![&self.target; b];
-            let target = from_points(&sets, &device);
-            let losses = set_losses(states, target, self.weights.emd != 0.0)?;
-            // The batch mean times its size: each plan's gradient is that of its own cost.
-            let loss = (losses.emd.mul_scalar(self.weights.emd as f32)
-                + losses.cd.mul_scalar(self.weights.cd as f32))
-            .mul_scalar(b as f32);
-            let g = params
-                .grad(&loss.backward())
+            let g = match &self.model.direct {
+                Some(direct) => {
+                    let (chunk_costs, g) = self.direct_gradients(direct, &params)?;
+                    costs.extend(chunk_costs);
+                    g
+                }
+                None => {
+                    let states = self.model.final_states(
+                        model,
+                        true,
+                        &self.start,
+                        params.clone(),
+                        self.horizon,
+                    );
+                    costs.extend(self.host_costs(&states)?);
+                    let loss = self.cost_loss(states)?;
+                    params.grad(&loss.backward())
+                }
+            };
+            let g = g
                 .map(|g| g.into_data().try_to_vec::<f32>().unwrap_or_default())
                 .unwrap_or_else(|| vec![0.0; b * 5 * self.horizon]);
             for row in g.chunks_exact(5 * self.horizon) {
