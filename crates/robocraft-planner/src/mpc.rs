@@ -139,6 +139,12 @@ pub struct MpcConfig {
     /// 300-particle samplings of one target shape already score 0.63 (0.9·EMD 0.59 + 0.1·CD
     /// 1.02, the mean over the 31 targets), so a threshold under that never stops.
     pub stop_cost_spacings: f64,
+    /// Grip only when the best plan's predicted cost is at least this fraction under the
+    /// observed cost; 0 turns the rule off (the loop always grips, as the paper's does). The
+    /// two compare because the model leaves an untouched object as it is. On the 31-target
+    /// benchmark, 1 % skipped a third of the grips, and the scores came out a little better
+    /// (BENCHMARKS.md).
+    pub min_gain: f64,
     /// The shape cost.
     pub weights: CostWeights,
     /// Where grips may go.
@@ -151,6 +157,7 @@ impl Default for MpcConfig {
             horizon: 2,
             max_grips: 5,
             stop_cost_spacings: 0.75,
+            min_gain: 0.01,
             weights: CostWeights::default(),
             action_space: ActionSpace::default(),
         }
@@ -195,6 +202,8 @@ pub struct MpcStep {
     pub planned: Vec<GripParams>,
     /// The plan's cost under the planning model, m.
     pub planned_cost: f64,
+    /// The cost of the observation it was planned from, m.
+    pub observed_cost: f64,
     /// The particles the model predicted after this grip alone (empty when the simulator
     /// planned: its prediction is the execution).
     pub predicted: Vec<[f32; 3]>,
@@ -219,6 +228,8 @@ pub struct MpcResult {
     pub initial: Vec<[f32; 3]>,
     /// Scores of the initial state.
     pub initial_scores: Scores,
+    /// What the controller first saw of it.
+    pub initial_observed: Vec<[f32; 3]>,
     /// Each executed grip.
     pub steps: Vec<MpcStep>,
     /// Why it stopped.
@@ -268,6 +279,12 @@ impl Mpc<'_> {
                 "the horizon and the number of grips must be at least 1".into(),
             ));
         }
+        if !(0.0..1.0).contains(&self.config.min_gain) {
+            return Err(PlannerError::Config(format!(
+                "the minimum gain is a fraction of the cost in [0, 1), not {}",
+                self.config.min_gain
+            )));
+        }
         self.config
             .action_space
             .validate(world.sim().scene().gripper.opening)?;
@@ -281,6 +298,7 @@ impl Mpc<'_> {
         }
         let initial_scores = Scores::of(&initial, target)?;
         let mut observed = world.observe()?;
+        let initial_observed = observed.clone();
         let mut steps = Vec::new();
         let mut work = EmdWorkspace::new();
         let mut stopped = format!("{} grips done", self.config.max_grips);
@@ -337,6 +355,18 @@ impl Mpc<'_> {
                 "planned {:?}",
                 grip
             );
+            // The random baseline's plans have no cost, and it always grips.
+            let gain = self.config.min_gain;
+            if gain > 0.0 && outcome.cost.is_finite() && outcome.cost > (1.0 - gain) * now {
+                stopped = format!(
+                    "no plan is predicted to lower the cost {:.3} spacings by {} % (the best: \
+                     {:.3})",
+                    now / self.spacing,
+                    100.0 * gain,
+                    outcome.cost / self.spacing
+                );
+                break;
+            }
             let t1 = Instant::now();
             world.execute(&grip_of(&grip))?;
             observed = world.observe()?;
@@ -346,6 +376,7 @@ impl Mpc<'_> {
                 grip,
                 planned: outcome.plan.clone(),
                 planned_cost: outcome.cost,
+                observed_cost: now,
                 predicted,
                 observed: observed.clone(),
                 truth,
@@ -360,6 +391,7 @@ impl Mpc<'_> {
         Ok(MpcResult {
             initial,
             initial_scores,
+            initial_observed,
             steps,
             stopped,
         })

@@ -8,8 +8,9 @@ use robocraft_dynamics::burn::prelude::Device;
 use robocraft_dynamics::load_model;
 use robocraft_geom::ops::farthest_point_sampling;
 use robocraft_planner::{
-    grip_of, ActionSpace, Bounds, CostWeights, ModelObjective, Objective, Observe, Plan, Planner,
-    PlannerConfig, PlannerKind, PlanningModel, Result, Scores, SimObjective, World,
+    grip_of, ActionSpace, Bounds, CostWeights, ModelObjective, Mpc, MpcConfig, Objective, Observe,
+    Plan, PlanWith, Planner, PlannerConfig, PlannerKind, PlanningModel, Result, Scores,
+    SimObjective, World,
 };
 use robocraft_sim::{Scene, Simulator};
 
@@ -299,6 +300,126 @@ fn planning_through_the_model_recovers_a_known_grip() {
         assert!((costs[0] - out.cost).abs() < 1e-6 * out.cost.max(1e-3));
         assert!(grads[0][0].iter().all(|g| g.is_finite()));
     }
+}
+
+/// Plan gradients by the direct path (the network's backward pass on the host, the tool's
+/// gradient taken back to the grip through burn) against burn's autodiff end to end, over two
+/// grips so that the second grip's gradient flows back through the first's rollout.
+#[test]
+fn direct_plan_gradients_match_burn_over_two_grips() {
+    let scene = Scene::default();
+    let start = block_particles(&Simulator::new(&scene).unwrap());
+    let direct = shipped_model();
+    assert!(
+        direct.direct.is_some(),
+        "the shipped model takes the direct path"
+    );
+    let mut through_burn = direct.clone();
+    through_burn.direct = None;
+    let mut maker =
+        ModelObjective::new(&direct, &start, &start, 1, CostWeights::default()).unwrap();
+    let target = maker.predict(&vec![KNOWN]).unwrap();
+    let plans: Vec<Plan> = vec![
+        vec![[0.0, 0.0, 0.004, 0.3, 0.025], KNOWN],
+        vec![
+            [0.006, 0.002, 0.003, 1.9, 0.03],
+            [-0.004, 0.003, 0.005, 1.0, 0.022],
+        ],
+    ];
+    let mut ours =
+        ModelObjective::new(&direct, &start, &target, 2, CostWeights::default()).unwrap();
+    let (costs, grads) = ours.costs_and_gradients(&plans).unwrap().unwrap();
+    let mut theirs =
+        ModelObjective::new(&through_burn, &start, &target, 2, CostWeights::default()).unwrap();
+    let (burn_costs, burn_grads) = theirs.costs_and_gradients(&plans).unwrap().unwrap();
+    assert_eq!(ours.spent(), theirs.spent());
+    for (p, plan) in plans.iter().enumerate() {
+        assert!(
+            (costs[p] - burn_costs[p]).abs() <= 1e-5 * burn_costs[p],
+            "plan {p}: cost {} against burn's {}",
+            costs[p],
+            burn_costs[p]
+        );
+        let flat = |g: &Plan| g.iter().flatten().map(|x| *x as f64).collect::<Vec<_>>();
+        let (a, b) = (flat(&grads[p]), flat(&burn_grads[p]));
+        let norm = b.iter().map(|x| x * x).sum::<f64>().sqrt();
+        let diff = a
+            .iter()
+            .zip(&b)
+            .map(|(x, y)| (x - y).powi(2))
+            .sum::<f64>()
+            .sqrt();
+        eprintln!("plan {p} {plan:?}: gradient {a:?}, burn's {b:?}");
+        // Both grips move the object, so both grips' parameters have gradients.
+        for h in 0..2 {
+            let part = b[5 * h..5 * h + 5]
+                .iter()
+                .map(|x| x * x)
+                .sum::<f64>()
+                .sqrt();
+            assert!(part > 0.0, "plan {p}: grip {h} has no gradient");
+        }
+        // Rare ReLU flips move a gradient by ~1e-3 of its norm (see the dynamics tests).
+        assert!(
+            diff <= 1e-2 * norm,
+            "plan {p}: gradients differ by {diff} against {norm}"
+        );
+    }
+}
+
+/// The closed loop grips only where the model predicts the gain asked for: no plan can lower
+/// the cost by 99 %, while with no gain asked it grips, and the step records both costs.
+#[test]
+fn the_loop_grips_only_where_the_model_predicts_a_gain() {
+    let scene = Scene::default();
+    let model = shipped_model();
+    let target = robocraft_shapes::build_target("C", &robocraft_shapes::TargetParams::default())
+        .unwrap()
+        .points;
+    let spacing = (0.06f64 * 0.06 * 0.025 / 300.0).cbrt();
+    let run = |min_gain: f64| {
+        let mpc = Mpc {
+            config: MpcConfig {
+                horizon: 1,
+                max_grips: 1,
+                min_gain,
+                ..MpcConfig::default()
+            },
+            planner: PlannerConfig {
+                budget: 4.0,
+                ..PlannerConfig::default()
+            },
+            plan_with: PlanWith::Model(&model),
+            spacing,
+        };
+        let mut world = World::new(&scene, Observe::Gt, 300, 0).unwrap();
+        mpc.run(&mut world, &target, &mut |_| {}).unwrap()
+    };
+    let held = run(0.99);
+    assert!(held.steps.is_empty());
+    assert!(
+        held.stopped.starts_with("no plan is predicted"),
+        "{}",
+        held.stopped
+    );
+    assert_eq!(held.final_scores(), held.initial_scores);
+    let gripped = run(0.0);
+    assert_eq!(gripped.steps.len(), 1, "{}", gripped.stopped);
+    let step = &gripped.steps[0];
+    assert!(step.planned_cost.is_finite() && step.observed_cost > 0.0);
+    assert!(step.planned_cost > 0.01 * step.observed_cost);
+    let mpc = Mpc {
+        config: MpcConfig {
+            min_gain: 1.0,
+            ..MpcConfig::default()
+        },
+        planner: PlannerConfig::default(),
+        plan_with: PlanWith::Model(&model),
+        spacing,
+    };
+    let mut world = World::new(&scene, Observe::Gt, 300, 0).unwrap();
+    let err = mpc.run(&mut world, &target, &mut |_| {}).unwrap_err();
+    assert!(err.to_string().contains("minimum gain"), "{err}");
 }
 
 /// The sim-in-the-loop objective on a known simulated grip: only `d` is free, and the best of

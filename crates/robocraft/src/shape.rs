@@ -69,6 +69,10 @@ pub struct ShapeSettings {
     /// target score 0.63: 0.9·EMD 0.59 + 0.1·CD 1.02).
     #[arg(long, default_value_t = MpcConfig::default().stop_cost_spacings)]
     pub stop: f64,
+    /// Grip only when the best plan is predicted to lower the observed cost by this fraction
+    /// (0: always grip, as the paper does).
+    #[arg(long, default_value_t = MpcConfig::default().min_gain)]
+    pub min_gain: f64,
     /// Planner seed.
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
@@ -167,6 +171,7 @@ impl Shaper {
             horizon: settings.horizon.unwrap_or(if use_sim { 1 } else { 2 }),
             max_grips: settings.max_grips,
             stop_cost_spacings: settings.stop,
+            min_gain: settings.min_gain,
             ..MpcConfig::default()
         };
         Ok(Shaper {
@@ -252,6 +257,9 @@ impl Shaper {
         Points::new(result.initial.clone())
             .write(&out.join("initial.npy"))
             .context("writing initial.npy")?;
+        Points::new(result.initial_observed.clone())
+            .write(&out.join("initial_observed.npy"))
+            .context("writing initial_observed.npy")?;
         let report = ShapeReport::new(self, target, &result);
         let actions = GripList {
             grips: result.steps.iter().map(|s| grip_of(&s.grip)).collect(),
@@ -341,6 +349,7 @@ struct GripRecord {
     grip: [f32; 5],
     planned_cost: Option<f64>,
     planned_cost_s: Option<f64>,
+    observed_cost_s: f64,
     cd: f64,
     emd: f64,
     hd: f64,
@@ -393,6 +402,7 @@ impl ShapeReport {
                     grip: st.grip,
                     planned_cost: finite(st.planned_cost),
                     planned_cost_s: finite(st.planned_cost / s),
+                    observed_cost_s: st.observed_cost / s,
                     cd: st.scores.cd,
                     emd: st.scores.emd,
                     hd: st.scores.hd,

@@ -28,6 +28,9 @@ fn shape_runs_the_closed_loop_on_the_shipped_model() {
             "1",
             "--budget",
             "2",
+            // The loop's mechanics, not its gain rule (the planner's tests cover that).
+            "--min-gain",
+            "0",
             "--json",
         ])
         .output()
@@ -63,6 +66,7 @@ fn shape_runs_the_closed_loop_on_the_shipped_model() {
     for f in [
         "target.npy",
         "initial.npy",
+        "initial_observed.npy",
         "grip_1.npy",
         "grip_1_observed.npy",
         "grip_1_predicted.npy",
