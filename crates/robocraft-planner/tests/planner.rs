@@ -359,9 +359,10 @@ fn direct_plan_gradients_match_burn_over_two_grips() {
                 .sqrt();
             assert!(part > 0.0, "plan {p}: grip {h} has no gradient");
         }
-        // Rare ReLU flips move a gradient by ~1e-3 of its norm (see the dynamics tests).
+        // Measured: 1e-4 of the norm. Rare ReLU flips move a gradient by up to ~1e-3 of it
+        // (see the dynamics tests); a missing term moves it by far more.
         assert!(
-            diff <= 1e-2 * norm,
+            diff <= 3e-3 * norm,
             "plan {p}: gradients differ by {diff} against {norm}"
         );
     }
