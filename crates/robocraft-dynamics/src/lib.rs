@@ -11,7 +11,7 @@
 //! - [`model`]: the network and [`DynamicsModel::rollout`].
 //! - [`direct`]: the same network's forward and backward on host buffers, for fast training.
 //! - [`loss`]: CD, EMD and HD as differentiable losses.
-//! - [`data`], [`train`], [`eval`], [`store`]: samples, training, evaluation, model folders.
+//! - [`data`], [`train`](mod@train), [`eval`], [`store`]: samples, training, evaluation, model folders.
 
 pub mod config;
 pub mod data;

@@ -1,0 +1,392 @@
+//! Dense kernels: the buffer pool, matrix products, and chains of layers forward and back.
+
+use gemm::Parallelism;
+use rayon::prelude::*;
+
+use super::{HostGnn, HostLinear, CHUNK, GROUPS};
+
+/// Buffers of dropped tapes. A step's large arrays come from here, already faulted in, and are
+/// not zeroed: every caller of [`buffer`] overwrites all of its buffer.
+static POOL: std::sync::Mutex<Vec<Vec<f32>>> = std::sync::Mutex::new(Vec::new());
+/// Most buffers the pool keeps.
+const POOL_BUFFERS: usize = 256;
+/// Most elements the pool keeps in all (1 GiB of `f32`).
+const POOL_ELEMENTS: usize = 1 << 28;
+
+/// A buffer of `len` elements with unspecified (initialised) contents.
+pub(super) fn buffer(len: usize) -> Vec<f32> {
+    let found = {
+        let mut pool = POOL.lock().unwrap_or_else(|e| e.into_inner());
+        let best = pool
+            .iter()
+            .enumerate()
+            .filter(|(_, v)| v.capacity() >= len)
+            .min_by_key(|(_, v)| v.capacity())
+            .map(|(i, _)| i);
+        best.map(|i| pool.swap_remove(i))
+    };
+    match found {
+        Some(mut v) => {
+            if v.len() >= len {
+                v.truncate(len);
+            } else {
+                v.resize(len, 0.0);
+            }
+            v
+        }
+        None => vec![0.0; len],
+    }
+}
+
+/// Returns buffers to the pool.
+pub(super) fn recycle(buffers: impl IntoIterator<Item = Vec<f32>>) {
+    let mut pool = POOL.lock().unwrap_or_else(|e| e.into_inner());
+    let mut held: usize = pool.iter().map(|v| v.capacity()).sum();
+    for v in buffers {
+        if pool.len() < POOL_BUFFERS
+            && v.capacity() >= 1 << 14
+            && held + v.capacity() <= POOL_ELEMENTS
+        {
+            held += v.capacity();
+            pool.push(v);
+        }
+    }
+}
+
+/// `c (+)= op(a)·op(b)` on row-major matrices, on the calling thread: `a` is `[m, k]` (`[k, m]`
+/// when `a_t`), `b` is `[k, n]` (`[n, k]` when `b_t`), `c` is `[m, n]`.
+#[allow(clippy::too_many_arguments)]
+fn matmul(
+    m: usize,
+    n: usize,
+    k: usize,
+    a: &[f32],
+    a_t: bool,
+    b: &[f32],
+    b_t: bool,
+    c: &mut [f32],
+    accumulate: bool,
+) {
+    assert!(a.len() >= m * k && b.len() >= k * n && c.len() >= m * n);
+    if m == 0 || n == 0 {
+        return;
+    }
+    if k == 0 {
+        if !accumulate {
+            c[..m * n].fill(0.0);
+        }
+        return;
+    }
+    let (a_rs, a_cs) = if a_t {
+        (1, m as isize)
+    } else {
+        (k as isize, 1)
+    };
+    let (b_rs, b_cs) = if b_t {
+        (1, k as isize)
+    } else {
+        (n as isize, 1)
+    };
+    // SAFETY: the assert above keeps every index the strides reach inside the slices, and `c`
+    // does not alias `a` or `b` (it is borrowed mutably).
+    unsafe {
+        gemm::gemm(
+            m,
+            n,
+            k,
+            c.as_mut_ptr(),
+            1,
+            n as isize,
+            accumulate,
+            a.as_ptr(),
+            a_cs,
+            a_rs,
+            b.as_ptr(),
+            b_cs,
+            b_rs,
+            1.0,
+            1.0,
+            false,
+            false,
+            false,
+            Parallelism::None,
+        );
+    }
+}
+
+/// The first row of each of the [`GROUPS`] ranges of whole chunks, and `rows` last.
+fn group_cuts(rows: usize) -> Vec<usize> {
+    let chunks = rows.div_ceil(CHUNK);
+    (0..=GROUPS)
+        .map(|g| (chunks * g / GROUPS * CHUNK).min(rows))
+        .collect()
+}
+
+/// Splits `rows` (of `width` columns) into consecutive pieces at the row boundaries `cuts`.
+pub(super) fn split_rows<'a>(
+    mut rows: &'a mut [f32],
+    width: usize,
+    cuts: &[usize],
+) -> Vec<&'a mut [f32]> {
+    let mut out = Vec::with_capacity(cuts.len().saturating_sub(1));
+    for w in cuts.windows(2) {
+        let (head, tail) = rows.split_at_mut((w[1] - w[0]) * width);
+        out.push(head);
+        rows = tail;
+    }
+    out
+}
+
+/// Per group, its piece of each of `arrays` (row widths `widths`).
+fn group_pieces<'a>(
+    arrays: &'a mut [Vec<f32>],
+    widths: &[usize],
+    cuts: &[usize],
+) -> Vec<Vec<&'a mut [f32]>> {
+    let mut pieces: Vec<Vec<&mut [f32]>> = (0..cuts.len() - 1).map(|_| Vec::new()).collect();
+    for (a, &w) in arrays.iter_mut().zip(widths) {
+        for (g, part) in split_rows(a, w, cuts).into_iter().enumerate() {
+            pieces[g].push(part);
+        }
+    }
+    pieces
+}
+
+/// A layer of a chain and whether ReLU follows it.
+pub(super) type Link<'a> = (&'a HostLinear, bool);
+
+two_builds!(
+    /// `y = x·w + b` (then ReLU) by rows, for a layer of few inputs.
+    fn small_layer => small_layer_body(
+        weight: &[f32], bias: Option<&[f32]>, ni: usize, no: usize, x: &[f32], y: &mut [f32],
+        relu: bool,
+    )
+);
+#[inline(always)]
+fn small_layer_body(
+    weight: &[f32],
+    bias: Option<&[f32]>,
+    ni: usize,
+    no: usize,
+    x: &[f32],
+    y: &mut [f32],
+    relu: bool,
+) {
+    for (y, x) in y.chunks_exact_mut(no).zip(x.chunks_exact(ni)) {
+        match bias {
+            Some(b) => y.copy_from_slice(b),
+            None => y.fill(0.0),
+        }
+        for (i, &xi) in x.iter().enumerate() {
+            let w = &weight[i * no..(i + 1) * no];
+            y.iter_mut().zip(w).for_each(|(y, w)| *y += xi * w);
+        }
+        if relu {
+            y.iter_mut().for_each(|y| *y = y.max(0.0));
+        }
+    }
+}
+
+two_builds!(
+    /// Adds `bias` to every row of `y` and applies ReLU if asked.
+    fn epilogue => epilogue_body(y: &mut [f32], width: usize, bias: Option<&[f32]>, relu: bool)
+);
+#[inline(always)]
+fn epilogue_body(y: &mut [f32], width: usize, bias: Option<&[f32]>, relu: bool) {
+    for row in y.chunks_exact_mut(width) {
+        match (bias, relu) {
+            (Some(b), true) => row
+                .iter_mut()
+                .zip(b)
+                .for_each(|(y, b)| *y = (*y + b).max(0.0)),
+            (Some(b), false) => row.iter_mut().zip(b).for_each(|(y, b)| *y += b),
+            (None, true) => row.iter_mut().for_each(|y| *y = y.max(0.0)),
+            (None, false) => {}
+        }
+    }
+}
+
+two_builds!(
+    /// Zeroes `g` where the ReLU output `a` is zero (if given), then adds the column sums of `g`
+    /// to `bias` (if given).
+    pub(super) fn mask_rows => mask_rows_body(
+        g: &mut [f32], a: Option<&[f32]>, width: usize, bias: Option<&mut [f32]>,
+    )
+);
+#[inline(always)]
+fn mask_rows_body(g: &mut [f32], a: Option<&[f32]>, width: usize, bias: Option<&mut [f32]>) {
+    if let Some(a) = a {
+        g.iter_mut()
+            .zip(a)
+            .for_each(|(g, a)| *g = if *a > 0.0 { *g } else { 0.0 });
+    }
+    if let Some(bias) = bias {
+        for row in g.chunks_exact(width) {
+            bias.iter_mut().zip(row).for_each(|(b, g)| *b += g);
+        }
+    }
+}
+
+/// `y = x·w + b` (then ReLU) for `rows` rows, on the calling thread.
+fn layer_forward(layer: &HostLinear, x: &[f32], rows: usize, relu: bool, y: &mut [f32]) {
+    let (ni, no) = (layer.inputs, layer.outputs);
+    let bias = layer.bias.as_deref();
+    if ni <= 8 {
+        // A few inputs (the relation encoder's six): a loop beats a product.
+        small_layer(
+            &layer.weight,
+            bias,
+            ni,
+            no,
+            &x[..rows * ni],
+            &mut y[..rows * no],
+            relu,
+        );
+    } else {
+        matmul(rows, no, ni, x, false, &layer.weight, false, y, false);
+        epilogue(&mut y[..rows * no], no, bias, relu);
+    }
+}
+
+/// A chain of layers on `rows` rows of `x`: every layer's output, each chunk of rows carried
+/// through all layers while it is in cache.
+pub(super) fn chain_forward(layers: &[Link], x: &[f32], rows: usize) -> Vec<Vec<f32>> {
+    let widths: Vec<usize> = layers.iter().map(|(l, _)| l.outputs).collect();
+    let mut acts: Vec<Vec<f32>> = widths.iter().map(|w| buffer(rows * w)).collect();
+    let cuts = group_cuts(rows);
+    let inputs = layers[0].0.inputs;
+    group_pieces(&mut acts, &widths, &cuts)
+        .into_par_iter()
+        .enumerate()
+        .for_each(|(g, mut outs)| {
+            let start = cuts[g];
+            let mut r = start;
+            while r < cuts[g + 1] {
+                let len = CHUNK.min(cuts[g + 1] - r);
+                let local = r - start;
+                for (i, &(layer, relu)) in layers.iter().enumerate() {
+                    let (before, rest) = outs.split_at_mut(i);
+                    let y = &mut rest[0][local * layer.outputs..(local + len) * layer.outputs];
+                    let x = if i == 0 {
+                        &x[r * inputs..(r + len) * inputs]
+                    } else {
+                        let w = layers[i - 1].0.outputs;
+                        &before[i - 1][local * w..(local + len) * w]
+                    };
+                    layer_forward(layer, x, len, relu, y);
+                }
+                r += len;
+            }
+        });
+    acts
+}
+
+/// Backward of [`chain_forward`]: `g_out` is the gradient of the last layer's output (before its
+/// ReLU's mask). Adds the weight gradients to `grads` (none if it is empty: a planner needs only
+/// the inputs') and returns the input's gradient if `want_input` (else an empty vector). `acts` are the forward outputs; one whose layer has no
+/// ReLU may be empty, except as the next layer's input.
+pub(super) fn chain_backward(
+    layers: &[Link],
+    x: &[f32],
+    acts: &[&[f32]],
+    rows: usize,
+    g_out: &[f32],
+    grads: &mut [&mut HostLinear],
+    want_input: bool,
+) -> Vec<f32> {
+    let inputs = layers[0].0.inputs;
+    let widest = layers
+        .iter()
+        .map(|(l, _)| l.inputs.max(l.outputs))
+        .max()
+        .unwrap_or(0);
+    let cuts = group_cuts(rows);
+    let mut g_in = vec![if want_input {
+        buffer(rows * inputs)
+    } else {
+        Vec::new()
+    }];
+    let in_pieces: Vec<Option<&mut [f32]>> = if want_input {
+        group_pieces(&mut g_in, &[inputs], &cuts)
+            .into_iter()
+            .map(|mut v| v.pop())
+            .collect()
+    } else {
+        (0..cuts.len() - 1).map(|_| None).collect()
+    };
+    let weights = !grads.is_empty();
+    let partials: Vec<Vec<HostLinear>> = in_pieces
+        .into_par_iter()
+        .enumerate()
+        .map(|(grp, mut g_in)| {
+            let mut partial: Vec<HostLinear> = if weights {
+                layers.iter().map(|(l, _)| l.zeros_like()).collect()
+            } else {
+                Vec::new()
+            };
+            let mut g = vec![0.0f32; CHUNK * widest];
+            let mut dx = vec![0.0f32; CHUNK * widest];
+            let start = cuts[grp];
+            let mut r = start;
+            while r < cuts[grp + 1] {
+                let len = CHUNK.min(cuts[grp + 1] - r);
+                let last = layers.last().expect("a layer").0.outputs;
+                g[..len * last].copy_from_slice(&g_out[r * last..(r + len) * last]);
+                for (i, &(layer, relu)) in layers.iter().enumerate().rev() {
+                    let (ni, no) = (layer.inputs, layer.outputs);
+                    let gs = &mut g[..len * no];
+                    let a = relu.then(|| &acts[i][r * no..(r + len) * no]);
+                    if let Some(p) = partial.get_mut(i) {
+                        mask_rows(gs, a, no, p.bias.as_deref_mut());
+                        let x = if i == 0 {
+                            &x[r * inputs..(r + len) * inputs]
+                        } else {
+                            &acts[i - 1][r * ni..(r + len) * ni]
+                        };
+                        matmul(ni, no, len, x, true, gs, false, &mut p.weight, true);
+                    } else {
+                        mask_rows(gs, a, no, None);
+                    }
+                    if i > 0 || want_input {
+                        matmul(len, ni, no, gs, false, &layer.weight, true, &mut dx, false);
+                        std::mem::swap(&mut g, &mut dx);
+                    }
+                }
+                if let Some(piece) = g_in.as_mut() {
+                    let local = r - start;
+                    piece[local * inputs..(local + len) * inputs]
+                        .copy_from_slice(&g[..len * inputs]);
+                }
+                r += len;
+            }
+            partial
+        })
+        .collect();
+    for partial in partials {
+        for (grad, p) in grads.iter_mut().zip(&partial) {
+            grad.weight
+                .iter_mut()
+                .zip(&p.weight)
+                .for_each(|(a, b)| *a += b);
+            if let (Some(a), Some(b)) = (grad.bias.as_mut(), p.bias.as_ref()) {
+                a.iter_mut().zip(b).for_each(|(a, b)| *a += b);
+            }
+        }
+    }
+    g_in.pop().expect("one vector")
+}
+
+/// The one layer's gradient `pick` selects, as [`chain_backward`] takes it: none without `grads`.
+pub(super) fn one<'a>(
+    grads: &'a mut Option<&mut HostGnn>,
+    pick: impl FnOnce(&'a mut HostGnn) -> &'a mut HostLinear,
+) -> Vec<&'a mut HostLinear> {
+    grads.as_deref_mut().map(pick).into_iter().collect()
+}
+
+/// Zeroes `g` where the ReLU output `a` is zero (element-wise, in parallel).
+pub(super) fn relu_mask(g: &mut [f32], a: &[f32]) {
+    g.par_chunks_mut(1 << 14)
+        .zip(a.par_chunks(1 << 14))
+        .for_each(|(g, a)| mask_rows(g, Some(a), a.len(), None));
+}

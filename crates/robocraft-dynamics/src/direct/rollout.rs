@@ -1,0 +1,342 @@
+//! Rollouts of many steps, their backward passes, and the glue to burn's tensors.
+
+use burn::optim::GradientsParams;
+use burn::prelude::*;
+
+use super::{DirectModel, HostGnn, StepTape};
+use crate::model::DynamicsModel;
+
+/// A rollout's predictions and what its backward pass needs.
+#[derive(Clone, Debug)]
+pub struct RolloutTape {
+    b: usize,
+    n: usize,
+    m: usize,
+    steps: Vec<StepTape>,
+    /// Per step: which states fed each object-history slot (`j`: `(newer, older)`).
+    history_states: Vec<Vec<(usize, usize)>>,
+    /// The predicted states, `[B·N]` each.
+    pub predictions: Vec<Vec<[f32; 3]>>,
+}
+
+impl DirectModel {
+    /// Rolls out `steps` steps, as [`DynamicsModel::rollout`]: `object_past` `[B, n_his, N, 3]`
+    /// and `tool` `[B, n_his + steps, M, 3]`, flattened.
+    pub fn rollout(
+        &self,
+        b: usize,
+        object_past: &[[f32; 3]],
+        tool: &[[f32; 3]],
+        steps: usize,
+    ) -> RolloutTape {
+        self.rollout_keeping(b, object_past, tool, steps, true)
+    }
+
+    /// The states [`rollout`](Self::rollout) predicts, without keeping what a backward pass
+    /// needs: each step's buffers are freed for the next.
+    pub fn predict(
+        &self,
+        b: usize,
+        object_past: &[[f32; 3]],
+        tool: &[[f32; 3]],
+        steps: usize,
+    ) -> Vec<Vec<[f32; 3]>> {
+        self.rollout_keeping(b, object_past, tool, steps, false)
+            .predictions
+    }
+
+    /// [`rollout`](Self::rollout), keeping each step's tape only if `keep` (a forward-only
+    /// rollout frees each step's buffers for the next).
+    fn rollout_keeping(
+        &self,
+        b: usize,
+        object_past: &[[f32; 3]],
+        tool: &[[f32; 3]],
+        steps: usize,
+        keep: bool,
+    ) -> RolloutTape {
+        let cfg = &self.config;
+        let his = cfg.n_his;
+        let n = object_past.len() / (b * his);
+        let frames = his + steps;
+        let m = tool.len() / (b * frames);
+        assert_eq!(
+            object_past.len(),
+            b * his * n,
+            "object_past must be [B, n_his, N, 3]"
+        );
+        assert_eq!(
+            tool.len(),
+            b * frames * m,
+            "tool must cover n_his + steps frames"
+        );
+        let v = n + m;
+        let tool_at = |g: usize, f: usize| &tool[(g * frames + f) * m..(g * frames + f + 1) * m];
+        let mut states: Vec<Vec<[f32; 3]>> = (0..his)
+            .map(|i| {
+                (0..b)
+                    .flat_map(|g| object_past[(g * his + i) * n..(g * his + i + 1) * n].to_vec())
+                    .collect()
+            })
+            .collect();
+        let norm = &self.normalization;
+        let tool_scale = norm.tool_displacement_std.map(|s| 1.0 / s.max(1e-9));
+        let object_scale = norm.displacement_std.map(|s| 1.0 / s.max(1e-9));
+        let mut tape = RolloutTape {
+            b,
+            n,
+            m,
+            steps: Vec::with_capacity(steps),
+            history_states: Vec::with_capacity(steps),
+            predictions: Vec::with_capacity(steps),
+        };
+        for k in 0..steps {
+            let next = his + k;
+            let current = states.len() - 1;
+            let mut history = vec![0.0f32; b * v * 3 * his];
+            let mut slots = Vec::new();
+            if cfg.object_history {
+                for j in 1..his {
+                    slots.push((current + 1 - j, current - j));
+                }
+            }
+            for g in 0..b {
+                for i in 0..n {
+                    let row = &mut history[(g * v + i) * 3 * his..(g * v + i + 1) * 3 * his];
+                    for (j, &(newer, older)) in slots.iter().enumerate() {
+                        for a in 0..3 {
+                            row[3 * (j + 1) + a] = (states[newer][g * n + i][a]
+                                - states[older][g * n + i][a])
+                                * object_scale[a];
+                        }
+                    }
+                }
+                for t in 0..m {
+                    let row =
+                        &mut history[(g * v + n + t) * 3 * his..(g * v + n + t + 1) * 3 * his];
+                    for j in 0..his {
+                        let (a1, a0) = (tool_at(g, next - j)[t], tool_at(g, next - j - 1)[t]);
+                        for a in 0..3 {
+                            row[3 * j + a] = (a1[a] - a0[a]) * tool_scale[a];
+                        }
+                    }
+                }
+            }
+            let tool_next: Vec<[f32; 3]> = (0..b).flat_map(|g| tool_at(g, next).to_vec()).collect();
+            let (pred, step) = self.step(b, &states[current], &tool_next, &history);
+            states.push(pred.clone());
+            tape.predictions.push(pred);
+            if keep {
+                tape.steps.push(step);
+            }
+            tape.history_states.push(slots);
+        }
+        tape
+    }
+
+    /// Backward of [`rollout`](Self::rollout): the weight gradients of a loss whose gradient
+    /// with respect to prediction `k` is `g_predictions[k]` (`[B·N]`), through the later steps
+    /// that start from it.
+    pub fn rollout_backward(&self, tape: &RolloutTape, g_predictions: &[Vec<[f32; 3]>]) -> HostGnn {
+        let mut grads = self.weights.zeros_like();
+        self.rollout_backward_into(tape, g_predictions, Some(&mut grads), false);
+        grads
+    }
+
+    /// Backward of [`rollout`](Self::rollout) to its inputs only (no weight gradients, which a
+    /// planner does not need): the gradients of the loss that
+    /// [`rollout_backward`](Self::rollout_backward) describes with respect to `object_past` and
+    /// `tool`.
+    pub fn rollout_input_gradients(
+        &self,
+        tape: &RolloutTape,
+        g_predictions: &[Vec<[f32; 3]>],
+    ) -> RolloutInputGrads {
+        self.rollout_backward_into(tape, g_predictions, None, true)
+    }
+
+    /// The backward pass behind both: weight gradients into `grads` where given, the inputs'
+    /// gradients where `want_inputs` (else empty).
+    fn rollout_backward_into(
+        &self,
+        tape: &RolloutTape,
+        g_predictions: &[Vec<[f32; 3]>],
+        mut grads: Option<&mut HostGnn>,
+        want_inputs: bool,
+    ) -> RolloutInputGrads {
+        let his = self.config.n_his;
+        let steps = tape.steps.len();
+        assert_eq!(
+            g_predictions.len(),
+            steps,
+            "one gradient per predicted step (a rollout taped by `rollout`)"
+        );
+        let (b, n, m) = (tape.b, tape.n, tape.m);
+        let frames = his + steps;
+        // Gradients of the states; the first `his` are data and need none unless asked for.
+        let mut g_states: Vec<Vec<[f32; 3]>> = vec![vec![[0.0; 3]; b * n]; his + steps];
+        let mut g_tool = if want_inputs {
+            vec![[0.0f32; 3]; b * frames * m]
+        } else {
+            Vec::new()
+        };
+        for (k, g) in g_predictions.iter().enumerate() {
+            for (s, x) in g_states[his + k].iter_mut().zip(g) {
+                for a in 0..3 {
+                    s[a] += x[a];
+                }
+            }
+        }
+        let norm = &self.normalization;
+        let object_scale = norm.displacement_std.map(|s| 1.0 / s.max(1e-9));
+        let tool_scale = norm.tool_displacement_std.map(|s| 1.0 / s.max(1e-9));
+        let v = n + m;
+        let width = 3 * his;
+        for k in (0..steps).rev() {
+            let current = his + k - 1;
+            let next = his + k;
+            let g_next = std::mem::take(&mut g_states[next]);
+            // Inputs matter only where they are predictions, or where the caller wants them.
+            let inputs = want_inputs
+                || current >= his
+                || tape.history_states[k]
+                    .iter()
+                    .any(|&(newer, _)| newer >= his);
+            let g = self.step_backward(&tape.steps[k], &g_next, grads.as_deref_mut(), inputs);
+            if !inputs {
+                continue;
+            }
+            for (s, x) in g_states[current].iter_mut().zip(&g.object) {
+                for a in 0..3 {
+                    s[a] += x[a];
+                }
+            }
+            if g.history.is_empty() {
+                continue;
+            }
+            for (j, &(newer, older)) in tape.history_states[k].iter().enumerate() {
+                for gi in 0..b {
+                    for i in 0..n {
+                        let row = &g.history[(gi * v + i) * width..(gi * v + i + 1) * width];
+                        for a in 0..3 {
+                            let x = row[3 * (j + 1) + a] * object_scale[a];
+                            g_states[newer][gi * n + i][a] += x;
+                            g_states[older][gi * n + i][a] -= x;
+                        }
+                    }
+                }
+            }
+            if !want_inputs {
+                continue;
+            }
+            // The tool: its nodes' positions at `next`, and its displacements in the history
+            // (slot `j` is frame `next - j` less frame `next - j - 1`).
+            for gi in 0..b {
+                let frame = |f: usize| (gi * frames + f) * m;
+                for t in 0..m {
+                    let gt = g.tool[gi * m + t];
+                    let at = frame(next) + t;
+                    g_tool[at].iter_mut().zip(gt).for_each(|(o, x)| *o += x);
+                    let row = &g.history[(gi * v + n + t) * width..(gi * v + n + t + 1) * width];
+                    for j in 0..his {
+                        for a in 0..3 {
+                            let x = row[3 * j + a] * tool_scale[a];
+                            g_tool[frame(next - j) + t][a] += x;
+                            g_tool[frame(next - j - 1) + t][a] -= x;
+                        }
+                    }
+                }
+            }
+        }
+        if !want_inputs {
+            return RolloutInputGrads::default();
+        }
+        let mut past = Vec::with_capacity(b * his * n);
+        for gi in 0..b {
+            for state in &g_states[..his] {
+                past.extend_from_slice(&state[gi * n..(gi + 1) * n]);
+            }
+        }
+        RolloutInputGrads { past, tool: g_tool }
+    }
+}
+
+/// Gradients of a rollout's inputs, laid out as [`DirectModel::rollout`] takes them.
+#[derive(Clone, Debug, Default)]
+pub struct RolloutInputGrads {
+    /// `[B, n_his, N, 3]`: of `object_past`.
+    pub past: Vec<[f32; 3]>,
+    /// `[B, n_his + steps, M, 3]`: of `tool`.
+    pub tool: Vec<[f32; 3]>,
+}
+
+/// Points of a `[.., K, 3]` tensor, in row-major order.
+pub(crate) fn host_points<const D: usize>(t: &Tensor<D>) -> Vec<[f32; 3]> {
+    let values: Vec<f32> = t.to_data().try_to_vec::<f32>().expect("float tensor");
+    values.chunks_exact(3).map(|c| [c[0], c[1], c[2]]).collect()
+}
+
+/// The loss of a training sample batch and its gradients, by the direct path: `model`'s
+/// rollout of `past` `[B, n_his, N, 3]` and `tool` `[B, n_his + steps, M, 3]`, and the sum over
+/// steps of `loss` against `targets[k]` `[B, N', 3]`. The losses themselves are burn's
+/// ([`set_losses`](crate::loss::set_losses)), on the predictions as leaves.
+pub fn loss_and_gradients(
+    model: &DynamicsModel,
+    past: &Tensor<4>,
+    tool: &Tensor<4>,
+    targets: &[Tensor<3>],
+    loss: crate::config::LossKind,
+    need_emd: bool,
+) -> crate::error::Result<(f64, GradientsParams)> {
+    let [b, _, n, _] = past.dims();
+    let steps = targets.len();
+    let direct = DirectModel::from_model(model);
+    let tape = direct.rollout(b, &host_points(past), &host_points(tool), steps);
+    let device = model.device();
+    let predictions: Vec<Tensor<3>> = tape
+        .predictions
+        .iter()
+        .map(|p| {
+            let flat: Vec<f32> = p.iter().flatten().copied().collect();
+            Tensor::<1>::from_floats(flat.as_slice(), &device)
+                .reshape([b, n, 3])
+                .require_grad()
+        })
+        .collect();
+    let mut total = Tensor::<1>::zeros([1], &device);
+    for (p, t) in predictions.iter().zip(targets) {
+        total = total + crate::loss::set_losses(p.clone(), t.clone(), need_emd)?.combined(loss);
+    }
+    let value = f64::from(total.clone().into_scalar::<f32>());
+    let grads = total.backward();
+    let g_predictions: Vec<Vec<[f32; 3]>> = predictions
+        .iter()
+        .map(|p| {
+            p.grad(&grads)
+                .map_or_else(|| vec![[0.0; 3]; b * n], |g| host_points(&g))
+        })
+        .collect();
+    let host = direct.rollout_backward(&tape, &g_predictions);
+    Ok((value, host.to_gradients(&model.gnn)))
+}
+
+impl DirectModel {
+    /// [`rollout`](Self::rollout) on tensors, as [`DynamicsModel::rollout`] returns its states
+    /// (without gradients), for evaluation.
+    pub fn rollout_tensors(
+        &self,
+        past: &Tensor<4>,
+        tool: &Tensor<4>,
+        steps: usize,
+    ) -> Vec<Tensor<3>> {
+        let [b, _, n, _] = past.dims();
+        let device = past.device();
+        self.predict(b, &host_points(past), &host_points(tool), steps)
+            .iter()
+            .map(|p| {
+                let flat: Vec<f32> = p.iter().flatten().copied().collect();
+                Tensor::<1>::from_floats(flat.as_slice(), &device).reshape([b, n, 3])
+            })
+            .collect()
+    }
+}
