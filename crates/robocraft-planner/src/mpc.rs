@@ -281,7 +281,7 @@ impl Mpc<'_> {
         }
         if !(0.0..1.0).contains(&self.config.min_gain) {
             return Err(PlannerError::Config(format!(
-                "the minimum gain is a fraction of the cost in [0, 1), not {}",
+                "min_gain: the minimum gain is a fraction of the cost in [0, 1), not {}",
                 self.config.min_gain
             )));
         }
