@@ -820,6 +820,27 @@ fn direct_against_burn(object_history: bool) {
         let ours: Vec<f32> = ours.iter().flatten().copied().collect();
         assert_close(name, &ours, theirs);
     }
+
+    // The planner's tape keeps only the relation encoder's ReLU masks (here 0.37 of the bytes):
+    // the same predictions and input gradients to the bit, and no weight gradients.
+    let light = direct.rollout_for_inputs(b, &past, &tool, steps);
+    assert_eq!(light.predictions, tape.predictions);
+    assert!(
+        light.bytes() * 2 < tape.bytes(),
+        "the input-only tape holds {} bytes against {}",
+        light.bytes(),
+        tape.bytes()
+    );
+    let light_inputs = direct.rollout_input_gradients(&light, &g_pred);
+    assert_eq!(light_inputs.past, inputs.past);
+    assert_eq!(light_inputs.tool, inputs.tool);
+    let refused = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| {
+        direct.rollout_backward(&light, &g_pred)
+    }));
+    assert!(
+        refused.is_err(),
+        "weight gradients from a tape without them"
+    );
 }
 
 /// Each parameter's gradient within 3e-3 of the norm of burn's (see [`direct_against_burn`]).

@@ -91,6 +91,51 @@ fn main() {
             }
         }
     }
+    if only.is_empty() || only == "tape" {
+        // The direct path's tapes for the gradients of one grip's inputs, batch 4: the full
+        // tape (training's) against the planner's, which keeps only ReLU masks of the relation
+        // encoder. The second call of each.
+        let direct = planning
+            .direct
+            .as_ref()
+            .expect("the shipped model runs on the direct path");
+        let plans: Vec<f32> = (0..4)
+            .flat_map(|_| bounds.plan_of(&Bounds::sample_unit(1, &mut rng))[0])
+            .collect();
+        let params = robocraft_dynamics::burn::prelude::Tensor::<1>::from_floats(
+            plans.as_slice(),
+            &planning.plain.device(),
+        )
+        .reshape([4, 5]);
+        let tool = planning.grip_tool(&planning.plain, &params, 0);
+        let [b, frames, m, _] = tool.dims();
+        let tool = robocraft_dynamics::to_points(&tool.reshape([b * frames, m, 3]));
+        let his = planning.plain.config.n_his;
+        let past: Vec<[f32; 3]> = (0..b * his).flat_map(|_| start.iter().copied()).collect();
+        let steps = frames - his;
+        let g: Vec<Vec<[f32; 3]>> = (0..steps)
+            .map(|_| vec![[1.0; 3]; b * start.len()])
+            .collect();
+        for (name, light) in [("full", false), ("inputs", true)] {
+            let (mut per, mut bytes) = (0.0, 0);
+            for _ in 0..2 {
+                let t = Instant::now();
+                let tape = if light {
+                    direct.rollout_for_inputs(b, &past, &tool, steps)
+                } else {
+                    direct.rollout(b, &past, &tool, steps)
+                };
+                let inputs = direct.rollout_input_gradients(&tape, &g);
+                assert_eq!(inputs.tool.len(), tool.len());
+                per = t.elapsed().as_secs_f64();
+                bytes = tape.bytes();
+            }
+            let gib = bytes as f64 / (1u64 << 30) as f64;
+            eprintln!("one grip, batch 4, {name} tape: {gib:.2} GiB, {per:.3} s forward and back");
+            report.insert(format!("tape_{name}_gib"), gib.into());
+            report.insert(format!("tape_{name}_s"), per.into());
+        }
+    }
     if only.is_empty() || only == "plan" {
         let planner = PlannerConfig::default();
         for (path, model) in [("direct", &planning), ("burn", &through_burn)] {

@@ -128,7 +128,9 @@ impl PlanningModel {
 
     /// The tool particles of grip `h` of each plan in `params` `[B, 5·H]`, preceded by the
     /// still open gripper over the history: `[B, n_his + steps, M, 3]`, as a rollout takes them.
-    fn grip_tool(&self, model: &DynamicsModel, params: &Tensor<2>, h: usize) -> Tensor<4> {
+    /// `model` is [`autodiff`](Self::autodiff) or [`plain`](Self::plain), whose device `params`
+    /// is on.
+    pub fn grip_tool(&self, model: &DynamicsModel, params: &Tensor<2>, h: usize) -> Tensor<4> {
         let [b, _] = params.dims();
         let p = params.clone().slice([0..b, 5 * h..5 * h + 5]);
         let traj = grip_tool_trajectory(p, &self.tools, &self.gripper, &self.fingers);
@@ -276,7 +278,7 @@ impl<'a> ModelObjective<'a> {
                 .chunks_exact(n)
                 .flat_map(|s| std::iter::repeat_n(s, his).flatten().copied())
                 .collect();
-            let tape = direct.rollout(b, &past, &tool_points, frames - his);
+            let tape = direct.rollout_for_inputs(b, &past, &tool_points, frames - his);
             state = tape.predictions.last().expect("a grip has frames").clone();
             tools.push(tool);
             tapes.push(tape);

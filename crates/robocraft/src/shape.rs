@@ -11,8 +11,8 @@ use robocraft_dynamics::load_model;
 use robocraft_geom::io::write_atomic;
 use robocraft_geom::Points;
 use robocraft_planner::{
-    grip_of, CostWeights, ModelObjective, Mpc, MpcConfig, MpcResult, MpcStep, Objective, Observe,
-    PlanWith, Planner, PlannerConfig, PlannerKind, PlanningModel,
+    grip_of, ActionSpace, CostWeights, ModelObjective, Mpc, MpcConfig, MpcResult, MpcStep,
+    Objective, Observe, PlanWith, Planner, PlannerConfig, PlannerKind, PlanningModel,
 };
 use robocraft_shapes::{canonical_name, resolve_target, target_names, TargetSpec};
 use robocraft_sim::objects::fill_object;
@@ -73,6 +73,10 @@ pub struct ShapeSettings {
     /// (0: always grip, as the paper does).
     #[arg(long, default_value_t = MpcConfig::default().min_gain)]
     pub min_gain: f64,
+    /// How far a grip's centre may be from the object's centroid along x and y, m (default
+    /// 0.015, the training grips' reach; beyond it a learned model has seen no grip).
+    #[arg(long, default_value_t = ActionSpace::default().center_reach)]
+    pub center_reach: f32,
     /// Planner seed.
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
@@ -172,8 +176,15 @@ impl Shaper {
             max_grips: settings.max_grips,
             stop_cost_spacings: settings.stop,
             min_gain: settings.min_gain,
+            action_space: ActionSpace {
+                center_reach: settings.center_reach,
+                ..ActionSpace::default()
+            },
             ..MpcConfig::default()
         };
+        mpc.action_space
+            .validate(scene.gripper.opening)
+            .context("checking --center-reach")?;
         Ok(Shaper {
             scene,
             model,

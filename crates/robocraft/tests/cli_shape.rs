@@ -162,6 +162,10 @@ fn shape_explains_bad_targets_models_and_planners() {
     assert_eq!(out.status.code(), Some(1));
     assert!(stderr(&out).contains("annealing"), "{}", stderr(&out));
 
+    let out = run(&["--target", "C", "--model", &model, "--center-reach=-0.01"]);
+    assert_eq!(out.status.code(), Some(1));
+    assert!(stderr(&out).contains("center_reach"), "{}", stderr(&out));
+
     // A cloud of the wrong size: EMD needs the 300 particles the model works with.
     let small = dir.join("small.npy");
     let target = robocraft(&[

@@ -123,11 +123,11 @@ fn group_cuts(rows: usize) -> Vec<usize> {
 }
 
 /// Splits `rows` (of `width` columns) into consecutive pieces at the row boundaries `cuts`.
-pub(super) fn split_rows<'a>(
-    mut rows: &'a mut [f32],
+pub(super) fn split_rows<'a, T>(
+    mut rows: &'a mut [T],
     width: usize,
     cuts: &[usize],
-) -> Vec<&'a mut [f32]> {
+) -> Vec<&'a mut [T]> {
     let mut out = Vec::with_capacity(cuts.len().saturating_sub(1));
     for w in cuts.windows(2) {
         let (head, tail) = rows.split_at_mut((w[1] - w[0]) * width);
@@ -138,12 +138,12 @@ pub(super) fn split_rows<'a>(
 }
 
 /// Per group, its piece of each of `arrays` (row widths `widths`).
-fn group_pieces<'a>(
-    arrays: &'a mut [Vec<f32>],
+fn group_pieces<'a, T>(
+    arrays: &'a mut [Vec<T>],
     widths: &[usize],
     cuts: &[usize],
-) -> Vec<Vec<&'a mut [f32]>> {
-    let mut pieces: Vec<Vec<&mut [f32]>> = (0..cuts.len() - 1).map(|_| Vec::new()).collect();
+) -> Vec<Vec<&'a mut [T]>> {
+    let mut pieces: Vec<Vec<&mut [T]>> = (0..cuts.len() - 1).map(|_| Vec::new()).collect();
     for (a, &w) in arrays.iter_mut().zip(widths) {
         for (g, part) in split_rows(a, w, cuts).into_iter().enumerate() {
             pieces[g].push(part);
@@ -206,19 +206,32 @@ fn epilogue_body(y: &mut [f32], width: usize, bias: Option<&[f32]>, relu: bool) 
     }
 }
 
+/// Where a layer's ReLU passed: its outputs, or one byte an element (1: passed).
+#[derive(Clone, Copy)]
+pub(super) enum Passed<'a> {
+    Outputs(&'a [f32]),
+    Mask(&'a [u8]),
+}
+
 two_builds!(
-    /// Zeroes `g` where the ReLU output `a` is zero (if given), then adds the column sums of `g`
-    /// to `bias` (if given).
+    /// Zeroes `g` where the ReLU did not pass (if given), then adds the column sums of `g` to
+    /// `bias` (if given).
     pub(super) fn mask_rows => mask_rows_body(
-        g: &mut [f32], a: Option<&[f32]>, width: usize, bias: Option<&mut [f32]>,
+        g: &mut [f32], a: Option<Passed>, width: usize, bias: Option<&mut [f32]>,
     )
 );
 #[inline(always)]
-fn mask_rows_body(g: &mut [f32], a: Option<&[f32]>, width: usize, bias: Option<&mut [f32]>) {
-    if let Some(a) = a {
-        g.iter_mut()
+fn mask_rows_body(g: &mut [f32], a: Option<Passed>, width: usize, bias: Option<&mut [f32]>) {
+    match a {
+        Some(Passed::Outputs(a)) => g
+            .iter_mut()
             .zip(a)
-            .for_each(|(g, a)| *g = if *a > 0.0 { *g } else { 0.0 });
+            .for_each(|(g, a)| *g = if *a > 0.0 { *g } else { 0.0 }),
+        Some(Passed::Mask(m)) => g
+            .iter_mut()
+            .zip(m)
+            .for_each(|(g, m)| *g = if *m != 0 { *g } else { 0.0 }),
+        None => {}
     }
     if let Some(bias) = bias {
         for row in g.chunks_exact(width) {
@@ -281,14 +294,95 @@ pub(super) fn chain_forward(layers: &[Link], x: &[f32], rows: usize) -> Vec<Vec<
     acts
 }
 
+/// [`chain_forward`] keeping, of the layers before the last, only where each ReLU passed (one
+/// byte an element; empty where `keep` is false or the layer has no ReLU), and the last layer's
+/// outputs: all an input-only backward pass needs, a quarter of the bytes. The outputs are the
+/// ones [`chain_forward`] computes, to the bit.
+pub(super) fn chain_forward_masks(
+    layers: &[Link],
+    x: &[f32],
+    rows: usize,
+    keep: bool,
+) -> (Vec<Vec<u8>>, Vec<f32>) {
+    let (last, hidden) = layers.split_last().expect("a layer");
+    let widths: Vec<usize> = hidden
+        .iter()
+        .map(|&(l, relu)| if keep && relu { l.outputs } else { 0 })
+        .collect();
+    let mut masks: Vec<Vec<u8>> = widths.iter().map(|w| vec![0u8; rows * w]).collect();
+    let no = last.0.outputs;
+    let mut out = vec![buffer(rows * no)];
+    let widest = layers.iter().map(|(l, _)| l.outputs).max().unwrap_or(0);
+    let cuts = group_cuts(rows);
+    let inputs = layers[0].0.inputs;
+    group_pieces(&mut masks, &widths, &cuts)
+        .into_par_iter()
+        .zip(group_pieces(&mut out, &[no], &cuts))
+        .enumerate()
+        .for_each(|(g, (mut mask_parts, mut out_part))| {
+            let out_part = &mut out_part[0];
+            // The hidden layers' outputs ping-pong between two chunk-sized buffers.
+            let mut a = vec![0.0f32; CHUNK * widest];
+            let mut y = vec![0.0f32; CHUNK * widest];
+            let start = cuts[g];
+            let mut r = start;
+            while r < cuts[g + 1] {
+                let len = CHUNK.min(cuts[g + 1] - r);
+                let local = r - start;
+                for (i, &(layer, relu)) in layers.iter().enumerate() {
+                    let x = if i == 0 {
+                        &x[r * inputs..(r + len) * inputs]
+                    } else {
+                        &a[..len * layer.inputs]
+                    };
+                    let w = layer.outputs;
+                    if i == hidden.len() {
+                        layer_forward(
+                            layer,
+                            x,
+                            len,
+                            relu,
+                            &mut out_part[local * w..(local + len) * w],
+                        );
+                        continue;
+                    }
+                    layer_forward(layer, x, len, relu, &mut y[..len * w]);
+                    if widths[i] > 0 {
+                        mask_parts[i][local * w..(local + len) * w]
+                            .iter_mut()
+                            .zip(&y[..len * w])
+                            .for_each(|(m, y)| *m = u8::from(*y > 0.0));
+                    }
+                    std::mem::swap(&mut a, &mut y);
+                }
+                r += len;
+            }
+        });
+    (masks, out.pop().expect("one buffer"))
+}
+
+/// What a chain's backward pass has of its forward pass, per layer.
+#[derive(Clone, Copy)]
+pub(super) enum Taped<'a> {
+    /// The layers' outputs: enough for weight gradients. One whose layer has no ReLU may be
+    /// empty, except as the next layer's input.
+    Outputs(&'a [&'a [f32]]),
+    /// Where each ReLU passed ([`chain_forward_masks`]): input gradients only. Empty for a
+    /// layer without ReLU.
+    Masks(&'a [&'a [u8]]),
+}
+
 /// Backward of [`chain_forward`]: `g_out` is the gradient of the last layer's output (before its
 /// ReLU's mask). Adds the weight gradients to `grads` (none if it is empty: a planner needs only
-/// the inputs') and returns the input's gradient if `want_input` (else an empty vector). `acts` are the forward outputs; one whose layer has no
-/// ReLU may be empty, except as the next layer's input.
+/// the inputs') and returns the input's gradient if `want_input` (else an empty vector). `acts`
+/// is what the forward pass kept; `x`, its input, is read only for weight gradients.
+///
+/// # Panics
+/// If weight gradients are asked for from [`Taped::Masks`].
 pub(super) fn chain_backward(
     layers: &[Link],
     x: &[f32],
-    acts: &[&[f32]],
+    acts: Taped,
     rows: usize,
     g_out: &[f32],
     grads: &mut [&mut HostLinear],
@@ -315,6 +409,10 @@ pub(super) fn chain_backward(
         (0..cuts.len() - 1).map(|_| None).collect()
     };
     let weights = !grads.is_empty();
+    assert!(
+        !weights || matches!(acts, Taped::Outputs(_)),
+        "weight gradients need the layers' outputs, not only their masks"
+    );
     let partials: Vec<Vec<HostLinear>> = in_pieces
         .into_par_iter()
         .enumerate()
@@ -335,13 +433,16 @@ pub(super) fn chain_backward(
                 for (i, &(layer, relu)) in layers.iter().enumerate().rev() {
                     let (ni, no) = (layer.inputs, layer.outputs);
                     let gs = &mut g[..len * no];
-                    let a = relu.then(|| &acts[i][r * no..(r + len) * no]);
+                    let a = relu.then(|| match acts {
+                        Taped::Outputs(a) => Passed::Outputs(&a[i][r * no..(r + len) * no]),
+                        Taped::Masks(m) => Passed::Mask(&m[i][r * no..(r + len) * no]),
+                    });
                     if let Some(p) = partial.get_mut(i) {
                         mask_rows(gs, a, no, p.bias.as_deref_mut());
-                        let x = if i == 0 {
-                            &x[r * inputs..(r + len) * inputs]
-                        } else {
-                            &acts[i - 1][r * ni..(r + len) * ni]
+                        let x = match (i, acts) {
+                            (0, _) => &x[r * inputs..(r + len) * inputs],
+                            (_, Taped::Outputs(a)) => &a[i - 1][r * ni..(r + len) * ni],
+                            (_, Taped::Masks(_)) => unreachable!("asserted above"),
                         };
                         matmul(ni, no, len, x, true, gs, false, &mut p.weight, true);
                     } else {
@@ -388,5 +489,5 @@ pub(super) fn one<'a>(
 pub(super) fn relu_mask(g: &mut [f32], a: &[f32]) {
     g.par_chunks_mut(1 << 14)
         .zip(a.par_chunks(1 << 14))
-        .for_each(|(g, a)| mask_rows(g, Some(a), a.len(), None));
+        .for_each(|(g, a)| mask_rows(g, Some(Passed::Outputs(a)), a.len(), None));
 }

@@ -19,7 +19,10 @@ use crate::config::{GnnConfig, Normalization};
 use crate::graph::{build_relations, Relations};
 use crate::model::DynamicsModel;
 
-use kernels::{buffer, chain_backward, chain_forward, one, recycle, relu_mask, split_rows, Link};
+use kernels::{
+    buffer, chain_backward, chain_forward, chain_forward_masks, one, recycle, relu_mask,
+    split_rows, Link, Taped,
+};
 use relations::{message_nodes, receiver_nodes, sender_nodes, span, Edges};
 
 /// Rows one pass of a chain of layers takes at a time, so that its activations stay in the
@@ -70,12 +73,26 @@ pub(crate) use rollout::host_points;
 pub use rollout::{loss_and_gradients, RolloutInputGrads, RolloutTape};
 pub use weights::{burn_params, HostGnn, HostLinear};
 
+/// What a step keeps for a backward pass.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Taping {
+    /// Nothing: a forward-only prediction.
+    Nothing,
+    /// Enough for the gradients of the inputs, not the weights' (a planner's): of the
+    /// relation encoder, whose activations are most of a tape, only where its ReLUs passed.
+    Inputs,
+    /// Enough for every gradient (training).
+    Weights,
+}
+
 /// What one step's backward pass needs from its forward pass.
 #[derive(Clone, Debug, Default)]
 pub struct StepTape {
     b: usize,
     n: usize,
     v: usize,
+    /// Kept for [`Taping::Inputs`]: no weight gradients can be taken.
+    inputs_only: bool,
     /// No graph had contact and the gate held everything still: no network ran.
     skipped: bool,
     positions: Vec<[f32; 3]>,
@@ -84,10 +101,13 @@ pub struct StepTape {
     /// The node encoder's layer outputs.
     node_act: Vec<Vec<f32>>,
     rel_in: Vec<f32>,
-    /// The relation encoder's layer outputs, then the relation codes.
+    /// The relation encoder's layer outputs, then the relation codes ([`Taping::Weights`]).
     rel_act: Vec<Vec<f32>>,
+    /// Where the relation encoder's ReLUs passed, a byte an element ([`Taping::Inputs`]).
+    rel_masks: Vec<Vec<u8>>,
     /// Per propagation step: which messages passed their ReLU (one byte an element), the
-    /// aggregated messages, the effects out (the next step's effects in).
+    /// aggregated messages (only for weight gradients), the effects out (the next step's
+    /// effects in).
     passed: Vec<Vec<u8>>,
     aggregates: Vec<Vec<f32>>,
     effect_out: Vec<Vec<f32>>,
@@ -119,6 +139,25 @@ impl StepTape {
     /// The relations the step used.
     pub fn relation_count(&self) -> usize {
         self.edges.len()
+    }
+
+    /// Bytes of the tape's arrays (their lengths: a buffer from the pool may hold more).
+    pub fn bytes(&self) -> usize {
+        fn held<T>(v: &[Vec<T>]) -> usize {
+            v.iter().map(|x| x.len() * std::mem::size_of::<T>()).sum()
+        }
+        let f = std::mem::size_of::<f32>();
+        (self.node_in.len() + self.rel_in.len() + self.gate.len()) * f
+            + held(&self.node_act)
+            + held(&self.rel_act)
+            + held(&self.rel_masks)
+            + held(&self.passed)
+            + held(&self.aggregates)
+            + held(&self.effect_out)
+            + held(&self.pred_act)
+            + self.positions.len() * std::mem::size_of::<[f32; 3]>()
+            + self.inside.len()
+            + self.edges.bytes()
     }
 }
 
@@ -182,6 +221,18 @@ impl DirectModel {
         tool_next: &[[f32; 3]],
         history: &[f32],
     ) -> (Vec<[f32; 3]>, StepTape) {
+        self.step_taping(b, object, tool_next, history, Taping::Weights)
+    }
+
+    /// [`step`](Self::step), keeping what `taping` asks for.
+    pub fn step_taping(
+        &self,
+        b: usize,
+        object: &[[f32; 3]],
+        tool_next: &[[f32; 3]],
+        history: &[f32],
+        taping: Taping,
+    ) -> (Vec<[f32; 3]>, StepTape) {
         let cfg = &self.config;
         let w = &self.weights;
         let h = cfg.hidden;
@@ -204,6 +255,7 @@ impl DirectModel {
         }
         let mut tape = StepTape::default();
         (tape.b, tape.n, tape.v) = (b, n, v);
+        tape.inputs_only = taping != Taping::Weights;
         if cfg.gate_without_contact && !relations.contact.iter().any(|&c| c) {
             tape.skipped = true;
             return (object.to_vec(), tape);
@@ -250,8 +302,15 @@ impl DirectModel {
                     row[5] = (len2 + 1e-12).sqrt();
                 }
             });
-        let rel_act = chain_forward(&self.relation_links(), &rel_in, e);
-        let code = rel_act.last().expect("relation code");
+        let (rel_act, rel_masks, code) = if taping == Taping::Weights {
+            let mut acts = chain_forward(&self.relation_links(), &rel_in, e);
+            let code = acts.pop().expect("relation code");
+            (acts, Vec::new(), code)
+        } else {
+            let keep = taping == Taping::Inputs;
+            let (masks, code) = chain_forward_masks(&self.relation_links(), &rel_in, e, keep);
+            (Vec::new(), masks, code)
+        };
         let particle_code = chain_forward(&[(&w.particle_code, false)], particle, rows)
             .pop()
             .expect("one layer");
@@ -281,7 +340,7 @@ impl DirectModel {
                 .zip(split_rows(&mut aggregate, h, &cuts))
                 .enumerate()
                 .for_each(|(c, (passed, agg))| {
-                    message_nodes(span(&edges, &cuts, c, h), &rs, code, passed, agg)
+                    message_nodes(span(&edges, &cuts, c, h), &rs, &code, passed, agg)
                 });
             let mut next = chain_forward(&[(&w.particle_effect, false)], &aggregate, rows)
                 .pop()
@@ -295,7 +354,11 @@ impl DirectModel {
                 });
             recycle([rs]);
             tape.passed.push(passed);
-            tape.aggregates.push(aggregate);
+            if taping == Taping::Weights {
+                tape.aggregates.push(aggregate);
+            } else {
+                recycle([aggregate]);
+            }
             tape.effect_out.push(next);
         }
 
@@ -337,6 +400,12 @@ impl DirectModel {
         tape.node_act = node_act;
         tape.rel_in = rel_in;
         tape.rel_act = rel_act;
+        if taping == Taping::Weights {
+            tape.rel_act.push(code);
+        } else {
+            recycle([code]);
+        }
+        tape.rel_masks = rel_masks;
         tape.pred_act = pred_act;
         tape.inside = inside;
         (next, tape)
@@ -346,6 +415,9 @@ impl DirectModel {
     /// `None`) and returns the gradients of the inputs, given `g_next` `[B·N]`, the gradient of
     /// the next positions. `inputs` false skips the inputs' gradients (when nothing upstream
     /// needs them).
+    ///
+    /// # Panics
+    /// If `grads` is given for a tape not kept with [`Taping::Weights`].
     pub fn step_backward(
         &self,
         tape: &StepTape,
@@ -359,6 +431,10 @@ impl DirectModel {
         let (b, n, v) = (tape.b, tape.n, tape.v);
         let rows = b * v;
         let his = 3 * cfg.n_his;
+        assert!(
+            grads.is_none() || !tape.inputs_only,
+            "weight gradients need a step taped with Taping::Weights"
+        );
         let mut out = StepInputGrads {
             object: g_next.to_vec(),
             history: Vec::new(),
@@ -389,7 +465,7 @@ impl DirectModel {
         let g_object = chain_backward(
             &links(&w.predictor, false),
             &tape.pred_act[0],
-            &acts,
+            Taped::Outputs(&acts),
             b * n,
             &g_raw,
             &mut layer_grads,
@@ -420,8 +496,9 @@ impl DirectModel {
                 .for_each(|(a, g)| *a += g);
             let g_agg = chain_backward(
                 &[(&w.particle_effect, false)],
-                &tape.aggregates[p],
-                &[&[]],
+                // Read only for the weight gradients, the one use of the aggregates.
+                tape.aggregates.get(p).map_or(&[][..], |a| a),
+                Taped::Outputs(&[&[]]),
                 rows,
                 &g_effect,
                 &mut one(&mut grads, |g| &mut g.particle_effect),
@@ -449,7 +526,7 @@ impl DirectModel {
                 } else {
                     &tape.effect_out[p - 1]
                 },
-                &[&[]],
+                Taped::Outputs(&[&[]]),
                 rows,
                 &g_rs,
                 &mut one(&mut grads, |g| &mut g.relation_effects),
@@ -461,7 +538,7 @@ impl DirectModel {
         let dx = chain_backward(
             &[(&w.particle_code, false)],
             particle,
-            &[&[]],
+            Taped::Outputs(&[&[]]),
             rows,
             &g_particle_code,
             &mut one(&mut grads, |g| &mut g.particle_code),
@@ -475,7 +552,7 @@ impl DirectModel {
         let g_node_in = chain_backward(
             &links(&w.node_encoder, true),
             &tape.node_in,
-            &acts,
+            Taped::Outputs(&acts),
             rows,
             &g_effect,
             &mut layer_grads,
@@ -484,6 +561,7 @@ impl DirectModel {
 
         // The relation encoder and codes.
         let acts: Vec<&[f32]> = tape.rel_act.iter().map(|a| a.as_slice()).collect();
+        let masks: Vec<&[u8]> = tape.rel_masks.iter().map(|m| m.as_slice()).collect();
         let mut layer_grads: Vec<&mut HostLinear> = grads.map_or_else(Vec::new, |g| {
             g.relation_encoder
                 .iter_mut()
@@ -493,7 +571,11 @@ impl DirectModel {
         let g_rel_in = chain_backward(
             &self.relation_links(),
             &tape.rel_in,
-            &acts,
+            if tape.inputs_only {
+                Taped::Masks(&masks)
+            } else {
+                Taped::Outputs(&acts)
+            },
             e,
             &g_code,
             &mut layer_grads,

@@ -158,6 +158,15 @@ pub(super) struct Edges {
 }
 
 impl Edges {
+    /// Bytes the edge lists hold.
+    pub(super) fn bytes(&self) -> usize {
+        let u = std::mem::size_of::<u32>();
+        let z = std::mem::size_of::<usize>();
+        (self.receivers.len() + self.senders.len() + self.by_sender.len()) * u
+            + self.kinds.len() * std::mem::size_of::<RelationKind>()
+            + (self.receiver_start.len() + self.sender_start.len()) * z
+    }
+
     pub(super) fn new(relations: &Relations, nodes: usize) -> Edges {
         let e = relations.len();
         let count = |of: &[i64]| {

@@ -3,7 +3,7 @@
 use burn::optim::GradientsParams;
 use burn::prelude::*;
 
-use super::{DirectModel, HostGnn, StepTape};
+use super::{DirectModel, HostGnn, StepTape, Taping};
 use crate::model::DynamicsModel;
 
 /// A rollout's predictions and what its backward pass needs.
@@ -19,6 +19,13 @@ pub struct RolloutTape {
     pub predictions: Vec<Vec<[f32; 3]>>,
 }
 
+impl RolloutTape {
+    /// Bytes of the steps' tapes ([`StepTape::bytes`]).
+    pub fn bytes(&self) -> usize {
+        self.steps.iter().map(StepTape::bytes).sum()
+    }
+}
+
 impl DirectModel {
     /// Rolls out `steps` steps, as [`DynamicsModel::rollout`]: `object_past` `[B, n_his, N, 3]`
     /// and `tool` `[B, n_his + steps, M, 3]`, flattened.
@@ -29,7 +36,20 @@ impl DirectModel {
         tool: &[[f32; 3]],
         steps: usize,
     ) -> RolloutTape {
-        self.rollout_keeping(b, object_past, tool, steps, true)
+        self.rollout_keeping(b, object_past, tool, steps, Taping::Weights)
+    }
+
+    /// [`rollout`](Self::rollout) taped for
+    /// [`rollout_input_gradients`](Self::rollout_input_gradients) only (a planner's): the
+    /// same predictions on about a third of the memory, and no weight gradients.
+    pub fn rollout_for_inputs(
+        &self,
+        b: usize,
+        object_past: &[[f32; 3]],
+        tool: &[[f32; 3]],
+        steps: usize,
+    ) -> RolloutTape {
+        self.rollout_keeping(b, object_past, tool, steps, Taping::Inputs)
     }
 
     /// The states [`rollout`](Self::rollout) predicts, without keeping what a backward pass
@@ -41,11 +61,11 @@ impl DirectModel {
         tool: &[[f32; 3]],
         steps: usize,
     ) -> Vec<Vec<[f32; 3]>> {
-        self.rollout_keeping(b, object_past, tool, steps, false)
+        self.rollout_keeping(b, object_past, tool, steps, Taping::Nothing)
             .predictions
     }
 
-    /// [`rollout`](Self::rollout), keeping each step's tape only if `keep` (a forward-only
+    /// [`rollout`](Self::rollout), keeping what `taping` asks for of each step (a forward-only
     /// rollout frees each step's buffers for the next).
     fn rollout_keeping(
         &self,
@@ -53,7 +73,7 @@ impl DirectModel {
         object_past: &[[f32; 3]],
         tool: &[[f32; 3]],
         steps: usize,
-        keep: bool,
+        taping: Taping,
     ) -> RolloutTape {
         let cfg = &self.config;
         let his = cfg.n_his;
@@ -123,10 +143,10 @@ impl DirectModel {
                 }
             }
             let tool_next: Vec<[f32; 3]> = (0..b).flat_map(|g| tool_at(g, next).to_vec()).collect();
-            let (pred, step) = self.step(b, &states[current], &tool_next, &history);
+            let (pred, step) = self.step_taping(b, &states[current], &tool_next, &history, taping);
             states.push(pred.clone());
             tape.predictions.push(pred);
-            if keep {
+            if taping != Taping::Nothing {
                 tape.steps.push(step);
             }
             tape.history_states.push(slots);
@@ -137,6 +157,9 @@ impl DirectModel {
     /// Backward of [`rollout`](Self::rollout): the weight gradients of a loss whose gradient
     /// with respect to prediction `k` is `g_predictions[k]` (`[B·N]`), through the later steps
     /// that start from it.
+    ///
+    /// # Panics
+    /// If `tape` came from [`rollout_for_inputs`](Self::rollout_for_inputs).
     pub fn rollout_backward(&self, tape: &RolloutTape, g_predictions: &[Vec<[f32; 3]>]) -> HostGnn {
         let mut grads = self.weights.zeros_like();
         self.rollout_backward_into(tape, g_predictions, Some(&mut grads), false);
@@ -146,7 +169,8 @@ impl DirectModel {
     /// Backward of [`rollout`](Self::rollout) to its inputs only (no weight gradients, which a
     /// planner does not need): the gradients of the loss that
     /// [`rollout_backward`](Self::rollout_backward) describes with respect to `object_past` and
-    /// `tool`.
+    /// `tool`, from a tape of [`rollout`](Self::rollout) or, on less memory,
+    /// [`rollout_for_inputs`](Self::rollout_for_inputs).
     pub fn rollout_input_gradients(
         &self,
         tape: &RolloutTape,
