@@ -740,7 +740,7 @@ fn a_model_with_a_longer_time_step_steps_over_frames() {
 /// ReLU in one of the two. That moves a tensor's gradient by up to 1e-3 of its norm (seen: 2e-5
 /// to 7e-4 over probe seeds). A missing or wrong term moves it by far more.
 fn direct_against_burn(object_history: bool) {
-    use robocraft_dynamics::direct::{burn_params, DirectModel};
+    use robocraft_dynamics::direct::{burn_params, DirectModel, Taping};
     let device = Device::flex().autodiff();
     let mut model = lively_model(&device, 11);
     model.config.object_history = object_history;
@@ -823,7 +823,7 @@ fn direct_against_burn(object_history: bool) {
 
     // The planner's tape keeps only the relation encoder's ReLU masks (here 0.37 of the bytes):
     // the same predictions and input gradients to the bit, and no weight gradients.
-    let light = direct.rollout_for_inputs(b, &past, &tool, steps);
+    let light = direct.rollout_taping(b, &past, &tool, steps, Taping::Inputs);
     assert_eq!(light.predictions, tape.predictions);
     assert!(
         light.bytes() * 2 < tape.bytes(),

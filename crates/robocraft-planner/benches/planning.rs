@@ -7,6 +7,7 @@ use std::time::Instant;
 
 use rand::{Rng, SeedableRng};
 use robocraft_dynamics::burn::prelude::Device;
+use robocraft_dynamics::direct::Taping;
 use robocraft_dynamics::load_model;
 use robocraft_planner::{
     ActionSpace, Bounds, CostWeights, ModelObjective, Objective, Observe, Planner, PlannerConfig,
@@ -120,11 +121,12 @@ fn main() {
             let (mut per, mut bytes) = (0.0, 0);
             for _ in 0..2 {
                 let t = Instant::now();
-                let tape = if light {
-                    direct.rollout_for_inputs(b, &past, &tool, steps)
+                let taping = if light {
+                    Taping::Inputs
                 } else {
-                    direct.rollout(b, &past, &tool, steps)
+                    Taping::Weights
                 };
+                let tape = direct.rollout_taping(b, &past, &tool, steps, taping);
                 let inputs = direct.rollout_input_gradients(&tape, &g);
                 assert_eq!(inputs.tool.len(), tool.len());
                 per = t.elapsed().as_secs_f64();

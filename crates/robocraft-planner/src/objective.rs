@@ -8,7 +8,7 @@ use burn::module::Module;
 use burn::prelude::*;
 use rayon::prelude::*;
 use robocraft_dynamics::burn;
-use robocraft_dynamics::direct::{supports, DirectModel};
+use robocraft_dynamics::direct::{supports, DirectModel, Taping};
 use robocraft_dynamics::loss::set_losses;
 use robocraft_dynamics::{
     every_time_step, from_points, grip_tool_trajectory, to_points, DynamicsModel, ModelConfig,
@@ -278,7 +278,7 @@ impl<'a> ModelObjective<'a> {
                 .chunks_exact(n)
                 .flat_map(|s| std::iter::repeat_n(s, his).flatten().copied())
                 .collect();
-            let tape = direct.rollout_for_inputs(b, &past, &tool_points, frames - his);
+            let tape = direct.rollout_taping(b, &past, &tool_points, frames - his, Taping::Inputs);
             state = tape.predictions.last().expect("a grip has frames").clone();
             tools.push(tool);
             tapes.push(tape);

@@ -36,20 +36,7 @@ impl DirectModel {
         tool: &[[f32; 3]],
         steps: usize,
     ) -> RolloutTape {
-        self.rollout_keeping(b, object_past, tool, steps, Taping::Weights)
-    }
-
-    /// [`rollout`](Self::rollout) taped for
-    /// [`rollout_input_gradients`](Self::rollout_input_gradients) only (a planner's): the
-    /// same predictions on about a third of the memory, and no weight gradients.
-    pub fn rollout_for_inputs(
-        &self,
-        b: usize,
-        object_past: &[[f32; 3]],
-        tool: &[[f32; 3]],
-        steps: usize,
-    ) -> RolloutTape {
-        self.rollout_keeping(b, object_past, tool, steps, Taping::Inputs)
+        self.rollout_taping(b, object_past, tool, steps, Taping::Weights)
     }
 
     /// The states [`rollout`](Self::rollout) predicts, without keeping what a backward pass
@@ -61,13 +48,15 @@ impl DirectModel {
         tool: &[[f32; 3]],
         steps: usize,
     ) -> Vec<Vec<[f32; 3]>> {
-        self.rollout_keeping(b, object_past, tool, steps, Taping::Nothing)
+        self.rollout_taping(b, object_past, tool, steps, Taping::Nothing)
             .predictions
     }
 
-    /// [`rollout`](Self::rollout), keeping what `taping` asks for of each step (a forward-only
-    /// rollout frees each step's buffers for the next).
-    fn rollout_keeping(
+    /// [`rollout`](Self::rollout), keeping what `taping` asks for of each step: with
+    /// [`Taping::Inputs`] (a planner's) the same predictions on about a third of the memory,
+    /// and no weight gradients; with [`Taping::Nothing`] each step's buffers are freed for the
+    /// next.
+    pub fn rollout_taping(
         &self,
         b: usize,
         object_past: &[[f32; 3]],
@@ -159,7 +148,7 @@ impl DirectModel {
     /// that start from it.
     ///
     /// # Panics
-    /// If `tape` came from [`rollout_for_inputs`](Self::rollout_for_inputs).
+    /// If `tape` was not kept with [`Taping::Weights`].
     pub fn rollout_backward(&self, tape: &RolloutTape, g_predictions: &[Vec<[f32; 3]>]) -> HostGnn {
         let mut grads = self.weights.zeros_like();
         self.rollout_backward_into(tape, g_predictions, Some(&mut grads), false);
@@ -169,8 +158,7 @@ impl DirectModel {
     /// Backward of [`rollout`](Self::rollout) to its inputs only (no weight gradients, which a
     /// planner does not need): the gradients of the loss that
     /// [`rollout_backward`](Self::rollout_backward) describes with respect to `object_past` and
-    /// `tool`, from a tape of [`rollout`](Self::rollout) or, on less memory,
-    /// [`rollout_for_inputs`](Self::rollout_for_inputs).
+    /// `tool`, from a tape of [`Taping::Weights`] or, on less memory, [`Taping::Inputs`].
     pub fn rollout_input_gradients(
         &self,
         tape: &RolloutTape,
