@@ -821,12 +821,12 @@ fn direct_against_burn(object_history: bool) {
         assert_close(name, &ours, theirs);
     }
 
-    // The planner's tape keeps only the relation encoder's ReLU masks (here 0.37 of the bytes):
+    // The planner's tape keeps only the relation encoder's ReLU masks (here 0.25 of the bytes):
     // the same predictions and input gradients to the bit, and no weight gradients.
     let light = direct.rollout_taping(b, &past, &tool, steps, Taping::Inputs);
     assert_eq!(light.predictions, tape.predictions);
     assert!(
-        light.bytes() * 2 < tape.bytes(),
+        light.bytes() * 3 < tape.bytes(),
         "the input-only tape holds {} bytes against {}",
         light.bytes(),
         tape.bytes()

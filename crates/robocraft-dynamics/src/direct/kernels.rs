@@ -206,11 +206,17 @@ fn epilogue_body(y: &mut [f32], width: usize, bias: Option<&[f32]>, relu: bool) 
     }
 }
 
-/// Where a layer's ReLU passed: its outputs, or one byte an element (1: passed).
+/// Where a layer's ReLU passed: its outputs, or one bit an element (1: passed), each row in
+/// [`mask_bytes`] bytes, its element `j` at bit `j % 8` of byte `j / 8`.
 #[derive(Clone, Copy)]
 pub(super) enum Passed<'a> {
     Outputs(&'a [f32]),
     Mask(&'a [u8]),
+}
+
+/// Bytes of one row of `width` elements' mask bits.
+pub(super) fn mask_bytes(width: usize) -> usize {
+    width.div_ceil(8)
 }
 
 two_builds!(
@@ -227,10 +233,20 @@ fn mask_rows_body(g: &mut [f32], a: Option<Passed>, width: usize, bias: Option<&
             .iter_mut()
             .zip(a)
             .for_each(|(g, a)| *g = if *a > 0.0 { *g } else { 0.0 }),
-        Some(Passed::Mask(m)) => g
-            .iter_mut()
-            .zip(m)
-            .for_each(|(g, m)| *g = if *m != 0 { *g } else { 0.0 }),
+        Some(Passed::Mask(m)) => {
+            for (row, bits) in g
+                .chunks_exact_mut(width)
+                .zip(m.chunks_exact(mask_bytes(width)))
+            {
+                for (eight, &byte) in row.chunks_mut(8).zip(bits) {
+                    for (j, g) in eight.iter_mut().enumerate() {
+                        if (byte >> j) & 1 == 0 {
+                            *g = 0.0;
+                        }
+                    }
+                }
+            }
+        }
         None => {}
     }
     if let Some(bias) = bias {
@@ -295,9 +311,9 @@ pub(super) fn chain_forward(layers: &[Link], x: &[f32], rows: usize) -> Vec<Vec<
 }
 
 /// [`chain_forward`] keeping, of the layers before the last, only where each ReLU passed (one
-/// byte an element; empty where `keep` is false or the layer has no ReLU), and the last layer's
-/// outputs: all an input-only backward pass needs, a quarter of the bytes. The outputs are the
-/// ones [`chain_forward`] computes, to the bit.
+/// bit an element, as [`Passed::Mask`]; empty where `keep` is false or the layer has no ReLU),
+/// and the last layer's outputs: all an input-only backward pass needs, a 32nd of the bytes.
+/// The outputs are the ones [`chain_forward`] computes, to the bit.
 pub(super) fn chain_forward_masks(
     layers: &[Link],
     x: &[f32],
@@ -307,7 +323,13 @@ pub(super) fn chain_forward_masks(
     let (last, hidden) = layers.split_last().expect("a layer");
     let widths: Vec<usize> = hidden
         .iter()
-        .map(|&(l, relu)| if keep && relu { l.outputs } else { 0 })
+        .map(|&(l, relu)| {
+            if keep && relu {
+                mask_bytes(l.outputs)
+            } else {
+                0
+            }
+        })
         .collect();
     let mut masks: Vec<Vec<u8>> = widths.iter().map(|w| vec![0u8; rows * w]).collect();
     let no = last.0.outputs;
@@ -347,11 +369,18 @@ pub(super) fn chain_forward_masks(
                         continue;
                     }
                     layer_forward(layer, x, len, relu, &mut y[..len * w]);
-                    if widths[i] > 0 {
-                        mask_parts[i][local * w..(local + len) * w]
-                            .iter_mut()
-                            .zip(&y[..len * w])
-                            .for_each(|(m, y)| *m = u8::from(*y > 0.0));
+                    let wb = widths[i];
+                    if wb > 0 {
+                        let bits = &mut mask_parts[i][local * wb..(local + len) * wb];
+                        for (bits, y) in bits.chunks_exact_mut(wb).zip(y[..len * w].chunks_exact(w))
+                        {
+                            for (byte, eight) in bits.iter_mut().zip(y.chunks(8)) {
+                                *byte = eight
+                                    .iter()
+                                    .enumerate()
+                                    .fold(0u8, |b, (j, y)| b | (u8::from(*y > 0.0) << j));
+                            }
+                        }
                     }
                     std::mem::swap(&mut a, &mut y);
                 }
@@ -367,8 +396,8 @@ pub(super) enum Taped<'a> {
     /// The layers' outputs: enough for weight gradients. One whose layer has no ReLU may be
     /// empty, except as the next layer's input.
     Outputs(&'a [&'a [f32]]),
-    /// Where each ReLU passed ([`chain_forward_masks`]): input gradients only. Empty for a
-    /// layer without ReLU.
+    /// Where each ReLU passed ([`chain_forward_masks`], a bit an element): input gradients
+    /// only. Empty for a layer without ReLU.
     Masks(&'a [&'a [u8]]),
 }
 
@@ -435,7 +464,10 @@ pub(super) fn chain_backward(
                     let gs = &mut g[..len * no];
                     let a = relu.then(|| match acts {
                         Taped::Outputs(a) => Passed::Outputs(&a[i][r * no..(r + len) * no]),
-                        Taped::Masks(m) => Passed::Mask(&m[i][r * no..(r + len) * no]),
+                        Taped::Masks(m) => {
+                            let wb = mask_bytes(no);
+                            Passed::Mask(&m[i][r * wb..(r + len) * wb])
+                        }
                     });
                     if let Some(p) = partial.get_mut(i) {
                         mask_rows(gs, a, no, p.bias.as_deref_mut());

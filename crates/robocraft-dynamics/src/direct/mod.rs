@@ -103,7 +103,7 @@ pub struct StepTape {
     rel_in: Vec<f32>,
     /// The relation encoder's layer outputs, then the relation codes ([`Taping::Weights`]).
     rel_act: Vec<Vec<f32>>,
-    /// Where the relation encoder's ReLUs passed, a byte an element ([`Taping::Inputs`]).
+    /// Where the relation encoder's ReLUs passed, a bit an element ([`Taping::Inputs`]).
     rel_masks: Vec<Vec<u8>>,
     /// Per propagation step: which messages passed their ReLU (one byte an element), the
     /// aggregated messages (only for weight gradients), the effects out (the next step's

@@ -53,7 +53,7 @@ impl DirectModel {
     }
 
     /// [`rollout`](Self::rollout), keeping what `taping` asks for of each step: with
-    /// [`Taping::Inputs`] (a planner's) the same predictions on about a third of the memory,
+    /// [`Taping::Inputs`] (a planner's) the same predictions on about a quarter of the memory,
     /// and no weight gradients; with [`Taping::Nothing`] each step's buffers are freed for the
     /// next.
     pub fn rollout_taping(
