@@ -381,6 +381,8 @@ pub struct ShapeReport {
     model: Option<String>,
     budget: f64,
     horizon: usize,
+    /// The action space's reach from the centroid, m.
+    center_reach: f32,
     spacing: f64,
     cd: f64,
     emd: f64,
@@ -437,6 +439,7 @@ impl ShapeReport {
             model: shaper.model_dir.as_ref().map(|d| d.display().to_string()),
             budget: shaper.planner.budget,
             horizon: shaper.mpc.horizon,
+            center_reach: shaper.mpc.action_space.center_reach,
             spacing: s,
             cd: f.cd,
             emd: f.emd,

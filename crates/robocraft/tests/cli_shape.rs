@@ -31,6 +31,9 @@ fn shape_runs_the_closed_loop_on_the_shipped_model() {
             // The loop's mechanics, not its gain rule (the planner's tests cover that).
             "--min-gain",
             "0",
+            // Grips within 4 mm of the observed centroid (the default allows 1.5 cm).
+            "--center-reach",
+            "0.004",
             "--json",
         ])
         .output()
@@ -62,6 +65,18 @@ fn shape_runs_the_closed_loop_on_the_shipped_model() {
             .unwrap();
     assert_eq!(result["planner"], "rs-lbfgs");
     assert_eq!(result["observe"], "perception");
+    assert!((result["center_reach"].as_f64().unwrap() - 0.004).abs() < 1e-6);
+    // The default block stands at the origin; the observed centroid is within a millimetre or
+    // two of it.
+    let grips: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&actions).unwrap()).unwrap();
+    for axis in ["x", "y"] {
+        let c = grips["grips"][0][axis].as_f64().unwrap();
+        assert!(
+            c.abs() <= 0.006,
+            "grip centre {axis} = {c} m, beyond the reach"
+        );
+    }
     assert!(result["per_grip"][0]["planned_cost"].as_f64().unwrap() > 0.0);
     for f in [
         "target.npy",
