@@ -1,4 +1,5 @@
-//! The network's forward and backward passes written out on host buffers, for training.
+//! The network's forward and backward passes written out on host buffers, for training and
+//! planning.
 //!
 //! This computes the same function as [`DynamicsModel::rollout`] and its gradient, without the
 //! autodiff graph. What that saves:
@@ -8,7 +9,8 @@
 //!   receiver take one pass, and the backward pass needs no scatter.
 //!
 //! A rollout's gradient reaches the weights, and also the positions of the predicted states
-//! that later steps start from.
+//! that later steps start from. A planner, which needs only the inputs' gradients, keeps a
+//! lighter tape ([`Taping::Inputs`]).
 //!
 //! Tests hold it to burn's predictions and gradients. Configurations it does not cover (the rigid
 //! head) fall back to the autodiff path; see [`supports`].
