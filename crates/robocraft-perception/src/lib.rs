@@ -19,7 +19,7 @@ use robocraft_sim::ColliderShape;
 pub use error::{PerceptionError, Result};
 pub use params::{
     CarvingParams, ColorParams, HsvRange, PerceptionParams, PriorParams, SamplingParams,
-    SurfaceMethod, Workspace,
+    SurfaceMethod, TrackingParams, Workspace,
 };
 pub use pipeline::{ColoredCloud, Occupancy};
 
@@ -79,7 +79,7 @@ impl Perceiver {
     }
 
     /// One frame set to particles. `previous` (the last frame's particles) enables the physics
-    /// prior. Cameras whose images could not be read are left out with a warning.
+    /// prior and, with tracking, is where the particles start. Cameras whose images could not be read are left out with a warning.
     pub fn perceive(
         &self,
         frames: &FrameSet,
@@ -191,7 +191,12 @@ impl Perceiver {
                 }
                 stages.samples = samples;
                 lap("shape and physics priors", &mut times);
-                let r = pipeline::post_process(&stages.samples, &p.sampling)?;
+                let r = match &p.tracking {
+                    None => pipeline::post_process(&stages.samples, &p.sampling)?,
+                    Some(t) => {
+                        pipeline::post_process_tracked(&stages.samples, previous, &p.sampling, t)?
+                    }
+                };
                 lap("voxel, outliers, FPS", &mut times);
                 r
             }

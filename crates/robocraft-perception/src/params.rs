@@ -194,6 +194,29 @@ impl Default for PriorParams {
     }
 }
 
+/// Temporal coherence of the particles (off in the paper, whose particles are a fresh farthest
+/// point sample every frame, about a spacing from the last even for a still object).
+#[derive(Clone, Debug, PartialEq)]
+pub struct TrackingParams {
+    /// Most Lloyd iterations from the previous frame's particles.
+    pub iterations: usize,
+    /// Most Lloyd iterations from the farthest point sample of a frame with no previous
+    /// particles, so that the next frames start near a fixed point of the iteration.
+    pub first_iterations: usize,
+    /// The iterations stop once no particle moves more than this, m.
+    pub tolerance: f32,
+}
+
+impl Default for TrackingParams {
+    fn default() -> Self {
+        TrackingParams {
+            iterations: 100,
+            first_iterations: 500,
+            tolerance: 1e-5,
+        }
+    }
+}
+
 /// Every stage's parameters.
 #[derive(Clone, Debug, PartialEq)]
 pub struct PerceptionParams {
@@ -211,6 +234,8 @@ pub struct PerceptionParams {
     pub sampling: SamplingParams,
     /// The physics prior.
     pub prior: PriorParams,
+    /// Particles carried from the previous frame (`None`: the paper's fresh sample each frame).
+    pub tracking: Option<TrackingParams>,
 }
 
 impl Default for PerceptionParams {
@@ -226,6 +251,7 @@ impl Default for PerceptionParams {
             surface: SurfaceMethod::default(),
             sampling: SamplingParams::default(),
             prior: PriorParams::default(),
+            tracking: None,
         }
     }
 }
@@ -270,6 +296,22 @@ impl PerceptionParams {
         if !(s.voxel > 0.0 && s.voxel.is_finite()) {
             return bad("sampling.voxel", format!("{} m must be positive", s.voxel));
         }
+        if let Some(t) = &self.tracking {
+            if t.iterations == 0
+                || t.first_iterations == 0
+                || t.tolerance.is_nan()
+                || t.tolerance < 0.0
+            {
+                return bad(
+                    "tracking",
+                    format!(
+                        "{} and {} Lloyd iterations, tolerance {} m: the iterations must be at \
+                         least 1, the tolerance not negative",
+                        t.iterations, t.first_iterations, t.tolerance
+                    ),
+                );
+            }
+        }
         Ok(())
     }
 }
@@ -289,5 +331,22 @@ mod tests {
         assert!(!c.object.contains([150, 150, 150]), "grey table");
         assert!(c.finger.contains([210, 40, 40]) && c.finger.contains([200, 30, 50]));
         assert!(!c.finger.contains([40, 90, 215]));
+    }
+
+    #[test]
+    fn tracking_without_iterations_or_with_a_nan_tolerance_is_refused() {
+        let mut p = PerceptionParams {
+            tracking: Some(TrackingParams::default()),
+            ..PerceptionParams::default()
+        };
+        assert!(p.validate().is_ok());
+        p.tracking.as_mut().unwrap().iterations = 0;
+        let e = p.validate().unwrap_err().to_string();
+        assert!(e.contains("tracking"), "{e}");
+        p.tracking = Some(TrackingParams {
+            tolerance: f32::NAN,
+            ..TrackingParams::default()
+        });
+        assert!(p.validate().is_err());
     }
 }

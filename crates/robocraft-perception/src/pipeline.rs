@@ -12,7 +12,9 @@ use robocraft_render::RgbdImage;
 use robocraft_sim::ColliderShape;
 
 use crate::error::{PerceptionError, Result};
-use crate::params::{CarvingParams, ColorParams, PriorParams, SamplingParams, Workspace};
+use crate::params::{
+    CarvingParams, ColorParams, PriorParams, SamplingParams, TrackingParams, Workspace,
+};
 
 /// World points with the colour of the pixel each came from.
 #[derive(Clone, Debug, Default)]
@@ -234,8 +236,11 @@ pub fn carve(
         .bounds()
         .ok_or_else(|| PerceptionError::stage("carving", "no object point"))?;
     let pad = params.padding;
-    // Never below the table: it is z = 0 in the world frame.
-    let lo = [lo[0] - pad, lo[1] - pad, 0.0];
+    // Never below the table: it is z = 0 in the world frame. The grid is aligned to the world
+    // so that a still object's voxels, and the samples drawn in them, stay put from frame to
+    // frame whatever the noise does to its bounds.
+    let snap = |v: f32| (v / params.voxel).floor() * params.voxel;
+    let lo = [snap(lo[0] - pad), snap(lo[1] - pad), 0.0];
     let hi = [hi[0] + pad, hi[1] + pad, hi[2] + pad];
     let dims = [0, 1, 2].map(|a| (((hi[a] - lo[a]) / params.voxel).ceil() as usize).max(1));
     let views: Vec<(robocraft_geom::Pose, &Camera, &RgbdImage)> = cameras
@@ -324,10 +329,18 @@ pub fn sample_inside(
 ) -> Result<Points> {
     let centers = occ.centers();
     let per_voxel = params.samples.div_ceil(centers.len()).max(1);
-    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(params.seed);
     let h = occ.voxel;
     let mut out = Vec::with_capacity(centers.len() * per_voxel);
     for c in &centers {
+        // Each voxel's draws depend on the seed and where the voxel is in the world only, so
+        // a voxel inside in two frames holds the same samples in both.
+        let cell = c.map(|v| (v / h).floor() as i64);
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(
+            params.seed
+                ^ (cell[0] as u64).wrapping_mul(0x9E37_79B9_7F4A_7C15)
+                ^ (cell[1] as u64).wrapping_mul(0xC2B2_AE3D_27D4_EB4F)
+                ^ (cell[2] as u64).wrapping_mul(0x1656_67B1_9E37_79F9),
+        );
         for _ in 0..per_voxel {
             let p = [0, 1, 2].map(|a| c[a] + (rng.random::<f32>() - 0.5) * h);
             if fingers
@@ -372,6 +385,181 @@ pub fn fill_from_previous(
 
 /// Stage 7: voxel down-sampling, statistical outliers, farthest point sampling.
 pub fn post_process(samples: &Points, params: &SamplingParams) -> Result<Points> {
+    let clean = clean_samples(samples, params)?;
+    let idx = farthest_point_sampling(&clean, params.particles, 0)?;
+    Ok(Points::new(idx.iter().map(|&i| clean[i]).collect()))
+}
+
+/// Mean and covariance of a point cloud.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Moments {
+    /// Mean, m.
+    pub mean: Vector3<f64>,
+    /// Covariance, m².
+    pub covariance: nalgebra::Matrix3<f64>,
+}
+
+impl Moments {
+    /// The moments of `points` (non-empty).
+    pub fn of(points: &[[f32; 3]]) -> Moments {
+        let n = points.len().max(1) as f64;
+        let mean = points.iter().map(vector).sum::<Vector3<f64>>() / n;
+        let covariance = points
+            .iter()
+            .map(|p| {
+                let d = vector(p) - mean;
+                d * d.transpose()
+            })
+            .sum::<nalgebra::Matrix3<f64>>()
+            / n;
+        Moments { mean, covariance }
+    }
+}
+
+fn vector(p: &[f32; 3]) -> Vector3<f64> {
+    Vector3::new(p[0] as f64, p[1] as f64, p[2] as f64)
+}
+
+/// Stage 7 with temporal coherence: the particles are the previous frame's (or, without one,
+/// the farthest point sample's), carried by the optimal transport map between Gaussians with
+/// the moments they stand for and this frame's cloud's, then moved by Lloyd iterations to the
+/// centroids of the clean samples nearest each. A still object keeps its particles and a
+/// deformed one carries them along, instead of being sampled afresh a spacing away.
+pub fn post_process_tracked(
+    samples: &Points,
+    previous: Option<&Points>,
+    sampling: &SamplingParams,
+    tracking: &TrackingParams,
+) -> Result<Points> {
+    // The samples are already one a carving voxel, uniform; a voxel grid aligned to the
+    // cloud's corner would move them with every frame's noise.
+    let keep = statistical_outlier_removal(samples, &sampling.outliers)?;
+    let clean: Vec<[f32; 3]> = keep.iter().map(|&i| samples[i]).collect();
+    if clean.len() < sampling.particles {
+        return Err(PerceptionError::stage(
+            "tracking",
+            format!(
+                "{} samples after outlier removal, fewer than the {} particles asked",
+                clean.len(),
+                sampling.particles
+            ),
+        ));
+    }
+    let (start, iterations) = match previous {
+        Some(prev) if prev.len() == sampling.particles => {
+            // Lloyd steps spread a change of the whole shape (a push, a squeeze) from the
+            // boundary inward and stop at the first centroidal arrangement, which can lag the
+            // object by millimetres within a grip; the map moves the whole set first.
+            let start =
+                transport_gaussian(prev, &standing_for(prev, &clean)?, &Moments::of(&clean));
+            (start, tracking.iterations)
+        }
+        _ => {
+            let idx = farthest_point_sampling(&clean, sampling.particles, 0)?;
+            (
+                idx.iter().map(|&i| clean[i]).collect(),
+                tracking.first_iterations,
+            )
+        }
+    };
+    lloyd(&clean, start, iterations, tracking.tolerance)
+}
+
+/// The moments of the cloud `particles` stand for: their own spread plus that of each cell
+/// (the points of `cloud` nearest a particle) about its particle.
+fn standing_for(particles: &[[f32; 3]], cloud: &[[f32; 3]]) -> Result<Moments> {
+    let tree = KdTree::build(particles)?;
+    let own = Moments::of(particles);
+    let within = cloud
+        .par_iter()
+        .map(|q| {
+            let d = vector(q) - vector(&particles[tree.nearest(q).0]);
+            d * d.transpose()
+        })
+        .reduce(nalgebra::Matrix3::zeros, |a, b| a + b)
+        / cloud.len() as f64;
+    Ok(Moments {
+        mean: own.mean,
+        covariance: own.covariance + within,
+    })
+}
+
+/// `points` moved by the optimal transport map from the Gaussian with moments `from` to the one
+/// with moments `to`; unmoved where either covariance is singular (a flat cloud).
+pub fn transport_gaussian(points: &[[f32; 3]], from: &Moments, to: &Moments) -> Vec<[f32; 3]> {
+    use nalgebra::{Matrix3, SymmetricEigen};
+    let power = |c: &Matrix3<f64>, e: f64| -> Option<Matrix3<f64>> {
+        let eig = SymmetricEigen::new(*c);
+        if eig.eigenvalues.iter().any(|&l| l.is_nan() || l <= 1e-12) {
+            return None;
+        }
+        let d = Matrix3::from_diagonal(&eig.eigenvalues.map(|l| l.powf(e)));
+        Some(eig.eigenvectors * d * eig.eigenvectors.transpose())
+    };
+    let map = (|| {
+        let half = power(&from.covariance, 0.5)?;
+        let inv_half = power(&from.covariance, -0.5)?;
+        power(&to.covariance, 1.0)?;
+        Some(inv_half * power(&(half * to.covariance * half), 0.5)? * inv_half)
+    })();
+    let Some(map) = map else {
+        return points.to_vec();
+    };
+    points
+        .iter()
+        .map(|p| {
+            let q =
+                to.mean + map * (Vector3::new(p[0] as f64, p[1] as f64, p[2] as f64) - from.mean);
+            [q.x as f32, q.y as f32, q.z as f32]
+        })
+        .collect()
+}
+
+/// Lloyd steps of `particles` over the point set `cloud`, at most `iterations`, until no
+/// particle moves more than `tolerance` (m): each particle moves to the centroid of the points
+/// nearer to it than to any other particle; one that no point is nearest moves to the point
+/// nearest it, back onto the object.
+pub fn lloyd(
+    cloud: &[[f32; 3]],
+    mut particles: Vec<[f32; 3]>,
+    iterations: usize,
+    tolerance: f32,
+) -> Result<Points> {
+    let cloud_tree = KdTree::build(cloud)?;
+    let mut sum = vec![[0f64; 3]; particles.len()];
+    let mut count = vec![0usize; particles.len()];
+    let mut nearest = vec![0usize; cloud.len()];
+    for _ in 0..iterations {
+        let tree = KdTree::build(&particles)?;
+        nearest
+            .par_iter_mut()
+            .zip(cloud.par_iter())
+            .for_each(|(j, q)| *j = tree.nearest(q).0);
+        sum.iter_mut().for_each(|s| *s = [0.0; 3]);
+        count.iter_mut().for_each(|c| *c = 0);
+        for (q, &j) in cloud.iter().zip(&nearest) {
+            count[j] += 1;
+            (0..3).for_each(|a| sum[j][a] += q[a] as f64);
+        }
+        let mut moved = 0f32;
+        for (j, p) in particles.iter_mut().enumerate() {
+            let to = if count[j] > 0 {
+                sum[j].map(|v| (v / count[j] as f64) as f32)
+            } else {
+                cloud[cloud_tree.nearest(p).0]
+            };
+            moved = moved.max(robocraft_geom::points::dist2(p, &to));
+            *p = to;
+        }
+        if moved <= tolerance * tolerance {
+            break;
+        }
+    }
+    Ok(Points::new(particles))
+}
+
+/// Voxel down-sampling and statistical outliers: the cloud the particles are chosen from.
+fn clean_samples(samples: &Points, params: &SamplingParams) -> Result<Vec<[f32; 3]>> {
     let down = voxel_downsample(samples, params.voxel)?;
     let keep = statistical_outlier_removal(&down, &params.outliers)?;
     let clean: Vec<[f32; 3]> = keep.iter().map(|&i| down[i]).collect();
@@ -385,8 +573,7 @@ pub fn post_process(samples: &Points, params: &SamplingParams) -> Result<Points>
             ),
         ));
     }
-    let idx = farthest_point_sampling(&clean, params.particles, 0)?;
-    Ok(Points::new(idx.iter().map(|&i| clean[i]).collect()))
+    Ok(clean)
 }
 
 #[cfg(test)]
@@ -423,6 +610,99 @@ mod tests {
         let (object, fingers) =
             segment(&kept, &ColorParams::default(), &Default::default()).unwrap();
         assert!(object.len() > 300 && fingers.is_empty());
+    }
+
+    #[test]
+    fn a_voxel_inside_two_grids_holds_the_same_samples() {
+        let params = SamplingParams::default();
+        let small = Occupancy {
+            lo: [0.0; 3],
+            voxel: 0.002,
+            dims: [10, 10, 10],
+            inside: vec![true; 1000],
+        };
+        // The same world voxels and more: the first 10 × 10 × 10 of them are the small grid's.
+        let mut big = small.clone();
+        big.dims = [12, 10, 10];
+        big.inside = vec![true; 1200];
+        // 6 draws a voxel in the small grid, 5 in the big one: the first 5 are the same.
+        let a = sample_inside(&small, &[], &params).unwrap();
+        let b = sample_inside(&big, &[], &params).unwrap();
+        assert_eq!((a.len(), b.len()), (6000, 6000));
+        let a: std::collections::HashSet<[u32; 3]> =
+            a.iter().map(|p| p.map(f32::to_bits)).collect();
+        let shared = b.iter().filter(|p| p[0] < 0.02).count();
+        assert_eq!(shared, 5000);
+        assert!(b
+            .iter()
+            .filter(|p| p[0] < 0.02)
+            .all(|p| a.contains(&p.map(f32::to_bits))));
+    }
+
+    /// A 6 × 6 × 2.5 cm block of samples, 2 mm apart with a little jitter, shifted by `offset`.
+    fn block(offset: [f32; 3]) -> Points {
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(3);
+        let mut out = Vec::new();
+        for i in 0..30 {
+            for j in 0..30 {
+                for k in 0..12 {
+                    let p = [i, j, k].map(|v| v as f32 * 0.002 + 0.001);
+                    out.push(
+                        [0, 1, 2].map(|a| p[a] + offset[a] + (rng.random::<f32>() - 0.5) * 0.0005),
+                    );
+                }
+            }
+        }
+        Points::new(out)
+    }
+
+    #[test]
+    fn tracked_particles_stay_on_a_still_block_and_follow_a_moved_one() {
+        let sampling = SamplingParams::default();
+        let tracking = TrackingParams::default();
+        let still = block([0.0; 3]);
+        let first = post_process_tracked(&still, None, &sampling, &tracking).unwrap();
+        assert_eq!(first.len(), 300);
+        let spacing = (0.06f32 * 0.06 * 0.024 / 300.0).cbrt();
+        let cd =
+            |a: &Points, b: &[[f32; 3]]| robocraft_geom::metrics::chamfer(a, b).unwrap() as f32;
+        let mean_step = |a: &Points, b: &Points| {
+            let n = a.len() as f32;
+            [0, 1, 2].map(|k| {
+                a.iter()
+                    .zip(b.iter())
+                    .map(|(p, q)| q[k] - p[k])
+                    .sum::<f32>()
+                    / n
+            })
+        };
+        // A fresh farthest point sample of the same cloud is about a spacing away.
+        let fresh = post_process(&still, &sampling).unwrap();
+        let fresh_cd = cd(&first, &fresh);
+        assert!(fresh_cd > 0.7 * spacing, "{fresh_cd}");
+        // The same cloud again: the particles stay, a fraction of that away.
+        let again = post_process_tracked(&still, Some(&first), &sampling, &tracking).unwrap();
+        let still_cd = cd(&first, &again);
+        assert!(
+            still_cd < 0.2 * fresh_cd,
+            "still: {still_cd} m, fresh {fresh_cd} m"
+        );
+        let step = mean_step(&first, &again);
+        assert!(step.iter().all(|v| v.abs() < 2e-4), "still: moved {step:?}");
+        // Pushed 3 mm along x: the particles go with it.
+        let d = [0.003, 0.0, 0.0];
+        let moved = post_process_tracked(&block(d), Some(&first), &sampling, &tracking).unwrap();
+        let shifted: Vec<[f32; 3]> = first.iter().map(|p| [p[0] + d[0], p[1], p[2]]).collect();
+        let moved_cd = cd(&moved, &shifted);
+        assert!(
+            moved_cd < 0.2 * fresh_cd,
+            "pushed: {moved_cd} m, fresh {fresh_cd} m"
+        );
+        let step = mean_step(&first, &moved);
+        assert!(
+            (step[0] - d[0]).abs() < 0.1 * d[0] && step[1].abs() < 2e-4 && step[2].abs() < 2e-4,
+            "pushed 3 mm along x: moved {step:?}"
+        );
     }
 
     #[test]

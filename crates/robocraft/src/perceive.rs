@@ -11,7 +11,7 @@ use robocraft_data::{frame_dir, Dataset, Episode};
 use robocraft_geom::io::{read_npy, write_npy};
 use robocraft_geom::metrics::{chamfer, emd};
 use robocraft_geom::Points;
-use robocraft_perception::{Method, Perceiver, PerceptionParams, SurfaceMethod};
+use robocraft_perception::{Method, Perceiver, PerceptionParams, SurfaceMethod, TrackingParams};
 use robocraft_render::FrameSet;
 
 use crate::plot::TopSide;
@@ -67,6 +67,10 @@ pub struct PerceiveArgs {
     /// the better) or the paper's Poisson reconstruction of the oriented points.
     #[arg(long, value_enum, default_value_t = SurfaceArg::Carving)]
     pub surface: SurfaceArg,
+    /// Carry the particles from frame to frame (moved with the shape's moments, then Lloyd
+    /// iterations) instead of the paper's fresh farthest point sample each frame; crop only.
+    #[arg(long)]
+    pub track: bool,
     /// Print a JSON summary on stdout.
     #[arg(long)]
     pub json: bool,
@@ -86,6 +90,12 @@ pub fn run(args: &PerceiveArgs) -> Result<()> {
     let mut params = PerceptionParams::default();
     if args.surface == SurfaceArg::Poisson {
         params.surface = SurfaceMethod::Poisson(Default::default());
+    }
+    if args.track {
+        if args.method != MethodArg::Crop {
+            bail!("--track carries the crop method's particles; the patch baseline has none");
+        }
+        params.tracking = Some(TrackingParams::default());
     }
     let perceiver = Perceiver::new(params)?;
     match (&args.frames, &args.data) {

@@ -100,7 +100,61 @@ fn perceive_a_collection_then_evaluate_both_methods() {
         "{table}"
     );
     assert!(table["crop"]["cd_s"].as_f64().unwrap() < 1.3, "{table}");
+
+    // Tracked: the same episode, its particles carried from frame to frame.
+    let tracked = root.join("tracked");
+    copy_dir(&data, &tracked);
+    std::fs::remove_file(tracked.join("episode_0000/perceived.npy")).unwrap();
+    let t = tracked.to_str().unwrap();
+    ok(&robocraft(&["perceive", "--data", t, "--track"]));
+    let o = robocraft(&["eval-perception", "--data", t, "--json"]);
+    ok(&o);
+    let tracked_table: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    let (fresh_cd, tracked_cd) = (
+        table["crop"]["cd_s"].as_f64().unwrap(),
+        tracked_table["crop"]["cd_s"].as_f64().unwrap(),
+    );
+    assert!(
+        tracked_cd < fresh_cd + 0.1,
+        "{tracked_table} against {table}"
+    );
+    // Frame to frame, fresh samples jump about a spacing; tracked ones move with the block.
+    let step_cd = |path: &std::path::Path| {
+        let a = read_npy(path).unwrap();
+        let frame = |t: usize| -> Vec<[f32; 3]> {
+            a.data[t * 900..(t + 1) * 900]
+                .chunks(3)
+                .map(|c| [c[0], c[1], c[2]])
+                .collect()
+        };
+        (0..40)
+            .map(|t| robocraft_geom::metrics::chamfer(&frame(t), &frame(t + 1)).unwrap())
+            .sum::<f64>()
+            / 40.0
+    };
+    let fresh_step = step_cd(&data.join("episode_0000/perceived.npy"));
+    let tracked_step = step_cd(&tracked.join("episode_0000/perceived.npy"));
+    assert!(
+        tracked_step < 0.3 * fresh_step,
+        "frame to frame: tracked {tracked_step} m, fresh {fresh_step} m"
+    );
+    let o = robocraft(&["perceive", "--data", t, "--track", "--method", "patch"]);
+    assert_eq!(o.status.code(), Some(1));
+    assert!(String::from_utf8_lossy(&o.stderr).contains("--track"));
     std::fs::remove_dir_all(root).ok();
+}
+
+fn copy_dir(from: &std::path::Path, to: &std::path::Path) {
+    std::fs::create_dir_all(to).unwrap();
+    for e in std::fs::read_dir(from).unwrap() {
+        let e = e.unwrap();
+        let dest = to.join(e.file_name());
+        if e.file_type().unwrap().is_dir() {
+            copy_dir(&e.path(), &dest);
+        } else {
+            std::fs::copy(e.path(), dest).unwrap();
+        }
+    }
 }
 
 #[test]
