@@ -400,7 +400,7 @@ pub struct Moments {
 }
 
 impl Moments {
-    /// The moments of `points` (non-empty).
+    /// The moments of `points` (zero for none).
     pub fn of(points: &[[f32; 3]]) -> Moments {
         let n = points.len().max(1) as f64;
         let mean = points.iter().map(vector).sum::<Vector3<f64>>() / n;
@@ -496,10 +496,11 @@ pub fn transport_gaussian(points: &[[f32; 3]], from: &Moments, to: &Moments) -> 
         let d = Matrix3::from_diagonal(&eig.eigenvalues.map(|l| l.powf(e)));
         Some(eig.eigenvectors * d * eig.eigenvectors.transpose())
     };
+    // A = Σ₁^-½ (Σ₁^½ Σ₂ Σ₁^½)^½ Σ₁^-½, the symmetric map taking Σ₁ to Σ₂; a singular Σ₂ makes
+    // the middle factor singular too.
     let map = (|| {
         let half = power(&from.covariance, 0.5)?;
         let inv_half = power(&from.covariance, -0.5)?;
-        power(&to.covariance, 1.0)?;
         Some(inv_half * power(&(half * to.covariance * half), 0.5)? * inv_half)
     })();
     let Some(map) = map else {
@@ -508,8 +509,7 @@ pub fn transport_gaussian(points: &[[f32; 3]], from: &Moments, to: &Moments) -> 
     points
         .iter()
         .map(|p| {
-            let q =
-                to.mean + map * (Vector3::new(p[0] as f64, p[1] as f64, p[2] as f64) - from.mean);
+            let q = to.mean + map * (vector(p) - from.mean);
             [q.x as f32, q.y as f32, q.z as f32]
         })
         .collect()
@@ -654,6 +654,47 @@ mod tests {
             }
         }
         Points::new(out)
+    }
+
+    #[test]
+    fn the_gaussian_transport_map_matches_the_target_moments() {
+        // Axis-aligned covariances: the map scales each axis by the ratio of the spreads.
+        let from = Moments {
+            mean: Vector3::new(0.0, 0.0, 0.0),
+            covariance: nalgebra::Matrix3::from_diagonal(&Vector3::new(1.0, 4.0, 9.0)),
+        };
+        let to = Moments {
+            mean: Vector3::new(1.0, -2.0, 0.5),
+            covariance: nalgebra::Matrix3::from_diagonal(&Vector3::new(4.0, 4.0, 1.0)),
+        };
+        let got = transport_gaussian(&[[1.0, 1.0, 3.0]], &from, &to);
+        let want = [1.0 + 2.0, -2.0 + 1.0, 0.5 + 1.0];
+        assert!(
+            (0..3).all(|a| (got[0][a] - want[a]).abs() < 1e-5),
+            "{got:?}"
+        );
+        // Any cloud: its image has the target's moments.
+        let cloud = block([0.0; 3]);
+        let mut rotated = nalgebra::Matrix3::from_diagonal(&Vector3::new(2e-4, 1e-4, 3e-5));
+        rotated[(0, 1)] = 5e-5;
+        rotated[(1, 0)] = 5e-5;
+        let target = Moments {
+            mean: Vector3::new(0.01, 0.02, 0.03),
+            covariance: rotated,
+        };
+        let moved = transport_gaussian(&cloud, &Moments::of(&cloud), &target);
+        let m = Moments::of(&moved);
+        assert!((m.mean - target.mean).norm() < 1e-6);
+        assert!((m.covariance - target.covariance).norm() < 1e-8, "{m:?}");
+        // A flat target has no map: the points stay.
+        let flat = Moments {
+            covariance: nalgebra::Matrix3::from_diagonal(&Vector3::new(1e-4, 1e-4, 0.0)),
+            ..target
+        };
+        assert_eq!(
+            transport_gaussian(&cloud, &Moments::of(&cloud), &flat),
+            cloud.to_vec()
+        );
     }
 
     #[test]
