@@ -433,18 +433,7 @@ pub fn post_process_tracked(
 ) -> Result<Points> {
     // The samples are already one a carving voxel, uniform; a voxel grid aligned to the
     // cloud's corner would move them with every frame's noise.
-    let keep = statistical_outlier_removal(samples, &sampling.outliers)?;
-    let clean: Vec<[f32; 3]> = keep.iter().map(|&i| samples[i]).collect();
-    if clean.len() < sampling.particles {
-        return Err(PerceptionError::stage(
-            "tracking",
-            format!(
-                "{} samples after outlier removal, fewer than the {} particles asked",
-                clean.len(),
-                sampling.particles
-            ),
-        ));
-    }
+    let clean = without_outliers(samples, sampling, "tracking")?;
     let (start, iterations) = match previous {
         Some(prev) if prev.len() == sampling.particles => {
             // Lloyd steps spread a change of the whole shape (a push, a squeeze) from the
@@ -560,14 +549,28 @@ pub fn lloyd(
 
 /// Voxel down-sampling and statistical outliers: the cloud the particles are chosen from.
 fn clean_samples(samples: &Points, params: &SamplingParams) -> Result<Vec<[f32; 3]>> {
-    let down = voxel_downsample(samples, params.voxel)?;
-    let keep = statistical_outlier_removal(&down, &params.outliers)?;
-    let clean: Vec<[f32; 3]> = keep.iter().map(|&i| down[i]).collect();
+    without_outliers(
+        &voxel_downsample(samples, params.voxel)?,
+        params,
+        "post-processing",
+    )
+}
+
+/// `points` without statistical outliers, refused (naming `stage`) when fewer than the
+/// particles asked remain.
+fn without_outliers(
+    points: &Points,
+    params: &SamplingParams,
+    stage: &'static str,
+) -> Result<Vec<[f32; 3]>> {
+    let keep = statistical_outlier_removal(points, &params.outliers)?;
+    let clean: Vec<[f32; 3]> = keep.iter().map(|&i| points[i]).collect();
     if clean.len() < params.particles {
         return Err(PerceptionError::stage(
-            "post-processing",
+            stage,
             format!(
-                "{} points after down-sampling, fewer than the {} particles asked",
+                "{} points after down-sampling and outlier removal, fewer than the {} particles \
+                 asked",
                 clean.len(),
                 params.particles
             ),
