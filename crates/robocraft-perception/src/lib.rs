@@ -146,6 +146,7 @@ impl Perceiver {
                             &stages.object,
                             &p.color,
                             carving,
+                            p.tracking.is_some(),
                         )?;
                         lap("surface (space carving)", &mut times);
                         occ
@@ -182,7 +183,8 @@ impl Perceiver {
                     }
                 };
                 stages.surface = Points::new(occ.centers());
-                let mut samples = pipeline::sample_inside(&occ, &fingers, &p.sampling)?;
+                let mut samples =
+                    pipeline::sample_inside(&occ, &fingers, &p.sampling, p.tracking.is_some())?;
                 if let Some(prev) = previous {
                     if !pipeline::fingers_touch(prev, &fingers, &p.prior) {
                         samples = pipeline::fill_from_previous(&samples, prev, &p.prior)?;

@@ -225,21 +225,29 @@ impl Occupancy {
 /// object or finger colour at, is kept. Objects and fingers both stop rays, so the kept region is
 /// object ∪ fingers ∪ whatever they hide from every camera, as Poisson reconstruction of object
 /// and finger points gives in the paper, without its tendency to close over occluded gaps.
+/// `world_aligned` (for tracking) puts the grid's corner on a multiple of the voxel size.
 pub fn carve(
     cameras: &[Camera],
     images: &[Option<&RgbdImage>],
     object: &Points,
     color: &ColorParams,
     params: &CarvingParams,
+    world_aligned: bool,
 ) -> Result<Occupancy> {
     let (lo, hi) = object
         .bounds()
         .ok_or_else(|| PerceptionError::stage("carving", "no object point"))?;
     let pad = params.padding;
-    // Never below the table: it is z = 0 in the world frame. The grid is aligned to the world
-    // so that a still object's voxels, and the samples drawn in them, stay put from frame to
-    // frame whatever the noise does to its bounds.
-    let snap = |v: f32| (v / params.voxel).floor() * params.voxel;
+    // Never below the table: it is z = 0 in the world frame. Aligned to the world (for
+    // tracking), a still object's voxels, and the samples drawn in them, stay put from frame
+    // to frame whatever the noise does to its bounds.
+    let snap = |v: f32| {
+        if world_aligned {
+            (v / params.voxel).floor() * params.voxel
+        } else {
+            v
+        }
+    };
     let lo = [snap(lo[0] - pad), snap(lo[1] - pad), 0.0];
     let hi = [hi[0] + pad, hi[1] + pad, hi[2] + pad];
     let dims = [0, 1, 2].map(|a| (((hi[a] - lo[a]) / params.voxel).ceil() as usize).max(1));
@@ -321,26 +329,34 @@ pub fn carve(
 }
 
 /// Stage 5 (shape prior): points drawn uniformly inside the occupied voxels, those inside a
-/// finger (its SDF below `finger_margin`) removed.
+/// finger (its SDF below `finger_margin`) removed. `per_voxel_seed` (for tracking) draws each
+/// voxel's points from the seed and the voxel's place in the world only, so a voxel inside in
+/// two frames holds the same samples in both; otherwise one stream runs through all voxels.
 pub fn sample_inside(
     occ: &Occupancy,
     fingers: &[ColliderShape],
     params: &SamplingParams,
+    per_voxel_seed: bool,
 ) -> Result<Points> {
     let centers = occ.centers();
     let per_voxel = params.samples.div_ceil(centers.len()).max(1);
     let h = occ.voxel;
     let mut out = Vec::with_capacity(centers.len() * per_voxel);
+    let mut stream = rand_chacha::ChaCha8Rng::seed_from_u64(params.seed);
     for c in &centers {
-        // Each voxel's draws depend on the seed and where the voxel is in the world only, so
-        // a voxel inside in two frames holds the same samples in both.
-        let cell = c.map(|v| (v / h).floor() as i64);
-        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(
-            params.seed
-                ^ (cell[0] as u64).wrapping_mul(0x9E37_79B9_7F4A_7C15)
-                ^ (cell[1] as u64).wrapping_mul(0xC2B2_AE3D_27D4_EB4F)
-                ^ (cell[2] as u64).wrapping_mul(0x1656_67B1_9E37_79F9),
-        );
+        let mut own;
+        let rng = if per_voxel_seed {
+            let cell = c.map(|v| (v / h).floor() as i64);
+            own = rand_chacha::ChaCha8Rng::seed_from_u64(
+                params.seed
+                    ^ (cell[0] as u64).wrapping_mul(0x9E37_79B9_7F4A_7C15)
+                    ^ (cell[1] as u64).wrapping_mul(0xC2B2_AE3D_27D4_EB4F)
+                    ^ (cell[2] as u64).wrapping_mul(0x1656_67B1_9E37_79F9),
+            );
+            &mut own
+        } else {
+            &mut stream
+        };
         for _ in 0..per_voxel {
             let p = [0, 1, 2].map(|a| c[a] + (rng.random::<f32>() - 0.5) * h);
             if fingers
@@ -431,7 +447,7 @@ pub fn post_process_tracked(
     sampling: &SamplingParams,
     tracking: &TrackingParams,
 ) -> Result<Points> {
-    // The samples are already one a carving voxel, uniform; a voxel grid aligned to the
+    // The samples are already one a carving voxel apart, uniform; a voxel grid aligned to the
     // cloud's corner would move them with every frame's noise.
     let clean = without_outliers(samples, sampling, "tracking")?;
     let (start, iterations) = match previous {
@@ -629,8 +645,8 @@ mod tests {
         big.dims = [12, 10, 10];
         big.inside = vec![true; 1200];
         // 6 draws a voxel in the small grid, 5 in the big one: the first 5 are the same.
-        let a = sample_inside(&small, &[], &params).unwrap();
-        let b = sample_inside(&big, &[], &params).unwrap();
+        let a = sample_inside(&small, &[], &params, true).unwrap();
+        let b = sample_inside(&big, &[], &params, true).unwrap();
         assert_eq!((a.len(), b.len()), (6000, 6000));
         let a: std::collections::HashSet<[u32; 3]> =
             a.iter().map(|p| p.map(f32::to_bits)).collect();
@@ -763,7 +779,7 @@ mod tests {
             radius: 0.004,
         });
         let params = SamplingParams::default();
-        let s = sample_inside(&occ, &[finger], &params).unwrap();
+        let s = sample_inside(&occ, &[finger], &params, false).unwrap();
         assert!(s.len() > 3000);
         assert!(s.iter().all(|p| finger.distance(p) > params.finger_margin));
         let prior = PriorParams::default();

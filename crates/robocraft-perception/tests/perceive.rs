@@ -234,6 +234,7 @@ fn depth_that_sees_through_everything_encloses_nothing() {
         &object,
         &robocraft_perception::ColorParams::default(),
         &robocraft_perception::CarvingParams::default(),
+        false,
     )
     .unwrap_err()
     .to_string();
