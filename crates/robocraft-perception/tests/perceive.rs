@@ -243,3 +243,49 @@ fn depth_that_sees_through_everything_encloses_nothing() {
         "{e}"
     );
 }
+
+#[test]
+fn carving_grid_is_world_aligned_only_for_tracking() {
+    // Fresh perception keeps the paper's grid, cornered at the object's points; tracking puts
+    // the corner on the world's voxel lattice, so a still object keeps its voxels.
+    let solid = block();
+    let set = frame_set(&solid, &[]);
+    let refs: Vec<Option<&RgbdImage>> = set.images.iter().map(|im| im.as_ref().ok()).collect();
+    // Off the lattice on purpose: the corner then differs between the two grids.
+    let object = Points::new(
+        truth(&solid)
+            .into_iter()
+            .map(|p| [p[0] + 0.00037, p[1] - 0.00041, p[2]])
+            .collect(),
+    );
+    let params = robocraft_perception::CarvingParams::default();
+    let color = robocraft_perception::ColorParams::default();
+    let carve = |aligned| {
+        robocraft_perception::pipeline::carve(
+            &set.cameras,
+            &refs,
+            &object,
+            &color,
+            &params,
+            aligned,
+        )
+        .unwrap()
+    };
+    let (lo, _) = object.bounds().unwrap();
+    let fresh = carve(false);
+    let tracked = carve(true);
+    for a in 0..2 {
+        assert_eq!(fresh.lo[a], lo[a] - params.padding, "axis {a}");
+        let cells = tracked.lo[a] / params.voxel;
+        assert!((cells - cells.round()).abs() < 1e-3, "axis {a}: {cells}");
+        let shift = fresh.lo[a] - tracked.lo[a];
+        assert!(shift >= 0.0 && shift < params.voxel, "axis {a}: {shift}");
+    }
+    assert_eq!((fresh.lo[2], tracked.lo[2]), (0.0, 0.0));
+    // Both enclose the block's volume to within a voxel layer's worth.
+    let volume = |o: &robocraft_perception::pipeline::Occupancy| {
+        o.inside.iter().filter(|&&v| v).count() as f32 * o.voxel.powi(3)
+    };
+    let (vf, vt) = (volume(&fresh), volume(&tracked));
+    assert!((vf - vt).abs() < 0.1 * vf, "fresh {vf} m³, tracked {vt} m³");
+}
