@@ -274,12 +274,12 @@ fn carving_grid_is_world_aligned_only_for_tracking() {
     let (lo, _) = object.bounds().unwrap();
     let fresh = carve(false);
     let tracked = carve(true);
-    for a in 0..2 {
-        assert_eq!(fresh.lo[a], lo[a] - params.padding, "axis {a}");
+    for (a, &corner) in lo.iter().enumerate().take(2) {
+        assert_eq!(fresh.lo[a], corner - params.padding, "axis {a}");
         let cells = tracked.lo[a] / params.voxel;
         assert!((cells - cells.round()).abs() < 1e-3, "axis {a}: {cells}");
         let shift = fresh.lo[a] - tracked.lo[a];
-        assert!(shift >= 0.0 && shift < params.voxel, "axis {a}: {shift}");
+        assert!((0.0..params.voxel).contains(&shift), "axis {a}: {shift}");
     }
     assert_eq!((fresh.lo[2], tracked.lo[2]), (0.0, 0.0));
     // Both enclose the block's volume to within a voxel layer's worth.
