@@ -9,7 +9,7 @@ use clap::{Args, ValueEnum};
 use indicatif::{ProgressBar, ProgressStyle};
 use robocraft_data::{frame_dir, Dataset, Episode};
 use robocraft_geom::io::{read_npy, write_npy};
-use robocraft_geom::metrics::{chamfer, emd};
+use robocraft_geom::metrics::{chamfer, chamfer_and_hausdorff, emd};
 use robocraft_geom::Points;
 use robocraft_perception::{Method, Perceiver, PerceptionParams, SurfaceMethod, TrackingParams};
 use robocraft_render::FrameSet;
@@ -297,10 +297,39 @@ pub struct EvalPerceptionArgs {
     pub json: bool,
 }
 
+/// Frame gaps over which `eval-perception` measures how far particles move between frames.
+const STEP_LAGS: [usize; 2] = [1, 4];
+
 #[derive(Default)]
 struct Acc {
     cd: Vec<f64>,
     emd: Vec<f64>,
+    hd: Vec<f64>,
+    /// CD between frames `STEP_LAGS[k]` apart within an episode, all such pairs.
+    step_cd: [Vec<f64>; 2],
+}
+
+/// CD between each pair of frames `STEP_LAGS` apart, appended to `step_cd`.
+fn push_step_cds(frames: &[Vec<[f32; 3]>], step_cd: &mut [Vec<f64>; 2]) -> Result<()> {
+    for (lag, out) in STEP_LAGS.iter().zip(step_cd.iter_mut()) {
+        for pair in frames.windows(lag + 1) {
+            out.push(chamfer(&pair[0], &pair[*lag])?);
+        }
+    }
+    Ok(())
+}
+
+/// `step<lag>_cd` (m) and `step<lag>_cd_s` (spacings), the mean over all frame pairs.
+fn insert_step_cds(r: &mut serde_json::Value, step_cd: &[Vec<f64>; 2], spacing: f64) {
+    for (lag, v) in STEP_LAGS.iter().zip(step_cd) {
+        let m = if v.is_empty() {
+            f64::NAN
+        } else {
+            mean_std(v).0
+        };
+        r[format!("step{lag}_cd")] = serde_json::json!(m);
+        r[format!("step{lag}_cd_s")] = serde_json::json!(m / spacing);
+    }
 }
 
 fn mean_std(v: &[f64]) -> (f64, f64) {
@@ -310,11 +339,20 @@ fn mean_std(v: &[f64]) -> (f64, f64) {
     (m, var.sqrt())
 }
 
-/// Runs `eval-perception`: CD and EMD between perceived and true particles, both methods.
+/// Runs `eval-perception`: CD, EMD and HD between perceived and true particles, both methods,
+/// and how far each moves from frame to frame (the true particles' own motion beside them).
 pub fn eval(args: &EvalPerceptionArgs) -> Result<()> {
     let (ds, rendered) = rendered_episodes(&args.data)?;
     let mut results = serde_json::Map::new();
     let mut spacing = None;
+    let mut true_step_cd: [Vec<f64>; 2] = Default::default();
+    for &i in &rendered {
+        let ep: &Episode = &ds.episodes[i];
+        let frames: Vec<Vec<[f32; 3]>> = (0..ep.frames())
+            .map(|t| ep.frame(t).chunks(3).map(|c| [c[0], c[1], c[2]]).collect())
+            .collect();
+        push_step_cds(&frames, &mut true_step_cd)?;
+    }
     for method in [MethodArg::Crop, MethodArg::Patch] {
         let mut acc = Acc::default();
         for &i in &rendered {
@@ -340,19 +378,26 @@ pub fn eval(args: &EvalPerceptionArgs) -> Result<()> {
                 )?;
                 spacing = Some((filled.volume() as f64 / ep.tracked() as f64).cbrt());
             }
-            for t in 0..ep.frames() {
-                let a: Vec<[f32; 3]> = p.data[t * n * 3..(t + 1) * n * 3]
-                    .chunks(3)
-                    .map(|c| [c[0], c[1], c[2]])
-                    .collect();
+            let perceived: Vec<Vec<[f32; 3]>> = (0..ep.frames())
+                .map(|t| {
+                    p.data[t * n * 3..(t + 1) * n * 3]
+                        .chunks(3)
+                        .map(|c| [c[0], c[1], c[2]])
+                        .collect()
+                })
+                .collect();
+            for (t, a) in perceived.iter().enumerate() {
                 let b: Vec<[f32; 3]> = ep.frame(t).chunks(3).map(|c| [c[0], c[1], c[2]]).collect();
-                acc.cd.push(chamfer(&a, &b)?);
+                let (cd, hd) = chamfer_and_hausdorff(a, &b)?;
+                acc.cd.push(cd);
+                acc.hd.push(hd);
                 acc.emd.push(
-                    emd(&a, &b)
+                    emd(a, &b)
                         .with_context(|| format!("{}: frame {t}", path.display()))?
                         .distance,
                 );
             }
+            push_step_cds(&perceived, &mut acc.step_cd)?;
         }
         if acc.cd.is_empty() {
             continue;
@@ -360,14 +405,15 @@ pub fn eval(args: &EvalPerceptionArgs) -> Result<()> {
         let s = spacing.expect("set with the first episode");
         let (cd, cd_std) = mean_std(&acc.cd);
         let (e, e_std) = mean_std(&acc.emd);
-        results.insert(
-            format!("{method:?}").to_lowercase(),
-            serde_json::json!({
-                "cd": cd, "cd_std": cd_std, "emd": e, "emd_std": e_std,
-                "cd_s": cd / s, "cd_s_std": cd_std / s, "emd_s": e / s, "emd_s_std": e_std / s,
-                "frames": acc.cd.len(),
-            }),
-        );
+        let (hd, hd_std) = mean_std(&acc.hd);
+        let mut r = serde_json::json!({
+            "cd": cd, "cd_std": cd_std, "emd": e, "emd_std": e_std, "hd": hd, "hd_std": hd_std,
+            "cd_s": cd / s, "cd_s_std": cd_std / s, "emd_s": e / s, "emd_s_std": e_std / s,
+            "hd_s": hd / s, "hd_s_std": hd_std / s,
+            "frames": acc.cd.len(),
+        });
+        insert_step_cds(&mut r, &acc.step_cd, s);
+        results.insert(format!("{method:?}").to_lowercase(), r);
     }
     if results.is_empty() {
         bail!(
@@ -376,27 +422,45 @@ pub fn eval(args: &EvalPerceptionArgs) -> Result<()> {
         );
     }
     let s = spacing.unwrap_or(0.0);
+    let mut truth = serde_json::json!({});
+    insert_step_cds(&mut truth, &true_step_cd, s);
     if args.json {
         let mut obj = results.clone();
         obj.insert("spacing".into(), serde_json::json!(s));
+        obj.insert("true".into(), truth);
         println!("{}", serde_json::Value::Object(obj));
     } else {
-        println!("particle spacing s = {:.2} mm", s * 1e3);
-        println!("method  frames  CD (mm)          EMD (mm)         CD / s        EMD / s");
+        println!(
+            "particle spacing s = {:.2} mm; against the true particles:",
+            s * 1e3
+        );
+        println!(
+            "method  frames  CD (mm)        EMD (mm)       HD (mm)         CD / s         EMD / s        HD / s"
+        );
         for (name, r) in &results {
             let g = |k: &str| r[k].as_f64().unwrap_or(f64::NAN);
             println!(
-                "{name:<7} {:>6}  {:.2} ± {:.2}      {:.2} ± {:.2}      {:.3} ± {:.3}  {:.3} ± {:.3}",
+                "{name:<7} {:>6}  {:.2} ± {:.2}    {:.2} ± {:.2}    {:.2} ± {:.2}    {:.3} ± {:.3}  {:.3} ± {:.3}  {:.3} ± {:.3}",
                 r["frames"],
                 g("cd") * 1e3,
                 g("cd_std") * 1e3,
                 g("emd") * 1e3,
                 g("emd_std") * 1e3,
+                g("hd") * 1e3,
+                g("hd_std") * 1e3,
                 g("cd_s"),
                 g("cd_s_std"),
                 g("emd_s"),
-                g("emd_s_std")
+                g("emd_s_std"),
+                g("hd_s"),
+                g("hd_s_std")
             );
+        }
+        println!("frame to frame, CD / s between frames 1 and 4 apart:");
+        let rows = results.iter().map(|(k, v)| (k.as_str(), v));
+        for (name, r) in rows.chain(std::iter::once(("true", &truth))) {
+            let g = |k: &str| r[k].as_f64().unwrap_or(f64::NAN);
+            println!("{name:<7} {:.3} / {:.3}", g("step1_cd_s"), g("step4_cd_s"));
         }
     }
     Ok(())

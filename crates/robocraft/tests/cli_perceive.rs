@@ -138,6 +138,23 @@ fn perceive_a_collection_then_evaluate_both_methods() {
         tracked_step < 0.3 * fresh_step,
         "frame to frame: tracked {tracked_step} m, fresh {fresh_step} m"
     );
+    // eval-perception reports the same frame-to-frame figure, and the true particles' own.
+    for (report, step) in [(&table, fresh_step), (&tracked_table, tracked_step)] {
+        let reported = report["crop"]["step1_cd"].as_f64().unwrap();
+        assert!((reported - step).abs() < 1e-9 * step.max(1e-6), "{report}");
+        assert!(
+            report["crop"]["step4_cd"].as_f64().unwrap() > 0.0,
+            "{report}"
+        );
+        let true_step = report["true"]["step1_cd"].as_f64().unwrap();
+        assert!(true_step > 0.0 && true_step < tracked_step, "{report}");
+        // The RoboCraft Hausdorff sums both directed maxima, each at least its mean.
+        let (cd, hd) = (
+            report["crop"]["cd"].as_f64().unwrap(),
+            report["crop"]["hd"].as_f64().unwrap(),
+        );
+        assert!(hd >= cd && hd < 0.05, "{report}");
+    }
     let o = robocraft(&["perceive", "--data", t, "--track", "--method", "patch"]);
     assert_eq!(o.status.code(), Some(1));
     assert!(String::from_utf8_lossy(&o.stderr).contains("--track"));
