@@ -121,7 +121,6 @@ fn one(args: &PerceiveArgs, perceiver: &Perceiver, frames: &Path) -> Result<()> 
         .with_context(|| format!("perceiving {}", frames.display()))?;
     for w in &result.warnings {
         tracing::warn!("{w}");
-        eprintln!("warning: {w}");
     }
     result
         .particles

@@ -53,6 +53,23 @@ fn perceive_a_collection_then_evaluate_both_methods() {
     ] {
         assert!(png.join(name).is_file(), "{name}");
     }
+    // A camera whose depth image is cut short is left out, once, by name; the others suffice.
+    let cut = root.join("cut");
+    copy_dir(&f0, &cut);
+    let depth = cut.join("cam0_depth.png");
+    let bytes = std::fs::read(&depth).unwrap();
+    std::fs::write(&depth, &bytes[..bytes.len() / 3]).unwrap();
+    let o = robocraft(&[
+        "perceive",
+        cut.to_str().unwrap(),
+        "--out",
+        root.join("cut.npy").to_str().unwrap(),
+    ]);
+    ok(&o);
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert_eq!(err.matches("left out").count(), 1, "{err}");
+    assert!(err.contains("cam0_depth.png"), "{err}");
+    assert_eq!(read_npy(&root.join("cut.npy")).unwrap().shape, vec![300, 3]);
     let f1 = data.join("episode_0000/frames/0001");
     let o = robocraft(&[
         "perceive",
