@@ -196,6 +196,14 @@ impl Perceiver {
                 let r = match &p.tracking {
                     None => pipeline::post_process(&stages.samples, &p.sampling)?,
                     Some(t) => {
+                        if let Some(prev) = previous.filter(|q| q.len() != p.sampling.particles) {
+                            warnings.push(format!(
+                                "the previous frame has {} particles, not {}: tracking starts \
+                                 again from a farthest point sample",
+                                prev.len(),
+                                p.sampling.particles
+                            ));
+                        }
                         pipeline::post_process_tracked(&stages.samples, previous, &p.sampling, t)?
                     }
                 };

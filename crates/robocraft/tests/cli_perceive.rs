@@ -84,6 +84,30 @@ fn perceive_a_collection_then_evaluate_both_methods() {
     let report: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
     // Whether the prior applies depends on where this grip's fingers are (tested in the crate).
     assert!(report["used_previous"].is_boolean(), "{report}");
+    // Tracking from a previous frame of another particle count starts again, and says so.
+    let few = root.join("few.npy");
+    let p0_points = robocraft_geom::Points::read(&p0).unwrap();
+    robocraft_geom::Points::new(p0_points.iter().take(100).copied().collect())
+        .write(&few)
+        .unwrap();
+    for (prev, warned) in [(&p0, false), (&few, true)] {
+        let o = robocraft(&[
+            "perceive",
+            f1.to_str().unwrap(),
+            "--out",
+            root.join("p1_tracked.npy").to_str().unwrap(),
+            "--prev",
+            prev.to_str().unwrap(),
+            "--track",
+        ]);
+        ok(&o);
+        let err = String::from_utf8_lossy(&o.stderr);
+        assert_eq!(err.contains("100 particles, not 300"), warned, "{err}");
+        assert_eq!(
+            read_npy(&root.join("p1_tracked.npy")).unwrap().shape,
+            vec![300, 3]
+        );
+    }
 
     // Every frame, both methods; a rerun skips what is done.
     ok(&robocraft(&["perceive", "--data", d]));
