@@ -195,17 +195,13 @@ impl Perceiver {
                 lap("shape and physics priors", &mut times);
                 let r = match &p.tracking {
                     None => pipeline::post_process(&stages.samples, &p.sampling)?,
-                    Some(t) => {
-                        if let Some(prev) = previous.filter(|q| q.len() != p.sampling.particles) {
-                            warnings.push(format!(
-                                "the previous frame has {} particles, not {}: tracking starts \
-                                 again from a farthest point sample",
-                                prev.len(),
-                                p.sampling.particles
-                            ));
-                        }
-                        pipeline::post_process_tracked(&stages.samples, previous, &p.sampling, t)?
-                    }
+                    Some(t) => pipeline::post_process_tracked(
+                        &stages.samples,
+                        previous,
+                        &p.sampling,
+                        t,
+                        &mut warnings,
+                    )?,
                 };
                 lap("voxel, outliers, FPS", &mut times);
                 r

@@ -440,12 +440,14 @@ fn vector(p: &[f32; 3]) -> Vector3<f64> {
 /// the farthest point sample's), carried by the optimal transport map between Gaussians with
 /// the moments they stand for and this frame's cloud's, then moved by Lloyd iterations to the
 /// centroids of the clean samples nearest each. A still object keeps its particles and a
-/// deformed one carries them along, instead of being sampled afresh a spacing away.
+/// deformed one carries them along, instead of being sampled afresh a spacing away. A previous
+/// frame of another particle count is set aside with a warning in `warnings`.
 pub fn post_process_tracked(
     samples: &Points,
     previous: Option<&Points>,
     sampling: &SamplingParams,
     tracking: &TrackingParams,
+    warnings: &mut Vec<String>,
 ) -> Result<Points> {
     // The samples are already one a carving voxel apart, uniform; a voxel grid aligned to the
     // cloud's corner would move them with every frame's noise.
@@ -460,6 +462,14 @@ pub fn post_process_tracked(
             (start, tracking.iterations)
         }
         _ => {
+            if let Some(prev) = previous {
+                warnings.push(format!(
+                    "the previous frame has {} particles, not {}: tracking starts again from a \
+                     farthest point sample",
+                    prev.len(),
+                    sampling.particles
+                ));
+            }
             let idx = farthest_point_sampling(&clean, sampling.particles, 0)?;
             (
                 idx.iter().map(|&i| clean[i]).collect(),
@@ -721,7 +731,8 @@ mod tests {
         let sampling = SamplingParams::default();
         let tracking = TrackingParams::default();
         let still = block([0.0; 3]);
-        let first = post_process_tracked(&still, None, &sampling, &tracking).unwrap();
+        let first =
+            post_process_tracked(&still, None, &sampling, &tracking, &mut Vec::new()).unwrap();
         assert_eq!(first.len(), 300);
         let spacing = (0.06f32 * 0.06 * 0.024 / 300.0).cbrt();
         let cd =
@@ -741,7 +752,9 @@ mod tests {
         let fresh_cd = cd(&first, &fresh);
         assert!(fresh_cd > 0.7 * spacing, "{fresh_cd}");
         // The same cloud again: the particles stay, a fraction of that away.
-        let again = post_process_tracked(&still, Some(&first), &sampling, &tracking).unwrap();
+        let again =
+            post_process_tracked(&still, Some(&first), &sampling, &tracking, &mut Vec::new())
+                .unwrap();
         let still_cd = cd(&first, &again);
         assert!(
             still_cd < 0.2 * fresh_cd,
@@ -751,7 +764,14 @@ mod tests {
         assert!(step.iter().all(|v| v.abs() < 2e-4), "still: moved {step:?}");
         // Pushed 3 mm along x: the particles go with it.
         let d = [0.003, 0.0, 0.0];
-        let moved = post_process_tracked(&block(d), Some(&first), &sampling, &tracking).unwrap();
+        let moved = post_process_tracked(
+            &block(d),
+            Some(&first),
+            &sampling,
+            &tracking,
+            &mut Vec::new(),
+        )
+        .unwrap();
         let shifted: Vec<[f32; 3]> = first.iter().map(|p| [p[0] + d[0], p[1], p[2]]).collect();
         let moved_cd = cd(&moved, &shifted);
         assert!(

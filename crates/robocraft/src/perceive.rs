@@ -308,6 +308,13 @@ struct Acc {
     step_cd: [Vec<f64>; 2],
 }
 
+/// `flat` (frames × `n` × 3) as one point list per frame.
+fn frames_of(flat: &[f32], n: usize) -> Vec<Vec<[f32; 3]>> {
+    flat.chunks(n * 3)
+        .map(|f| f.chunks(3).map(|c| [c[0], c[1], c[2]]).collect())
+        .collect()
+}
+
 /// CD between each pair of frames `STEP_LAGS` apart, appended to `step_cd`.
 fn push_step_cds(frames: &[Vec<[f32; 3]>], step_cd: &mut [Vec<f64>; 2]) -> Result<()> {
     for (lag, out) in STEP_LAGS.iter().zip(step_cd.iter_mut()) {
@@ -345,16 +352,16 @@ pub fn eval(args: &EvalPerceptionArgs) -> Result<()> {
     let mut results = serde_json::Map::new();
     let mut spacing = None;
     let mut true_step_cd: [Vec<f64>; 2] = Default::default();
+    let mut truths = Vec::with_capacity(rendered.len());
     for &i in &rendered {
         let ep: &Episode = &ds.episodes[i];
-        let frames: Vec<Vec<[f32; 3]>> = (0..ep.frames())
-            .map(|t| ep.frame(t).chunks(3).map(|c| [c[0], c[1], c[2]]).collect())
-            .collect();
+        let frames = frames_of(&ep.gt, ep.tracked());
         push_step_cds(&frames, &mut true_step_cd)?;
+        truths.push(frames);
     }
     for method in [MethodArg::Crop, MethodArg::Patch] {
         let mut acc = Acc::default();
-        for &i in &rendered {
+        for (&i, truth) in rendered.iter().zip(&truths) {
             let path = ds.dirs[i].join(method.file());
             if !path.is_file() {
                 continue;
@@ -377,21 +384,13 @@ pub fn eval(args: &EvalPerceptionArgs) -> Result<()> {
                 )?;
                 spacing = Some((filled.volume() as f64 / ep.tracked() as f64).cbrt());
             }
-            let perceived: Vec<Vec<[f32; 3]>> = (0..ep.frames())
-                .map(|t| {
-                    p.data[t * n * 3..(t + 1) * n * 3]
-                        .chunks(3)
-                        .map(|c| [c[0], c[1], c[2]])
-                        .collect()
-                })
-                .collect();
-            for (t, a) in perceived.iter().enumerate() {
-                let b: Vec<[f32; 3]> = ep.frame(t).chunks(3).map(|c| [c[0], c[1], c[2]]).collect();
-                let (cd, hd) = chamfer_and_hausdorff(a, &b)?;
+            let perceived = frames_of(&p.data, n);
+            for (t, (a, b)) in perceived.iter().zip(truth).enumerate() {
+                let (cd, hd) = chamfer_and_hausdorff(a, b)?;
                 acc.cd.push(cd);
                 acc.hd.push(hd);
                 acc.emd.push(
-                    emd(a, &b)
+                    emd(a, b)
                         .with_context(|| format!("{}: frame {t}", path.display()))?
                         .distance,
                 );
