@@ -205,6 +205,11 @@ pub struct TrackingParams {
     pub first_iterations: usize,
     /// The iterations stop once no particle moves more than this, m.
     pub tolerance: f32,
+    /// Outlier removal of the inside samples the particles are placed over. They are one per
+    /// carving voxel, so their mean neighbour distance hardly varies, and the post-processing's
+    /// 1.5 σ cuts off the object's own edges and the thin rim a squeeze presses out at the
+    /// table; 5 σ still removes the blobs kept in the fingers' shadow (BENCHMARKS.md).
+    pub outliers: OutlierParams,
 }
 
 impl Default for TrackingParams {
@@ -213,6 +218,10 @@ impl Default for TrackingParams {
             iterations: 100,
             first_iterations: 500,
             tolerance: 1e-5,
+            outliers: OutlierParams {
+                neighbors: 40,
+                std_ratio: 5.0,
+            },
         }
     }
 }
@@ -311,6 +320,16 @@ impl PerceptionParams {
                     ),
                 );
             }
+            let o = &t.outliers;
+            if o.neighbors == 0 || !(o.std_ratio.is_finite() && o.std_ratio >= 0.0) {
+                return bad(
+                    "tracking.outliers",
+                    format!(
+                        "{} neighbours, {} σ: needs a neighbour and a finite, non-negative ratio",
+                        o.neighbors, o.std_ratio
+                    ),
+                );
+            }
         }
         Ok(())
     }
@@ -348,5 +367,10 @@ mod tests {
             ..TrackingParams::default()
         });
         assert!(p.validate().is_err());
+        let mut t = TrackingParams::default();
+        t.outliers.std_ratio = f32::INFINITY;
+        p.tracking = Some(t);
+        let e = p.validate().unwrap_err().to_string();
+        assert!(e.contains("tracking.outliers"), "{e}");
     }
 }

@@ -5,7 +5,7 @@ use rand::{Rng, SeedableRng};
 use rayon::prelude::*;
 use robocraft_geom::ops::{
     crop_box, farthest_point_sampling, segment_plane, statistical_outlier_removal,
-    voxel_downsample, RansacParams,
+    voxel_downsample, OutlierParams, RansacParams,
 };
 use robocraft_geom::{Camera, KdTree, Points};
 use robocraft_render::RgbdImage;
@@ -451,7 +451,7 @@ pub fn post_process_tracked(
 ) -> Result<Points> {
     // The samples are already one a carving voxel apart, uniform; a voxel grid aligned to the
     // cloud's corner would move them with every frame's noise.
-    let clean = without_outliers(samples, sampling, "tracking")?;
+    let clean = without_outliers(samples, &tracking.outliers, sampling.particles, "tracking")?;
     let (start, iterations) = match previous {
         Some(prev) if prev.len() == sampling.particles => {
             // Lloyd steps spread a change of the whole shape (a push, a squeeze) from the
@@ -577,28 +577,30 @@ pub fn lloyd(
 fn clean_samples(samples: &Points, params: &SamplingParams) -> Result<Vec<[f32; 3]>> {
     without_outliers(
         &voxel_downsample(samples, params.voxel)?,
-        params,
+        &params.outliers,
+        params.particles,
         "post-processing",
     )
 }
 
 /// `points` without statistical outliers, refused (naming `stage`) when fewer than the
-/// particles asked remain.
+/// `particles` asked remain.
 fn without_outliers(
     points: &Points,
-    params: &SamplingParams,
+    outliers: &OutlierParams,
+    particles: usize,
     stage: &'static str,
 ) -> Result<Vec<[f32; 3]>> {
-    let keep = statistical_outlier_removal(points, &params.outliers)?;
+    let keep = statistical_outlier_removal(points, outliers)?;
     let clean: Vec<[f32; 3]> = keep.iter().map(|&i| points[i]).collect();
-    if clean.len() < params.particles {
+    if clean.len() < particles {
         return Err(PerceptionError::stage(
             stage,
             format!(
                 "{} points after down-sampling and outlier removal, fewer than the {} particles \
                  asked",
                 clean.len(),
-                params.particles
+                particles
             ),
         ));
     }
@@ -782,6 +784,61 @@ mod tests {
         assert!(
             (step[0] - d[0]).abs() < 0.1 * d[0] && step[1].abs() < 2e-4 && step[2].abs() < 2e-4,
             "pushed 3 mm along x: moved {step:?}"
+        );
+    }
+
+    #[test]
+    fn tracked_particles_reach_a_thin_rim_but_not_stray_samples() {
+        // A block with a one-voxel rim pressed out along +x at the table, and a few stray
+        // samples above it, as the fingers' shadow leaves.
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(5);
+        let mut jitter = |p: [f32; 3]| p.map(|v| v + (rng.random::<f32>() - 0.5) * 0.0005);
+        let mut cloud = block([0.0; 3]).into_inner();
+        let rim: Vec<[f32; 3]> = (30..36)
+            .flat_map(|i| (0..30).map(move |j| [i, j].map(|v| v as f32 * 0.002 + 0.001)))
+            .map(|[x, y]| jitter([x, y, 0.001]))
+            .collect();
+        cloud.extend(&rim);
+        let stray: Vec<[f32; 3]> = (0..6)
+            .map(|i| [0.005 + 0.009 * i as f32, 0.03, 0.045])
+            .collect();
+        cloud.extend(&stray);
+        let sampling = SamplingParams::default();
+        // The rim's farthest sample from the particles, and the nearest stray sample's.
+        let gaps = |tracking: &TrackingParams| {
+            let particles = post_process_tracked(
+                &Points::new(cloud.clone()),
+                None,
+                &sampling,
+                tracking,
+                &mut Vec::new(),
+            )
+            .unwrap();
+            let tree = KdTree::build(&particles).unwrap();
+            let rim = rim.iter().map(|q| tree.nearest(q).1).fold(0f32, f32::max);
+            let stray = stray
+                .iter()
+                .map(|q| tree.nearest(q).1)
+                .fold(f32::MAX, f32::min);
+            (rim, stray)
+        };
+        let spacing = (0.06f32 * 0.06 * 0.024 / 300.0).cbrt();
+        let (rim_gap, stray_gap) = gaps(&TrackingParams::default());
+        assert!(
+            rim_gap < 1.2 * spacing,
+            "rim {rim_gap} m from the particles, spacing {spacing} m"
+        );
+        assert!(
+            stray_gap > 0.01,
+            "a particle {stray_gap} m from a stray sample"
+        );
+        // The post-processing's 1.5 σ would cut the rim off.
+        let mut paper = TrackingParams::default();
+        paper.outliers.std_ratio = 1.5;
+        let (cut_gap, _) = gaps(&paper);
+        assert!(
+            cut_gap > 2.0 * spacing,
+            "1.5 σ: rim {cut_gap} m from the particles"
         );
     }
 
