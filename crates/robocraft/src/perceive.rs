@@ -291,6 +291,11 @@ pub struct EvalPerceptionArgs {
     /// A data root (or one episode) perceived with `robocraft perceive --data`.
     #[arg(long)]
     pub data: PathBuf,
+    /// Frames a model step spans (the training's `--time-step`) for the motion floor: each
+    /// grip's first perceived frame carried along the true motion, scored every this many
+    /// frames against the perceived frames, as `eval` scores a model.
+    #[arg(long, default_value_t = 4)]
+    pub time_step: usize,
     /// Print one JSON object on stdout.
     #[arg(long)]
     pub json: bool,
@@ -306,6 +311,75 @@ struct Acc {
     hd: Vec<f64>,
     /// CD between frames `STEP_LAGS[k]` apart within an episode, all such pairs.
     step_cd: [Vec<f64>; 2],
+    /// Each grip's first perceived frame carried along the true motion, against the later
+    /// perceived frames: CD, EMD, HD.
+    floor: [Vec<f64>; 3],
+    /// The same first frame held still, against the same frames.
+    still: [Vec<f64>; 3],
+}
+
+/// CD, EMD and HD (m) between two clouds.
+fn scores(a: &[[f32; 3]], b: &[[f32; 3]]) -> Result<[f64; 3]> {
+    let (cd, hd) = chamfer_and_hausdorff(a, b)?;
+    Ok([cd, emd(a, b)?.distance, hd])
+}
+
+/// Each grip's frames of an episode: `(first, last)`, inclusive, as `eval` rolls them out.
+fn grip_segments(ep: &Episode) -> Vec<(usize, usize)> {
+    let frames = &ep.meta.frames;
+    let mut out: Vec<(usize, usize)> = Vec::new();
+    for t in 0..frames.len() {
+        match out.last_mut() {
+            Some(seg) if frames[t].grip == frames[seg.1].grip => seg.1 = t,
+            _ => out.push((t, t)),
+        }
+    }
+    out
+}
+
+/// Appends the motion floor and the still scores of one episode's perceived frames to `acc`:
+/// every `step` frames of each grip, against the perceived frame.
+fn push_motion_floor(
+    ep: &Episode,
+    perceived: &[Vec<[f32; 3]>],
+    truth: &[Vec<[f32; 3]>],
+    step: usize,
+    acc: &mut Acc,
+) -> Result<()> {
+    for (first, last) in grip_segments(ep) {
+        for t in (first + step..=last).step_by(step) {
+            let carried = robocraft_perception::motion::carried(
+                &perceived[first],
+                &truth[first],
+                &truth[t],
+                robocraft_perception::motion::CARRY_NEIGHBORS,
+            )?;
+            for (out, s) in [
+                (&mut acc.floor, scores(&carried, &perceived[t])?),
+                (&mut acc.still, scores(&perceived[first], &perceived[t])?),
+            ] {
+                out.iter_mut().zip(s).for_each(|(v, x)| v.push(x));
+            }
+        }
+    }
+    Ok(())
+}
+
+/// `{cd, emd, hd}` means in metres and spacings, and the frame count, of `v`.
+fn scores_json(v: &[Vec<f64>; 3], spacing: f64) -> serde_json::Value {
+    let m = |x: &[f64]| {
+        if x.is_empty() {
+            f64::NAN
+        } else {
+            mean_std(x).0
+        }
+    };
+    let (cd, e, hd) = (m(&v[0]), m(&v[1]), m(&v[2]));
+    serde_json::json!({
+        "cd": cd, "emd": e, "hd": hd,
+        "cd_s": cd / spacing, "emd_s": e / spacing, "hd_s": hd / spacing,
+        "frames": v[0].len(),
+    })
 }
 
 /// `flat` (frames × `n` × 3) as one point list per frame.
@@ -346,8 +420,12 @@ fn mean_std(v: &[f64]) -> (f64, f64) {
 }
 
 /// Runs `eval-perception`: CD, EMD and HD between perceived and true particles, both methods,
-/// and how far each moves from frame to frame (the true particles' own motion beside them).
+/// how far each moves from frame to frame (the true particles' own motion beside them), and
+/// the motion floor a dynamics model scored against these frames cannot beat.
 pub fn eval(args: &EvalPerceptionArgs) -> Result<()> {
+    if args.time_step == 0 {
+        bail!("--time-step must be at least 1 frame");
+    }
     let (ds, rendered) = rendered_episodes(&args.data)?;
     let mut results = serde_json::Map::new();
     let mut spacing = None;
@@ -396,6 +474,8 @@ pub fn eval(args: &EvalPerceptionArgs) -> Result<()> {
                 );
             }
             push_step_cds(&perceived, &mut acc.step_cd)?;
+            push_motion_floor(ep, &perceived, truth, args.time_step, &mut acc)
+                .with_context(|| format!("{}: the motion floor", path.display()))?;
         }
         if acc.cd.is_empty() {
             continue;
@@ -411,6 +491,8 @@ pub fn eval(args: &EvalPerceptionArgs) -> Result<()> {
             "frames": acc.cd.len(),
         });
         insert_step_cds(&mut r, &acc.step_cd, s);
+        r["motion_floor"] = scores_json(&acc.floor, s);
+        r["still"] = scores_json(&acc.still, s);
         results.insert(format!("{method:?}").to_lowercase(), r);
     }
     if results.is_empty() {
@@ -425,6 +507,7 @@ pub fn eval(args: &EvalPerceptionArgs) -> Result<()> {
     if args.json {
         let mut obj = results.clone();
         obj.insert("spacing".into(), serde_json::json!(s));
+        obj.insert("time_step".into(), serde_json::json!(args.time_step));
         obj.insert("true".into(), truth);
         println!("{}", serde_json::Value::Object(obj));
     } else {
@@ -459,6 +542,27 @@ pub fn eval(args: &EvalPerceptionArgs) -> Result<()> {
         for (name, r) in rows.chain(std::iter::once(("true", &truth))) {
             let g = |k: &str| r[k].as_f64().unwrap_or(f64::NAN);
             println!("{name:<7} {:.3} / {:.3}", g("step1_cd_s"), g("step4_cd_s"));
+        }
+        println!(
+            "against the perceived frames, every {} frames of each grip from its first, CD / EMD / HD / s:",
+            args.time_step
+        );
+        for (name, r) in &results {
+            for (what, key) in [
+                (
+                    "carried along the true motion: a model that knew it",
+                    "motion_floor",
+                ),
+                ("held still", "still"),
+            ] {
+                let g = |k: &str| r[key][k].as_f64().unwrap_or(f64::NAN);
+                println!(
+                    "{name:<7} {:.3} / {:.3} / {:.3}  {what}",
+                    g("cd_s"),
+                    g("emd_s"),
+                    g("hd_s")
+                );
+            }
         }
     }
     Ok(())

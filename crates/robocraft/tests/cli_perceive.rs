@@ -195,7 +195,25 @@ fn perceive_a_collection_then_evaluate_both_methods() {
             report["crop"]["hd"].as_f64().unwrap(),
         );
         assert!(hd >= cd && hd < 0.05, "{report}");
+        // The motion floor: the grip's 40 frames scored every 4th from its first.
+        assert_eq!(report["time_step"], 4, "{report}");
+        for key in ["motion_floor", "still"] {
+            assert_eq!(report["crop"][key]["frames"], 10, "{report}");
+        }
     }
+    // Tracked frames share the first frame's sampling, so carrying it along the true motion
+    // comes nearer the later frames than holding it still does.
+    let floor = &tracked_table["crop"]["motion_floor"];
+    let still = &tracked_table["crop"]["still"];
+    for k in ["cd", "emd"] {
+        assert!(
+            floor[k].as_f64().unwrap() < still[k].as_f64().unwrap(),
+            "{k}: {tracked_table}"
+        );
+    }
+    let o = robocraft(&["eval-perception", "--data", t, "--time-step", "0"]);
+    assert_eq!(o.status.code(), Some(1));
+    assert!(String::from_utf8_lossy(&o.stderr).contains("--time-step"));
     let o = robocraft(&["perceive", "--data", t, "--track", "--method", "patch"]);
     assert_eq!(o.status.code(), Some(1));
     assert!(String::from_utf8_lossy(&o.stderr).contains("--track"));
