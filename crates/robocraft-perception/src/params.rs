@@ -208,7 +208,10 @@ pub struct TrackingParams {
     /// Outlier removal of the inside samples the particles are placed over. They are one per
     /// carving voxel, so their mean neighbour distance hardly varies, and the post-processing's
     /// 1.5 σ cuts off the object's own edges and the thin rim a squeeze presses out at the
-    /// table; 5 σ still removes the blobs kept in the fingers' shadow (BENCHMARKS.md).
+    /// table. Above 4 σ the samples kept at the fingers come and go from frame to frame, so the
+    /// frames stop following the material's motion (`eval-perception`'s motion floor in HD:
+    /// 1.85 spacings at 4 σ, 2.06 at 5 σ), for little more reach (HD to the true particles
+    /// 2.23 against 2.18; BENCHMARKS.md).
     pub outliers: OutlierParams,
 }
 
@@ -220,7 +223,7 @@ impl Default for TrackingParams {
             tolerance: 1e-5,
             outliers: OutlierParams {
                 neighbors: 40,
-                std_ratio: 5.0,
+                std_ratio: 4.0,
             },
         }
     }
