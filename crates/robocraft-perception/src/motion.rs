@@ -1,7 +1,7 @@
 //! Perceived particles carried along the true motion: what a dynamics model that knew the
-//! material's motion exactly would score against perceived frames. Perception noise that a
-//! frame does not share with the grip's first frame is out of any model's reach, so this is the
-//! floor of a dynamics goal scored against perceived frames (issue 6's HD ≤ 2 spacings).
+//! material's motion exactly would score against perceived frames. What a frame does not share
+//! with its grip's first frame is perception's, not the material's, so no model of the motion
+//! predicts it: the floor of a dynamics goal scored against perceived frames.
 
 use robocraft_geom::KdTree;
 

@@ -421,7 +421,7 @@ fn mean_std(v: &[f64]) -> (f64, f64) {
 
 /// Runs `eval-perception`: CD, EMD and HD between perceived and true particles, both methods,
 /// how far each moves from frame to frame (the true particles' own motion beside them), and
-/// the motion floor a dynamics model scored against these frames cannot beat.
+/// the motion floor: what a model that knew the true motion scores against these frames.
 pub fn eval(args: &EvalPerceptionArgs) -> Result<()> {
     if args.time_step == 0 {
         bail!("--time-step must be at least 1 frame");
