@@ -11,11 +11,12 @@ use crate::outline::{Outline, Placement};
 use crate::raster::{ParticleView, TopView};
 use crate::sources::{letter_outline, shape_outline, OTHER_SHAPES};
 
-/// How targets are sized, placed and sampled. `Default` is the default scene's object and the
-/// reference's letter size.
+/// How targets are sized, placed and sampled. `Default` is the default scene's object.
 #[derive(Clone, Debug, PartialEq)]
 pub struct TargetParams {
-    /// Larger side of the outline's bounding box, m (the reference's letters span 6.5 cm).
+    /// Larger side of the outline's bounding box, m. The reference's 0.065 is not a span: its
+    /// letters cover about 0.065² m² and are 2.2 cm thick, where ours, 6.5 cm across and of the
+    /// block's volume, stand 25–99 mm tall (BENCHMARKS.md).
     pub size: f64,
     /// Volume the target must have, m³: the object's, since plasticine keeps its volume
     /// (default: the 6 × 6 × 2.5 cm block).
