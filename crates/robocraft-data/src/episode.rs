@@ -119,6 +119,20 @@ impl Episode {
         self.meta.frames.first().map_or(0, |f| f.tools.len())
     }
 
+    /// Each grip's frames, `(first, last)` inclusive, in order: the runs of equal
+    /// [`FrameMeta::grip`].
+    pub fn grip_frames(&self) -> Vec<(usize, usize)> {
+        let frames = &self.meta.frames;
+        let mut out: Vec<(usize, usize)> = Vec::new();
+        for (t, f) in frames.iter().enumerate() {
+            match out.last_mut() {
+                Some(run) if f.grip == frames[run.1].grip => run.1 = t,
+                _ => out.push((t, t)),
+            }
+        }
+        out
+    }
+
     /// The tracked particles of frame `t`.
     pub fn frame(&self, t: usize) -> &[f32] {
         let n = self.tracked() * 3;

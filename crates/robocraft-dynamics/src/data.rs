@@ -100,19 +100,9 @@ impl EpisodeArrays {
         }
         let mut grip_start = vec![0; frames];
         let mut grip_end = vec![0; frames];
-        let mut start = 0;
-        for (t, s) in grip_start.iter_mut().enumerate() {
-            if t > 0 && episode.meta.frames[t].grip != episode.meta.frames[t - 1].grip {
-                start = t;
-            }
-            *s = start;
-        }
-        let mut end = frames.saturating_sub(1);
-        for (t, e) in grip_end.iter_mut().enumerate().rev() {
-            if t + 1 < frames && episode.meta.frames[t].grip != episode.meta.frames[t + 1].grip {
-                end = t;
-            }
-            *e = end;
+        for (first, last) in episode.grip_frames() {
+            grip_start[first..=last].fill(first);
+            grip_end[first..=last].fill(last);
         }
         Ok(EpisodeArrays {
             name: dir

@@ -10,6 +10,77 @@ use crate::error::{PerceptionError, Result};
 /// Neighbours among the true particles whose displacement [`carried`] interpolates.
 pub const CARRY_NEIGHBORS: usize = 4;
 
+/// Points bound to the true particles near each, so that they can be carried along any later
+/// frame of those particles: the neighbours and weights are found once, in the first frame.
+#[derive(Clone, Debug)]
+pub struct Carry {
+    points: Vec<[f32; 3]>,
+    /// Per point: `(particle, weight)`, weights summing to 1.
+    bound: Vec<Vec<(usize, f64)>>,
+    particles: usize,
+}
+
+impl Carry {
+    /// `points` bound to the `k` of the particles `before` nearest each, by inverse distance;
+    /// a point on a particle (within a nanometre) is bound to it alone.
+    pub fn new(points: &[[f32; 3]], before: &[[f32; 3]], k: usize) -> Result<Carry> {
+        if before.is_empty() || k == 0 {
+            return Err(PerceptionError::InvalidParameter {
+                name: "carried",
+                reason: format!(
+                    "{} particles, {k} neighbours: the motion needs non-empty particles and at \
+                     least one neighbour",
+                    before.len()
+                ),
+            });
+        }
+        let tree = KdTree::build(before)?;
+        let bound = tree.map_knn(points, k, |_, near| match near.first() {
+            Some(&(i, d)) if d < 1e-9 => vec![(i, 1.0)],
+            _ => {
+                let total: f64 = near.iter().map(|&(_, d)| 1.0 / d as f64).sum();
+                near.iter()
+                    .map(|&(i, d)| (i, 1.0 / d as f64 / total))
+                    .collect()
+            }
+        });
+        Ok(Carry {
+            points: points.to_vec(),
+            bound,
+            particles: before.len(),
+        })
+    }
+
+    /// The points moved by the particles' displacement from `before` (the frame they were
+    /// bound in) to `after`, the same particles in the same order.
+    pub fn along(&self, before: &[[f32; 3]], after: &[[f32; 3]]) -> Result<Vec<[f32; 3]>> {
+        if before.len() != self.particles || after.len() != self.particles {
+            return Err(PerceptionError::InvalidParameter {
+                name: "carried",
+                reason: format!(
+                    "{} particles before and {} after, bound to {}: the motion needs the same \
+                     particles at both times",
+                    before.len(),
+                    after.len(),
+                    self.particles
+                ),
+            });
+        }
+        Ok(self
+            .points
+            .iter()
+            .zip(&self.bound)
+            .map(|(p, near)| {
+                let mut d = [0f64; 3];
+                for &(i, w) in near {
+                    (0..3).for_each(|a| d[a] += w * (after[i][a] - before[i][a]) as f64);
+                }
+                std::array::from_fn(|a| (p[a] as f64 + d[a]) as f32)
+            })
+            .collect())
+    }
+}
+
 /// Each of `points` moved by the displacement of the true particles from `before` to `after`
 /// (the same particles, in the same order, at two times), interpolated by inverse distance over
 /// the `k` of `before` nearest the point. A point on a particle of `before` moves exactly with
@@ -20,38 +91,7 @@ pub fn carried(
     after: &[[f32; 3]],
     k: usize,
 ) -> Result<Vec<[f32; 3]>> {
-    if before.len() != after.len() || before.is_empty() || k == 0 {
-        return Err(PerceptionError::InvalidParameter {
-            name: "carried",
-            reason: format!(
-                "{} particles before and {} after, {k} neighbours: the motion needs the same \
-                 non-empty particles at both times and at least one neighbour",
-                before.len(),
-                after.len()
-            ),
-        });
-    }
-    let tree = KdTree::build(before)?;
-    let moved = tree.map_knn(points, k, |p, near| {
-        let step =
-            |i: usize| -> [f64; 3] { std::array::from_fn(|a| (after[i][a] - before[i][a]) as f64) };
-        // On a particle (within a nanometre) its own step, not a blend.
-        let d = match near.first() {
-            Some(&(i, d)) if d < 1e-9 => step(i),
-            _ => {
-                let (mut sum, mut weight) = ([0f64; 3], 0f64);
-                for &(i, dist) in near {
-                    let w = 1.0 / dist as f64;
-                    let s = step(i);
-                    (0..3).for_each(|a| sum[a] += w * s[a]);
-                    weight += w;
-                }
-                sum.map(|v| v / weight)
-            }
-        };
-        std::array::from_fn(|a| (p[a] as f64 + d[a]) as f32)
-    });
-    Ok(moved)
+    Carry::new(points, before, k)?.along(before, after)
 }
 
 #[cfg(test)]

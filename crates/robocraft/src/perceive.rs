@@ -9,8 +9,9 @@ use clap::{Args, ValueEnum};
 use indicatif::{ProgressBar, ProgressStyle};
 use robocraft_data::{frame_dir, Dataset, Episode};
 use robocraft_geom::io::{read_npy, write_npy};
-use robocraft_geom::metrics::{chamfer, chamfer_and_hausdorff, emd};
+use robocraft_geom::metrics::{chamfer, chamfer_and_hausdorff, EmdWorkspace};
 use robocraft_geom::Points;
+use robocraft_perception::motion::{Carry, CARRY_NEIGHBORS};
 use robocraft_perception::{Method, Perceiver, PerceptionParams, SurfaceMethod, TrackingParams};
 use robocraft_render::FrameSet;
 
@@ -319,22 +320,9 @@ struct Acc {
 }
 
 /// CD, EMD and HD (m) between two clouds.
-fn scores(a: &[[f32; 3]], b: &[[f32; 3]]) -> Result<[f64; 3]> {
+fn scores(a: &[[f32; 3]], b: &[[f32; 3]], work: &mut EmdWorkspace) -> Result<[f64; 3]> {
     let (cd, hd) = chamfer_and_hausdorff(a, b)?;
-    Ok([cd, emd(a, b)?.distance, hd])
-}
-
-/// Each grip's frames of an episode: `(first, last)`, inclusive, as `eval` rolls them out.
-fn grip_segments(ep: &Episode) -> Vec<(usize, usize)> {
-    let frames = &ep.meta.frames;
-    let mut out: Vec<(usize, usize)> = Vec::new();
-    for t in 0..frames.len() {
-        match out.last_mut() {
-            Some(seg) if frames[t].grip == frames[seg.1].grip => seg.1 = t,
-            _ => out.push((t, t)),
-        }
-    }
-    out
+    Ok([cd, work.emd(a, b)?.distance, hd])
 }
 
 /// Appends the motion floor and the still scores of one episode's perceived frames to `acc`:
@@ -345,18 +333,18 @@ fn push_motion_floor(
     truth: &[Vec<[f32; 3]>],
     step: usize,
     acc: &mut Acc,
+    work: &mut EmdWorkspace,
 ) -> Result<()> {
-    for (first, last) in grip_segments(ep) {
+    for (first, last) in ep.grip_frames() {
+        let carry = Carry::new(&perceived[first], &truth[first], CARRY_NEIGHBORS)?;
         for t in (first + step..=last).step_by(step) {
-            let carried = robocraft_perception::motion::carried(
-                &perceived[first],
-                &truth[first],
-                &truth[t],
-                robocraft_perception::motion::CARRY_NEIGHBORS,
-            )?;
+            let carried = carry.along(&truth[first], &truth[t])?;
             for (out, s) in [
-                (&mut acc.floor, scores(&carried, &perceived[t])?),
-                (&mut acc.still, scores(&perceived[first], &perceived[t])?),
+                (&mut acc.floor, scores(&carried, &perceived[t], work)?),
+                (
+                    &mut acc.still,
+                    scores(&perceived[first], &perceived[t], work)?,
+                ),
             ] {
                 out.iter_mut().zip(s).for_each(|(v, x)| v.push(x));
             }
@@ -437,6 +425,7 @@ pub fn eval(args: &EvalPerceptionArgs) -> Result<()> {
         push_step_cds(&frames, &mut true_step_cd)?;
         truths.push(frames);
     }
+    let mut work = EmdWorkspace::new();
     for method in [MethodArg::Crop, MethodArg::Patch] {
         let mut acc = Acc::default();
         for (&i, truth) in rendered.iter().zip(&truths) {
@@ -464,17 +453,14 @@ pub fn eval(args: &EvalPerceptionArgs) -> Result<()> {
             }
             let perceived = frames_of(&p.data, n);
             for (t, (a, b)) in perceived.iter().zip(truth).enumerate() {
-                let (cd, hd) = chamfer_and_hausdorff(a, b)?;
+                let [cd, e, hd] = scores(a, b, &mut work)
+                    .with_context(|| format!("{}: frame {t}", path.display()))?;
                 acc.cd.push(cd);
+                acc.emd.push(e);
                 acc.hd.push(hd);
-                acc.emd.push(
-                    emd(a, b)
-                        .with_context(|| format!("{}: frame {t}", path.display()))?
-                        .distance,
-                );
             }
             push_step_cds(&perceived, &mut acc.step_cd)?;
-            push_motion_floor(ep, &perceived, truth, args.time_step, &mut acc)
+            push_motion_floor(ep, &perceived, truth, args.time_step, &mut acc, &mut work)
                 .with_context(|| format!("{}: the motion floor", path.display()))?;
         }
         if acc.cd.is_empty() {
