@@ -1,6 +1,6 @@
 //! The target-shape benchmark: the capitals `A`–`Z` of a shipped open font and five drawn shapes
 //! (`heart`, `star`, `cross`, `crescent`, `diamond`), each extruded from the table to the object's
-//! volume and sampled as particles.
+//! height, scaled to hold its volume, and sampled as particles.
 //!
 //! ```
 //! use robocraft_shapes::{build_target, TargetParams};

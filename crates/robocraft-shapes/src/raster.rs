@@ -5,9 +5,11 @@ use crate::outline::Outline;
 /// How a particle cloud is drawn as a surface from above.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct ParticleView {
-    /// Closing radius, m: gaps between particles narrower than twice this are filled. 4 mm
-    /// bridges the gaps of 300 particles over the default object (spacing 6.7 mm) seen from
-    /// above, while filling little of a letter's notches.
+    /// Closing radius, m: gaps between particles narrower than twice this are filled. 5 mm
+    /// bridges the gaps of 300 particles over the default object (spacing 6.7 mm, about four
+    /// layers deep) seen from above, while filling little of a letter's notches: the targets,
+    /// as tall as the block, match their glyphs with mean IoU 0.952 (0.858 at 4 mm, 0.956 at
+    /// 6 mm, whose worst letter is worse).
     pub closing: f64,
     /// Growth after the closing, m: it gives back the scallops the closing cuts between the
     /// outermost particles. 0.7 mm gave the targets' particle views the best agreement with their
@@ -18,7 +20,7 @@ pub struct ParticleView {
 impl Default for ParticleView {
     fn default() -> Self {
         ParticleView {
-            closing: 0.004,
+            closing: 0.005,
             growth: 0.0007,
         }
     }

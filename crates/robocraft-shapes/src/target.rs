@@ -14,10 +14,13 @@ use crate::sources::{letter_outline, shape_outline, OTHER_SHAPES};
 /// How targets are sized, placed and sampled. `Default` is the default scene's object.
 #[derive(Clone, Debug, PartialEq)]
 pub struct TargetParams {
-    /// Larger side of the outline's bounding box, m. The reference's 0.065 is not a span: its
-    /// letters cover about 0.065² m² and are 2.2 cm thick, where ours, 6.5 cm across and of the
-    /// block's volume, stand 25–99 mm tall (BENCHMARKS.md).
-    pub size: f64,
+    /// Extrusion height above the table, m (default: the 6 × 6 × 2.5 cm block's). Each outline
+    /// is scaled so that, extruded to this height, it holds `volume`: every target covers
+    /// `volume / height` of table. The reference's letters cover about 0.065² m² at 2.2 cm;
+    /// with the block's volume that is 2.13 cm. Pinching only raises the material (three grips
+    /// leave the block 28–33 mm tall), so a target lower than the block cannot be reached, and
+    /// one scaled to a 6.5 cm span, as ours were, stood 25–99 mm tall (BENCHMARKS.md).
+    pub height: f64,
     /// Volume the target must have, m³: the object's, since plasticine keeps its volume
     /// (default: the 6 × 6 × 2.5 cm block).
     pub volume: f64,
@@ -34,7 +37,7 @@ pub struct TargetParams {
 impl Default for TargetParams {
     fn default() -> Self {
         TargetParams {
-            size: 0.065,
+            height: 0.025,
             volume: 0.06 * 0.06 * 0.025,
             center: [0.0, 0.0],
             particles: 300,
@@ -48,8 +51,8 @@ impl TargetParams {
     /// Refuses values no target can be built with.
     pub fn validate(&self) -> Result<()> {
         let bad = |name, reason: String| Err(ShapeError::InvalidParameter { name, reason });
-        if !(self.size.is_finite() && self.size > 0.0) {
-            return bad("size", format!("{} m must be positive", self.size));
+        if !(self.height.is_finite() && self.height > 0.0) {
+            return bad("height", format!("{} m must be positive", self.height));
         }
         if !(self.volume.is_finite() && self.volume > 0.0) {
             return bad("volume", format!("{} m³ must be positive", self.volume));
@@ -82,7 +85,8 @@ pub struct Target {
     pub outline: Outline,
     /// How the source outline (font units, or the drawn shape's units) was carried to world.
     pub placement: Placement,
-    /// Extrusion height above the table, m: `volume / area`.
+    /// Extrusion height above the table, m: `TargetParams::height`, so the area is
+    /// `volume / height`.
     pub height: f64,
     /// The target particles, world frame, m.
     pub points: Points,
@@ -168,15 +172,14 @@ fn target_seed(seed: u64, name: &str) -> u64 {
     })
 }
 
-/// Builds a target by name: the outline scaled so its larger side is `size`, its area centroid
-/// on `center`, extruded from z = 0 to `volume / area`, filled with a stratified jittered
+/// Builds a target by name: the outline scaled so its area is `volume / height`, its area
+/// centroid on `center`, extruded from z = 0 to `height`, filled with a stratified jittered
 /// lattice of about `dense_samples` points and reduced to `particles` by farthest point sampling.
 pub fn build_target(name: &str, params: &TargetParams) -> Result<Target> {
     params.validate()?;
     let canonical = canonical_name(name).ok_or_else(|| unknown(name))?;
     let source = source_outline(&canonical)?;
-    let (lo, hi) = source.bounds();
-    let scale = params.size / (hi[0] - lo[0]).max(hi[1] - lo[1]);
+    let scale = (params.volume / params.height / source.area()).sqrt();
     let c = source.centroid();
     let placement = Placement {
         scale,
@@ -186,8 +189,7 @@ pub fn build_target(name: &str, params: &TargetParams) -> Result<Target> {
         ],
     };
     let outline = source.placed(&placement);
-    let area = outline.area();
-    let height = params.volume / area;
+    let height = params.height;
 
     let dense = interior_samples(
         &outline,

@@ -198,17 +198,17 @@ fn top_views_match_the_glyph_rasters() {
         let solid = t.solid_view(&grid).iou(&reference);
         assert!(solid >= 0.9, "{}: solid top view IoU {solid:.3}", t.name);
         let particles = t.particle_view(&grid).iou(&reference);
-        // 300 particles blur sharp corners and notches; measured worst 0.881 (N), mean 0.937, see the
-        // closing note of the targets issue.
+        // 300 particles blur sharp corners and notches; measured worst 0.907 (W), mean 0.952, for
+        // targets as tall as the block (fourteenth session's closing note).
         assert!(
-            particles >= 0.85,
+            particles >= 0.88,
             "{}: particle top view IoU {particles:.3}",
             t.name
         );
         particle_ious.push(particles);
     }
     let mean = particle_ious.iter().sum::<f64>() / particle_ious.len() as f64;
-    assert!(mean >= 0.92, "mean particle top view IoU {mean:.3}");
+    assert!(mean >= 0.94, "mean particle top view IoU {mean:.3}");
 }
 
 #[test]
@@ -344,10 +344,10 @@ fn output_is_deterministic_and_follows_the_seed() {
 }
 
 #[test]
-fn placement_follows_the_objects_centre_and_size() {
+fn placement_follows_the_objects_centre_and_height() {
     let params = TargetParams {
         center: [0.03, -0.02],
-        size: 0.05,
+        height: 0.02,
         volume: 4.0e-5,
         particles: 200,
         ..TargetParams::default()
@@ -358,9 +358,11 @@ fn placement_follows_the_objects_centre_and_size() {
         (c[0] - 0.03).abs() < 1e-9 && (c[1] + 0.02).abs() < 1e-9,
         "{c:?}"
     );
-    let (lo, hi) = t.outline.bounds();
-    assert!(((hi[0] - lo[0]).max(hi[1] - lo[1]) - 0.05).abs() < 1e-9);
+    assert_eq!(t.height, 0.02);
+    assert!((t.outline.area() - 2.0e-3).abs() < 1e-12);
     assert!((t.volume() - 4.0e-5).abs() < 1e-12);
+    let (_, hi) = t.points.bounds().unwrap();
+    assert!(hi[2] <= 0.02 && hi[2] > 0.017, "top {}", hi[2]);
     assert_eq!(t.points.len(), 200);
 }
 

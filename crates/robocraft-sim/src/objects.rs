@@ -20,6 +20,28 @@ impl FilledObject {
         self.particle_volume * self.positions.len() as f32
     }
 
+    /// The object's height, m: the given height of a box or cylinder; for a cloud, the span of
+    /// the particles' heights (jittered through their lattice cells, they reach its bounds).
+    pub fn height(&self, shape: &ObjectShape) -> f32 {
+        match shape {
+            ObjectShape::Cuboid { size, .. } => size[2],
+            ObjectShape::Cylinder { height, .. } => *height,
+            ObjectShape::Cloud { .. } => {
+                let (lo, hi) = self
+                    .positions
+                    .iter()
+                    .fold((f32::INFINITY, f32::NEG_INFINITY), |(lo, hi), p| {
+                        (lo.min(p[2]), hi.max(p[2]))
+                    });
+                if lo > hi {
+                    0.0
+                } else {
+                    hi - lo
+                }
+            }
+        }
+    }
+
     /// The object's xy centre: the given centre of a box or cylinder, the particles' centroid
     /// for a cloud (`shape` is the one this object was filled from).
     pub fn center_xy(&self, shape: &ObjectShape) -> [f32; 2] {
@@ -276,6 +298,9 @@ mod tests {
             .positions
             .iter()
             .all(|p| p[0].abs() <= 0.02 && p[2] >= 0.0 && p[2] <= 0.02));
+        // Its height, as the targets read it, is the hull's 2 cm to within a per cent.
+        let h = f.height(&shape);
+        assert!((h / 0.02 - 1.0).abs() < 0.01, "height {h}");
     }
 
     #[test]

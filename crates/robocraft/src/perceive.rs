@@ -400,8 +400,12 @@ fn insert_step_cds(r: &mut serde_json::Value, step_cd: &[Vec<f64>; 2], spacing: 
     }
 }
 
-fn mean_std(v: &[f64]) -> (f64, f64) {
-    let n = v.len().max(1) as f64;
+/// Mean and population standard deviation (0 and 0 for none).
+pub(crate) fn mean_std(v: &[f64]) -> (f64, f64) {
+    if v.is_empty() {
+        return (0.0, 0.0);
+    }
+    let n = v.len() as f64;
     let m = v.iter().sum::<f64>() / n;
     let var = v.iter().map(|x| (x - m).powi(2)).sum::<f64>() / n;
     (m, var.sqrt())

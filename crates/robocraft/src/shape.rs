@@ -19,6 +19,7 @@ use robocraft_sim::objects::fill_object;
 use robocraft_sim::{FingerShape, GripList, GripperTrajectory, Scene};
 use serde::Serialize;
 
+use crate::perceive::mean_std;
 use crate::plot::TopSide;
 use crate::targets::params_for_scene;
 
@@ -206,7 +207,7 @@ impl Shaper {
     }
 
     fn target(&self, spec: &str) -> Result<TargetSpec> {
-        let params = params_for_scene(&self.scene, 300, 0.065, 0)?;
+        let params = params_for_scene(&self.scene, 300, None, 0)?;
         let target = resolve_target(spec, &params)
             .with_context(|| format!("reading the target `{spec}`"))?;
         if target.points().len() != 300 {
@@ -534,15 +535,6 @@ fn parse_targets(spec: &str) -> Result<Vec<String>> {
 }
 
 /// Mean and population standard deviation.
-fn mean_std(v: &[f64]) -> (f64, f64) {
-    let n = v.len().max(1) as f64;
-    let m = v.iter().sum::<f64>() / n;
-    (
-        m,
-        (v.iter().map(|x| (x - m).powi(2)).sum::<f64>() / n).sqrt(),
-    )
-}
-
 /// Runs `robocraft benchmark`.
 pub fn run_benchmark(args: &BenchmarkArgs) -> Result<()> {
     let names = parse_targets(&args.targets)?;
@@ -630,8 +622,14 @@ pub fn run_benchmark(args: &BenchmarkArgs) -> Result<()> {
                 .filter_map(|x| x.as_f64())
                 .collect::<Vec<_>>(),
         );
+        // A target shaped with no grip planned none to time.
+        let ps = if v["grips"].as_u64() == Some(0) {
+            "–".to_string()
+        } else {
+            format!("{:.1}", ps.0)
+        };
         md.push_str(&format!(
-            "| {} | {} | {:.3} | {:.3} | {:.3} | {:.3} | {:.3} | {:.1} |\n",
+            "| {} | {} | {:.3} | {:.3} | {:.3} | {:.3} | {:.3} | {} |\n",
             v["target"].as_str().unwrap_or("?"),
             v["grips"],
             get(v, "cd_s"),
@@ -639,7 +637,7 @@ pub fn run_benchmark(args: &BenchmarkArgs) -> Result<()> {
             get(v, "hd_s"),
             get(v, "initial_cd_s"),
             get(v, "initial_emd_s"),
-            ps.0
+            ps
         ));
     }
     let line = |label: &str, s: &serde_json::Value| {

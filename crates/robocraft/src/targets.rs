@@ -24,9 +24,10 @@ pub struct TargetsArgs {
     /// A preset or scene JSON whose object gives the targets' volume and centre.
     #[arg(long, default_value = "default")]
     pub scene: String,
-    /// Larger side of each outline, m.
-    #[arg(long, default_value_t = 0.065)]
-    pub size: f64,
+    /// Height every target is extruded to, m (default: the scene's object's, so each target
+    /// covers the object's volume over its height; 0.0213 gives the reference's 0.065² m²).
+    #[arg(long)]
+    pub height: Option<f64>,
     /// Seed of the interior samples.
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
@@ -46,7 +47,8 @@ struct Index {
     volume: f64,
     /// World xy of every target's area centroid, m.
     center: [f64; 2],
-    size: f64,
+    /// Extrusion height every target has, m.
+    height: f64,
     particles: usize,
     seed: u64,
     targets: Vec<Entry>,
@@ -60,21 +62,30 @@ struct Entry {
     height: f64,
     /// Outline area, m².
     area: f64,
+    /// Larger side of the outline's bounding box, m.
+    span: f64,
 }
 
-/// The parameters a scene's object implies: its volume (as the simulator fills it) and its
-/// centre (the given centre of a box or cylinder, the particles' centroid for a cloud).
+/// Larger side of a target's outline's bounding box, m.
+fn span(t: &Target) -> f64 {
+    let (lo, hi) = t.outline.bounds();
+    (hi[0] - lo[0]).max(hi[1] - lo[1])
+}
+
+/// The parameters a scene's object implies: its volume (as the simulator fills it), its height
+/// unless `height` (m) is given, and its centre (the given centre of a box or cylinder, the
+/// particles' centroid for a cloud).
 pub fn params_for_scene(
     scene: &Scene,
     particles: usize,
-    size: f64,
+    height: Option<f64>,
     seed: u64,
 ) -> Result<TargetParams> {
     let filled = fill_object(&scene.object.shape, scene.object.particles)
         .context("filling the scene's object to measure its volume")?;
     let [cx, cy] = filled.center_xy(&scene.object.shape);
     Ok(TargetParams {
-        size,
+        height: height.unwrap_or(filled.height(&scene.object.shape) as f64),
         volume: filled.volume() as f64,
         center: [cx as f64, cy as f64],
         particles,
@@ -87,7 +98,7 @@ pub fn params_for_scene(
 pub fn run(args: &TargetsArgs) -> Result<()> {
     let scene = Scene::resolve(&args.scene)
         .with_context(|| format!("loading the scene `{}`", args.scene))?;
-    let params = params_for_scene(&scene, args.particles, args.size, args.seed)?;
+    let params = params_for_scene(&scene, args.particles, args.height, args.seed)?;
     let names = if args.targets.is_empty() {
         target_names()
     } else {
@@ -112,12 +123,13 @@ pub fn run(args: &TargetsArgs) -> Result<()> {
         t.points
             .write(&args.out.join(&file))
             .with_context(|| format!("writing target {}", t.name))?;
-        tracing::info!(target = %t.name, height = t.height, "wrote");
+        tracing::info!(target = %t.name, span = span(t), "wrote");
         entries.push(Entry {
             name: t.name.clone(),
             file,
             height: t.height,
             area: t.outline.area(),
+            span: span(t),
         });
     }
     contact_sheet(&targets)?.write_png(&args.out.join("contact_sheet.png"))?;
@@ -125,7 +137,7 @@ pub fn run(args: &TargetsArgs) -> Result<()> {
         scene: scene.name.clone(),
         volume: params.volume,
         center: params.center,
-        size: params.size,
+        height: params.height,
         particles: params.particles,
         seed: params.seed,
         targets: entries,
@@ -147,14 +159,19 @@ pub fn run(args: &TargetsArgs) -> Result<()> {
     Ok(())
 }
 
-/// Panel side, px, and world width a panel shows, m.
+/// Panel side, px, and the least world width a panel shows, m.
 const PANEL: usize = 180;
 const PANEL_EXTENT: f32 = 0.09;
 const LABEL: usize = 26;
 
 /// All targets from the top on one sheet: the surface their particles make (light) and the
-/// particles coloured by height (darker is lower), named, with the extrusion height.
+/// particles coloured by height (darker is lower), named, all at one scale that shows the
+/// longest whole.
 fn contact_sheet(targets: &[Target]) -> Result<Canvas> {
+    let extent = targets
+        .iter()
+        .map(|t| span(t) as f32 + 0.01)
+        .fold(PANEL_EXTENT, f32::max);
     let cols = 8.min(targets.len()).max(1);
     let rows = targets.len().div_ceil(cols);
     let mut canvas = Canvas::new(cols * PANEL, rows * (PANEL + LABEL), [250, 250, 248]);
@@ -170,7 +187,7 @@ fn contact_sheet(targets: &[Target]) -> Result<Canvas> {
                 let c = t.outline.centroid();
                 (c[0] as f32, c[1] as f32)
             },
-            extent: PANEL_EXTENT,
+            extent,
         };
         canvas.rect(
             origin.0 + 2,

@@ -19,6 +19,8 @@ fn writes_every_target_a_contact_sheet_and_an_index() {
     // The default object is the 6 × 6 × 2.5 cm block.
     let volume = index["volume"].as_f64().unwrap();
     assert!((volume - 9.0e-5).abs() < 1e-9, "{volume}");
+    // Every target is as tall as the block, so each covers 36 cm² of table.
+    assert!((index["height"].as_f64().unwrap() - 0.025).abs() < 1e-6);
     for t in targets {
         let name = t["name"].as_str().unwrap();
         let npy = read_npy(&out.join(t["file"].as_str().unwrap())).unwrap();
@@ -26,7 +28,11 @@ fn writes_every_target_a_contact_sheet_and_an_index() {
         assert_eq!(shape, vec![300, 3], "{name}");
         let height = t["height"].as_f64().unwrap();
         let area = t["area"].as_f64().unwrap();
+        assert!((height - 0.025).abs() < 1e-6, "{name}: height {height}");
         assert!((height * area - volume).abs() / volume < 1e-6, "{name}");
+        // A letter's span is at least the side of a square of its area: 6 cm.
+        let span = t["span"].as_f64().unwrap();
+        assert!((0.06..0.15).contains(&span), "{name}: span {span}");
         let top = data.chunks(3).map(|p| p[2]).fold(f32::MIN, f32::max);
         assert!(
             top as f64 <= height + 1e-6 && top as f64 > height - 0.003,
@@ -86,5 +92,39 @@ fn an_unknown_target_lists_the_valid_names() {
         err.contains("`moon` is not a target") && err.contains("crescent") && err.contains("Z"),
         "{err}"
     );
+    std::fs::remove_dir_all(dir).ok();
+}
+
+#[test]
+fn a_given_height_sets_every_targets_area_and_a_bad_one_is_refused() {
+    let dir = temp_dir("targets-height");
+    let out = dir.join("t");
+    // The reference's letters cover 0.065² m²; at the block's 90 cm³ that is 2.13 cm tall.
+    let o = robocraft(&[
+        "targets",
+        "--out",
+        out.to_str().unwrap(),
+        "--targets",
+        "C,heart",
+        "--height",
+        "0.0213",
+        "--json",
+    ]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let index: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    for t in index["targets"].as_array().unwrap() {
+        let area = t["area"].as_f64().unwrap();
+        assert!((area - 9.0e-5 / 0.0213).abs() < 1e-8, "{t}");
+        let npy = read_npy(&out.join(t["file"].as_str().unwrap())).unwrap();
+        let top = npy.data.chunks(3).map(|p| p[2]).fold(f32::MIN, f32::max);
+        assert!(
+            top <= 0.0213 + 1e-6 && top > 0.0213 - 0.003,
+            "{t}: top {top}"
+        );
+    }
+    let o = robocraft(&["targets", "--out", out.to_str().unwrap(), "--height=0"]);
+    assert_eq!(o.status.code(), Some(1));
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(err.contains("height") && err.contains("positive"), "{err}");
     std::fs::remove_dir_all(dir).ok();
 }
