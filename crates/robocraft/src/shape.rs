@@ -291,19 +291,26 @@ fn write_json<T: Serialize>(path: &Path, value: &T) -> Result<()> {
 struct Picture {
     target: Vec<[f32; 3]>,
     center: [f32; 3],
+    /// World width both views show, m: 12 cm, or the target's span and 3 cm of table.
+    extent: f32,
 }
 
 impl Picture {
     fn new(target: &Points) -> Picture {
         let c = target.centroid().unwrap_or([0.0; 3]);
+        let span = target
+            .bounds()
+            .map(|(lo, hi)| (hi[0] - lo[0]).max(hi[1] - lo[1]))
+            .unwrap_or(0.0);
         Picture {
             target: target.to_vec(),
             center: [c[0], c[1], 0.0],
+            extent: (span + 0.03).max(0.12),
         }
     }
 
     fn draw(&self, step: &MpcStep, scene: &Scene) -> crate::plot::Canvas {
-        let mut view = TopSide::new(self.center, 0.12);
+        let mut view = TopSide::new(self.center, self.extent);
         view.dots(&self.target, [150, 150, 150], 4.0, 0.45);
         view.dots(&step.truth, [40, 90, 200], 3.0, 0.85);
         // The fingers where they closed.
@@ -534,7 +541,6 @@ fn parse_targets(spec: &str) -> Result<Vec<String>> {
         .collect()
 }
 
-/// Mean and population standard deviation.
 /// Runs `robocraft benchmark`.
 pub fn run_benchmark(args: &BenchmarkArgs) -> Result<()> {
     let names = parse_targets(&args.targets)?;
