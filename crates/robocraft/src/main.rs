@@ -9,6 +9,7 @@ mod perceive;
 mod plot;
 mod shape;
 mod simulate;
+mod stats;
 mod targets;
 
 use std::process::ExitCode;

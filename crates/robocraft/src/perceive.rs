@@ -15,6 +15,8 @@ use robocraft_perception::motion::{Carry, CARRY_NEIGHBORS};
 use robocraft_perception::{Method, Perceiver, PerceptionParams, SurfaceMethod, TrackingParams};
 use robocraft_render::FrameSet;
 
+use crate::stats::mean_std;
+
 use crate::plot::TopSide;
 
 /// Which particles to make.
@@ -398,17 +400,6 @@ fn insert_step_cds(r: &mut serde_json::Value, step_cd: &[Vec<f64>; 2], spacing: 
         r[format!("step{lag}_cd")] = serde_json::json!(m);
         r[format!("step{lag}_cd_s")] = serde_json::json!(m / spacing);
     }
-}
-
-/// Mean and population standard deviation (0 and 0 for none).
-pub(crate) fn mean_std(v: &[f64]) -> (f64, f64) {
-    if v.is_empty() {
-        return (0.0, 0.0);
-    }
-    let n = v.len() as f64;
-    let m = v.iter().sum::<f64>() / n;
-    let var = v.iter().map(|x| (x - m).powi(2)).sum::<f64>() / n;
-    (m, var.sqrt())
 }
 
 /// Runs `eval-perception`: CD, EMD and HD between perceived and true particles, both methods,

@@ -19,8 +19,8 @@ use robocraft_sim::objects::fill_object;
 use robocraft_sim::{FingerShape, GripList, GripperTrajectory, Scene};
 use serde::Serialize;
 
-use crate::perceive::mean_std;
 use crate::plot::TopSide;
+use crate::stats::mean_std;
 use crate::targets::params_for_scene;
 
 /// Where `shape` looks for the shipped model when `--model` is not given: `models/default`

@@ -7,6 +7,11 @@ use robocraft_geom::io::read_npy;
 mod common;
 use common::{robocraft, temp_dir};
 
+/// The highest z of a flat (N × 3) cloud, m.
+fn top_of(xyz: &[f32]) -> f32 {
+    xyz.chunks(3).map(|p| p[2]).fold(f32::MIN, f32::max)
+}
+
 #[test]
 fn writes_every_target_a_contact_sheet_and_an_index() {
     let dir = temp_dir("targets-all");
@@ -24,8 +29,7 @@ fn writes_every_target_a_contact_sheet_and_an_index() {
     for t in targets {
         let name = t["name"].as_str().unwrap();
         let npy = read_npy(&out.join(t["file"].as_str().unwrap())).unwrap();
-        let (shape, data) = (npy.shape, npy.data);
-        assert_eq!(shape, vec![300, 3], "{name}");
+        assert_eq!(npy.shape, vec![300, 3], "{name}");
         let height = t["height"].as_f64().unwrap();
         let area = t["area"].as_f64().unwrap();
         assert!((height - 0.025).abs() < 1e-6, "{name}: height {height}");
@@ -33,7 +37,7 @@ fn writes_every_target_a_contact_sheet_and_an_index() {
         // A letter's span is at least the side of a square of its area: 6 cm.
         let span = t["span"].as_f64().unwrap();
         assert!((0.06..0.15).contains(&span), "{name}: span {span}");
-        let top = data.chunks(3).map(|p| p[2]).fold(f32::MIN, f32::max);
+        let top = top_of(&npy.data);
         assert!(
             top as f64 <= height + 1e-6 && top as f64 > height - 0.003,
             "{name}: top {top}, height {height}"
@@ -115,8 +119,11 @@ fn a_given_height_sets_every_targets_area_and_a_bad_one_is_refused() {
     for t in index["targets"].as_array().unwrap() {
         let area = t["area"].as_f64().unwrap();
         assert!((area - 9.0e-5 / 0.0213).abs() < 1e-8, "{t}");
-        let npy = read_npy(&out.join(t["file"].as_str().unwrap())).unwrap();
-        let top = npy.data.chunks(3).map(|p| p[2]).fold(f32::MIN, f32::max);
+        let top = top_of(
+            &read_npy(&out.join(t["file"].as_str().unwrap()))
+                .unwrap()
+                .data,
+        );
         assert!(
             top <= 0.0213 + 1e-6 && top > 0.0213 - 0.003,
             "{t}: top {top}"
