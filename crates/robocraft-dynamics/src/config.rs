@@ -292,6 +292,10 @@ pub struct Provenance {
     pub test: Vec<String>,
     /// `robocraft` version that trained the model.
     pub version: String,
+    /// The model folder whose weights and normalisation training started from (`train
+    /// --init`), if any.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub init: Option<String>,
 }
 
 /// `config.json` of a model folder.

@@ -77,6 +77,8 @@ pub enum TrainEvent<'a> {
         episodes: (usize, usize, usize),
         /// Mean object→object and tool→object relations per particle in a sample of graphs.
         degree: (f64, f64),
+        /// Validation loss of the `init` model before any step (a fresh run from `init` only).
+        init_valid: Option<f64>,
     },
     /// A gradient step finished.
     Batch {
@@ -104,6 +106,9 @@ pub struct TrainRun {
     pub train: TrainConfig,
     /// Continue the run already in `out`.
     pub resume: bool,
+    /// Start from this trained model folder's weights and normalisation (fine-tuning) instead of
+    /// seeded weights; its network must be `gnn`. Ignored when resuming.
+    pub init: Option<PathBuf>,
 }
 
 /// Files of the checkpoint folder.
@@ -144,7 +149,35 @@ pub fn train(run: &TrainRun, hook: &mut dyn FnMut(TrainEvent)) -> Result<TrainSt
         return Err(DynamicsError::Data("no training episodes".into()));
     }
     let pick = |idx: &[usize]| idx.iter().map(|&i| names[i].clone()).collect::<Vec<_>>();
-    let normalization = data.normalization(&split.train, run.gnn.time_step)?;
+    let ckpt = run.out.join(CHECKPOINT);
+    let state_path = ckpt.join("state.json");
+    let device = Device::flex().autodiff();
+    // Weights only make sense with the statistics they were trained with, so a fine-tuning run
+    // keeps its initial model's rather than computing its own. A resumed run has its own.
+    let mut init = match &run.init {
+        Some(dir) if !state_path.exists() => Some(initial_model(dir, &run.gnn, &device)?),
+        _ => None,
+    };
+    if let Some((_, config)) = &init {
+        let reused: Vec<&str> = split
+            .train
+            .iter()
+            .map(|&i| names[i].as_str())
+            .filter(|n| config.provenance.test.iter().any(|t| t == n))
+            .collect();
+        if !reused.is_empty() {
+            tracing::warn!(
+                "{} of the initial model's test episodes train this run ({}): its test scores \
+                 on them no longer measure held-out data",
+                reused.len(),
+                reused.join(", ")
+            );
+        }
+    }
+    let normalization = match &init {
+        Some((_, config)) => config.normalization.clone(),
+        None => data.normalization(&split.train, run.gnn.time_step)?,
+    };
     let mut model_config = ModelConfig {
         format: MODEL_FORMAT,
         gnn: run.gnn.clone(),
@@ -157,13 +190,15 @@ pub fn train(run: &TrainRun, hook: &mut dyn FnMut(TrainEvent)) -> Result<TrainSt
             valid: pick(&split.valid),
             test: pick(&split.test),
             version: env!("CARGO_PKG_VERSION").into(),
+            init: init
+                .as_ref()
+                .and(run.init.as_ref())
+                .map(|p| p.display().to_string()),
         },
     };
 
-    let ckpt = run.out.join(CHECKPOINT);
-    let state_path = ckpt.join("state.json");
-    let device = Device::flex().autodiff();
     let mut optimizer = AdamConfig::new().with_epsilon(1e-8).init();
+    let fresh_from_init = init.is_some();
     let (mut gnn, mut state) = if state_path.exists() {
         if !run.resume {
             return Err(DynamicsError::Config(format!(
@@ -200,7 +235,10 @@ pub fn train(run: &TrainRun, hook: &mut dyn FnMut(TrainEvent)) -> Result<TrainSt
         std::fs::create_dir_all(&ckpt).map_err(|e| io_err(&ckpt, e))?;
         model_config.write(&run.out.join(CONFIG))?;
         (
-            Gnn::seeded(&run.gnn, &device, cfg.seed),
+            match init.take() {
+                Some((model, _)) => model.gnn,
+                None => Gnn::seeded(&run.gnn, &device, cfg.seed),
+            },
             TrainState {
                 epochs_done: 0,
                 lr: cfg.lr,
@@ -227,12 +265,27 @@ pub fn train(run: &TrainRun, hook: &mut dyn FnMut(TrainEvent)) -> Result<TrainSt
     };
     let batches = per_epoch.div_ceil(cfg.batch);
     let degree = sample_degree(&data, &train_samples, &run.gnn);
+    // A fine-tuned model must beat the one it started from to replace it as the folder's best.
+    let mut init_valid = None;
+    if fresh_from_init {
+        let start = DynamicsModel::new(
+            gnn.valid(),
+            run.gnn.clone(),
+            model_config.normalization.clone(),
+        );
+        if let Some(v) = validate(&start, &data, &valid_samples, cfg)? {
+            state.best_valid = Some(v.0);
+            init_valid = Some(v.0);
+            save_model(&run.out, &start, &model_config)?;
+        }
+    }
     hook(TrainEvent::Start {
         start_epoch: state.epochs_done,
         epochs: cfg.epochs,
         batches,
         episodes: (split.train.len(), split.valid.len(), split.test.len()),
         degree,
+        init_valid,
     });
     let noise_sigma = model_config
         .normalization
@@ -415,6 +468,23 @@ fn sample_degree(data: &DynamicsData, samples: &[(usize, usize)], gnn: &GnnConfi
         );
     }
     crate::graph::mean_degree(&rel, gnn.particles)
+}
+
+/// The model in `dir` to fine-tune, on `device`; its network must be `gnn`.
+fn initial_model(
+    dir: &Path,
+    gnn: &GnnConfig,
+    device: &Device,
+) -> Result<(DynamicsModel, ModelConfig)> {
+    let (model, config) = crate::store::load_model(dir, device)?;
+    if &config.gnn != gnn {
+        return Err(DynamicsError::Config(format!(
+            "{}: the network to train differs from this initial model's (gnn); train it with \
+             the initial model's --pstep, --time-step and --motion-bound",
+            dir.join(CONFIG).display()
+        )));
+    }
+    Ok((model, config))
 }
 
 fn check_resumable(saved: &ModelConfig, now: &ModelConfig, out: &Path) -> Result<()> {

@@ -13,7 +13,7 @@ use robocraft_dynamics::loss::set_losses;
 use robocraft_dynamics::tools::{grip_tool_points, grip_tool_trajectory, ToolPoints};
 use robocraft_dynamics::{
     from_points, load_model, save_model, to_points, train, DynamicsModel, Gnn, GnnConfig, LossKind,
-    Normalization, TrainConfig, TrainRun,
+    Normalization, TrainConfig, TrainEvent, TrainRun,
 };
 use robocraft_geom::ops::fps::farthest_point_sampling;
 use robocraft_sim::{FingerSpec, Grip, GripperSpec, Scene};
@@ -509,6 +509,7 @@ fn run(data: &Path, out: &Path, epochs: usize, resume: bool) -> TrainRun {
             ..TrainConfig::default()
         },
         resume,
+        init: None,
     }
 }
 
@@ -564,6 +565,64 @@ fn resumed_training_equals_uninterrupted() {
     let err = train(&other, &mut |_| {}).unwrap_err().to_string();
     assert!(
         err.contains("cannot resume") && err.contains("gnn"),
+        "{err}"
+    );
+}
+
+#[test]
+fn fine_tuning_starts_from_the_initial_model() {
+    let dir = tempfile::tempdir().unwrap();
+    let data = dir.path().join("data");
+    tiny_dataset(&data);
+    let first = dir.path().join("first");
+    let a = train(&run(&data, &first, 1, false), &mut |_| {}).unwrap();
+    let tuned = dir.path().join("tuned");
+    let mut r = run(&data, &tuned, 1, false);
+    r.init = Some(first.clone());
+    let mut init_valid = None;
+    let b = train(&r, &mut |e| {
+        if let TrainEvent::Start { init_valid: v, .. } = e {
+            init_valid = v;
+        }
+    })
+    .unwrap();
+    // Before its first step the run scores exactly what the initial model scored.
+    let before = init_valid.expect("a validation score of the initial model");
+    let after_first = a.log[0].valid_loss;
+    assert!(
+        (before - after_first).abs() <= 1e-6 * after_first,
+        "{before} against {after_first}"
+    );
+    assert_eq!(b.log[0].best, b.log[0].valid_loss < before);
+    assert!(b.best_valid.unwrap() <= before);
+    let config = ModelConfig::read(&tuned.join("config.json")).unwrap();
+    let initial = ModelConfig::read(&first.join("config.json")).unwrap();
+    assert_eq!(config.normalization, initial.normalization);
+    assert_eq!(
+        config.provenance.init.as_deref(),
+        Some(first.display().to_string().as_str())
+    );
+    // The statistics come from the initial model, not from the data.
+    let mut edited = initial.clone();
+    edited.normalization.displacement_std = [1.25e-4; 3];
+    edited.write(&first.join("config.json")).unwrap();
+    let mut r = run(&data, &dir.path().join("again"), 1, false);
+    r.init = Some(first.clone());
+    train(&r, &mut |_| {}).unwrap();
+    let again = ModelConfig::read(&dir.path().join("again/config.json")).unwrap();
+    assert_eq!(again.normalization.displacement_std, [1.25e-4; 3]);
+    // Another network cannot start from these weights.
+    let mut r = run(&data, &dir.path().join("other"), 1, false);
+    r.init = Some(first.clone());
+    r.gnn.hidden = 64;
+    let err = train(&r, &mut |_| {}).unwrap_err().to_string();
+    assert!(err.contains("first") && err.contains("gnn"), "{err}");
+    // Nor can a folder that is not a model.
+    let mut r = run(&data, &dir.path().join("none"), 1, false);
+    r.init = Some(dir.path().join("missing"));
+    let err = train(&r, &mut |_| {}).unwrap_err().to_string();
+    assert!(
+        err.contains("missing") && err.contains("model folder"),
         "{err}"
     );
 }

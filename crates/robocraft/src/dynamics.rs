@@ -64,16 +64,22 @@ pub struct TrainArgs {
     /// At most this many training samples an epoch (0: all), for quick runs.
     #[arg(long, default_value_t = 0)]
     max_samples: usize,
-    /// Message-passing steps.
-    #[arg(long, default_value_t = GnnConfig::default().pstep)]
-    pstep: usize,
-    /// Recorded frames per model step (must divide a grip's 40 frames to plan with).
-    #[arg(long, default_value_t = GnnConfig::default().time_step)]
-    time_step: usize,
-    /// Largest displacement of a particle in one model step, m, per axis (default: 5 mm times
-    /// --time-step).
+    /// Message-passing steps [default: 2, or the --init model's].
+    #[arg(long)]
+    pstep: Option<usize>,
+    /// Recorded frames per model step (must divide a grip's 40 frames to plan with) [default: 1,
+    /// or the --init model's].
+    #[arg(long)]
+    time_step: Option<usize>,
+    /// Largest displacement of a particle in one model step, m, per axis [default: 5 mm times
+    /// --time-step, or the --init model's].
     #[arg(long)]
     motion_bound: Option<f32>,
+    /// Fine-tune: start from this model folder's weights and normalisation statistics instead of
+    /// fresh weights (its network is the one trained). The best model in --out is the initial
+    /// one until an epoch beats its validation loss.
+    #[arg(long, value_name = "MODEL_DIR")]
+    init: Option<PathBuf>,
     /// Print the final state as JSON instead of a progress bar.
     #[arg(long)]
     json: bool,
@@ -81,16 +87,28 @@ pub struct TrainArgs {
 
 /// Runs `robocraft train`.
 pub fn run_train(args: &TrainArgs) -> Result<()> {
+    let base = match &args.init {
+        Some(dir) => {
+            robocraft_dynamics::ModelConfig::read(&dir.join(robocraft_dynamics::store::CONFIG))
+                .with_context(|| format!("reading the initial model {}", dir.display()))?
+                .gnn
+        }
+        None => GnnConfig::default(),
+    };
+    let time_step = args.time_step.unwrap_or(base.time_step);
+    let motion_bound = match (args.motion_bound, args.time_step, &args.init) {
+        (Some(m), _, _) => m,
+        (None, None, Some(_)) => base.motion_bound,
+        (None, _, _) => GnnConfig::default().motion_bound * time_step.max(1) as f32,
+    };
     let run = TrainRun {
         data: args.data.clone(),
         out: args.out.clone(),
         gnn: GnnConfig {
-            pstep: args.pstep,
-            time_step: args.time_step,
-            motion_bound: args
-                .motion_bound
-                .unwrap_or(GnnConfig::default().motion_bound * args.time_step.max(1) as f32),
-            ..GnnConfig::default()
+            pstep: args.pstep.unwrap_or(base.pstep),
+            time_step,
+            motion_bound,
+            ..base
         },
         train: TrainConfig {
             loss: args.loss,
@@ -104,6 +122,7 @@ pub fn run_train(args: &TrainArgs) -> Result<()> {
             ..TrainConfig::default()
         },
         resume: args.resume,
+        init: args.init.clone(),
     };
     let bar = ProgressBar::new(0);
     bar.set_style(
@@ -126,12 +145,16 @@ pub fn run_train(args: &TrainArgs) -> Result<()> {
             batches,
             episodes,
             degree,
+            init_valid,
         } => {
             epochs = total;
-            let line = format!(
+            let mut line = format!(
                 "train {} / valid {} / test {} episodes; {:.1} object and {:.2} tool relations a particle; from epoch {}",
                 episodes.0, episodes.1, episodes.2, degree.0, degree.1, start_epoch + 1
             );
+            if let (Some(v), Some(dir)) = (init_valid, &args.init) {
+                line.push_str(&format!("; {} before training: valid {v:.3e}", dir.display()));
+            }
             if args.json {
                 tracing::info!("{line}");
             } else {
