@@ -1,7 +1,7 @@
 //! Open-loop rollouts over whole grips, scored against the observed particles step by step.
 
 use rayon::prelude::*;
-use robocraft_geom::metrics::{chamfer_and_hausdorff, EmdWorkspace};
+use robocraft_geom::metrics::EmdWorkspace;
 use serde::Serialize;
 
 use crate::data::DynamicsData;
@@ -118,9 +118,7 @@ pub fn evaluate(
                 .map_init(EmdWorkspace::new, |work, (k, p)| {
                     let truth = ep.object_at(s + (k + 1) * stride);
                     let mut score = |p: &[[f32; 3]]| -> Result<[f64; 3]> {
-                        let (cd, hd) = chamfer_and_hausdorff(p, truth)?;
-                        let emd = work.emd(p, truth)?.distance;
-                        Ok([cd, emd, hd])
+                        Ok(work.scores(p, truth)?.to_array())
                     };
                     Ok((score(p)?, score(ep.object_at(s))?))
                 })

@@ -18,7 +18,7 @@ pub mod spatial;
 
 pub use camera::{BackProjection, Camera, Intrinsics, Projection};
 pub use error::{GeomError, Result};
-pub use metrics::{chamfer, emd, hausdorff, Emd, EmdWorkspace};
+pub use metrics::{chamfer, emd, hausdorff, Emd, EmdWorkspace, Scores};
 pub use points::Points;
 pub use pose::Pose;
 pub use sdf::{Capsule, Cuboid, Cylinder, Plane, Sdf};

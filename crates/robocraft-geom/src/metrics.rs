@@ -199,6 +199,47 @@ impl EmdWorkspace {
     }
 }
 
+/// The three set distances the project scores a state by (DESIGN.md "Metrics"), metres.
+#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct Scores {
+    /// Chamfer distance ([`chamfer`]), m.
+    pub cd: f64,
+    /// Earth Mover's distance ([`emd`]), m.
+    pub emd: f64,
+    /// Hausdorff distance ([`hausdorff`]), m.
+    pub hd: f64,
+}
+
+impl Scores {
+    /// The scores of `points` against `target` (equal counts, for the EMD).
+    pub fn of(points: &[[f32; 3]], target: &[[f32; 3]]) -> Result<Scores> {
+        EmdWorkspace::new().scores(points, target)
+    }
+
+    /// The same divided by `spacing` (in particle spacings when it is the target's).
+    pub fn in_spacings(&self, spacing: f64) -> Scores {
+        Scores {
+            cd: self.cd / spacing,
+            emd: self.emd / spacing,
+            hd: self.hd / spacing,
+        }
+    }
+
+    /// `[cd, emd, hd]`.
+    pub fn to_array(self) -> [f64; 3] {
+        [self.cd, self.emd, self.hd]
+    }
+}
+
+impl EmdWorkspace {
+    /// [`Scores::of`], reusing this workspace's memory for the EMD.
+    pub fn scores(&mut self, points: &[[f32; 3]], target: &[[f32; 3]]) -> Result<Scores> {
+        let (cd, hd) = chamfer_and_hausdorff(points, target)?;
+        let emd = self.emd(points, target)?.distance;
+        Ok(Scores { cd, emd, hd })
+    }
+}
+
 /// Exact Earth Mover's distance: the mean distance under the optimal one-to-one assignment of
 /// `a` to `b` (an auction with an exact Jonker–Volgenant finish on the dense distance matrix,
 /// [`crate::lap`]). Equal counts are required.
@@ -337,5 +378,11 @@ mod tests {
         assert!((chamfer(&a, &b).unwrap() - 0.06).abs() < 1e-7);
         assert!((hausdorff(&a, &b).unwrap() - 0.06).abs() < 1e-7);
         assert!((emd(&a, &b).unwrap().distance - 0.03).abs() < 1e-7);
+        let s = Scores::of(&a, &b).unwrap();
+        assert!((s.cd - 0.06).abs() < 1e-7 && (s.emd - 0.03).abs() < 1e-7);
+        assert!((s.hd - 0.06).abs() < 1e-7);
+        let in_cm = s.in_spacings(0.01);
+        assert!((in_cm.cd - 6.0).abs() < 1e-5 && (in_cm.emd - 3.0).abs() < 1e-5);
+        assert!(Scores::of(&a, &[]).is_err());
     }
 }

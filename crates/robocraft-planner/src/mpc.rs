@@ -3,7 +3,7 @@
 
 use std::time::Instant;
 
-use robocraft_geom::metrics::chamfer_and_hausdorff;
+pub use robocraft_geom::metrics::Scores;
 use robocraft_geom::ops::farthest_point_sampling;
 use robocraft_geom::{EmdWorkspace, Points};
 use robocraft_perception::{Method, Perceiver, PerceptionParams};
@@ -160,35 +160,6 @@ impl Default for MpcConfig {
             min_gain: 0.01,
             weights: CostWeights::default(),
             action_space: ActionSpace::default(),
-        }
-    }
-}
-
-/// CD, EMD and HD of a state against the target, m.
-#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
-pub struct Scores {
-    /// Chamfer distance, m.
-    pub cd: f64,
-    /// Earth Mover's distance, m.
-    pub emd: f64,
-    /// Hausdorff distance, m.
-    pub hd: f64,
-}
-
-impl Scores {
-    /// The scores of `points` against `target` (equal counts).
-    pub fn of(points: &[[f32; 3]], target: &[[f32; 3]]) -> Result<Scores> {
-        let (cd, hd) = chamfer_and_hausdorff(points, target)?;
-        let emd = EmdWorkspace::new().emd(points, target)?.distance;
-        Ok(Scores { cd, emd, hd })
-    }
-
-    /// The same in particle spacings.
-    pub fn in_spacings(&self, spacing: f64) -> Scores {
-        Scores {
-            cd: self.cd / spacing,
-            emd: self.emd / spacing,
-            hd: self.hd / spacing,
         }
     }
 }

@@ -9,7 +9,7 @@ use clap::{Args, ValueEnum};
 use indicatif::{ProgressBar, ProgressStyle};
 use robocraft_data::{frame_dir, Dataset, Episode};
 use robocraft_geom::io::{read_npy, write_npy};
-use robocraft_geom::metrics::{chamfer, chamfer_and_hausdorff, EmdWorkspace};
+use robocraft_geom::metrics::{chamfer, EmdWorkspace};
 use robocraft_geom::Points;
 use robocraft_perception::motion::{Carry, CARRY_NEIGHBORS};
 use robocraft_perception::{Method, Perceiver, PerceptionParams, SurfaceMethod, TrackingParams};
@@ -323,8 +323,7 @@ struct Acc {
 
 /// CD, EMD and HD (m) between two clouds.
 fn scores(a: &[[f32; 3]], b: &[[f32; 3]], work: &mut EmdWorkspace) -> Result<[f64; 3]> {
-    let (cd, hd) = chamfer_and_hausdorff(a, b)?;
-    Ok([cd, work.emd(a, b)?.distance, hd])
+    Ok(work.scores(a, b)?.to_array())
 }
 
 /// Appends the motion floor and the still scores of one episode's perceived frames to `acc`:
