@@ -64,15 +64,15 @@ pub struct TrainArgs {
     /// At most this many training samples an epoch (0: all), for quick runs.
     #[arg(long, default_value_t = 0)]
     max_samples: usize,
-    /// Message-passing steps [default: 2, or the --init model's].
+    /// Message-passing steps [default: 2, or the --init model's or resumed run's].
     #[arg(long)]
     pstep: Option<usize>,
     /// Recorded frames per model step (must divide a grip's 40 frames to plan with) [default: 1,
-    /// or the --init model's].
+    /// or the --init model's or resumed run's].
     #[arg(long)]
     time_step: Option<usize>,
     /// Largest displacement of a particle in one model step, m, per axis [default: 5 mm times
-    /// --time-step, or the --init model's].
+    /// --time-step, or the --init model's or resumed run's].
     #[arg(long)]
     motion_bound: Option<f32>,
     /// Fine-tune: start from this model folder's weights and normalisation statistics instead of
@@ -87,20 +87,30 @@ pub struct TrainArgs {
 
 /// Runs `robocraft train`.
 pub fn run_train(args: &TrainArgs) -> Result<()> {
-    let base = match &args.init {
-        Some(dir) => {
+    // Unset network flags take the initial model's values, or a resumed run's own.
+    let config_of = |dir: &Path| -> Result<GnnConfig> {
+        Ok(
             robocraft_dynamics::ModelConfig::read(&dir.join(robocraft_dynamics::store::CONFIG))
-                .with_context(|| format!("reading the initial model {}", dir.display()))?
-                .gnn
-        }
-        None => GnnConfig::default(),
+                .with_context(|| format!("reading the model {}", dir.display()))?
+                .gnn,
+        )
     };
-    let time_step = args.time_step.unwrap_or(base.time_step);
-    let motion_bound = match (args.motion_bound, args.time_step, &args.init) {
+    let resumed = args.resume && args.out.join(robocraft_dynamics::store::CONFIG).is_file();
+    let base = match &args.init {
+        Some(dir) if !resumed => Some(config_of(dir)?),
+        _ if resumed => Some(config_of(&args.out)?),
+        _ => None,
+    };
+    let time_step = args
+        .time_step
+        .or(base.as_ref().map(|b| b.time_step))
+        .unwrap_or(GnnConfig::default().time_step);
+    let motion_bound = match (args.motion_bound, args.time_step, &base) {
         (Some(m), _, _) => m,
-        (None, None, Some(_)) => base.motion_bound,
+        (None, None, Some(b)) => b.motion_bound,
         (None, _, _) => GnnConfig::default().motion_bound * time_step.max(1) as f32,
     };
+    let base = base.unwrap_or_default();
     let run = TrainRun {
         data: args.data.clone(),
         out: args.out.clone(),

@@ -79,6 +79,57 @@ fn train_then_eval_on_a_tiny_collection() {
     ]);
     fails_with(&out, &["--resume"]);
 
+    // Fine-tuning starts from the model and keeps its network and statistics.
+    let tuned = dir.join("tuned");
+    let t = tuned.to_str().unwrap();
+    ok(&robocraft(&[
+        "train",
+        "--data",
+        d,
+        "--out",
+        t,
+        "--on",
+        "gt",
+        "--epochs",
+        "1",
+        "--max-samples",
+        "8",
+        "--init",
+        m,
+        "--json",
+    ]));
+    let read = |dir: &std::path::Path| -> serde_json::Value {
+        serde_json::from_str(&std::fs::read_to_string(dir.join("config.json")).unwrap()).unwrap()
+    };
+    let (initial, config) = (read(&model), read(&tuned));
+    assert_eq!(config["provenance"]["init"], m);
+    assert_eq!(config["normalization"], initial["normalization"]);
+    assert_eq!(config["gnn"], initial["gnn"]);
+    let out = robocraft(&[
+        "train",
+        "--data",
+        d,
+        "--out",
+        dir.join("other").to_str().unwrap(),
+        "--on",
+        "gt",
+        "--init",
+        m,
+        "--time-step",
+        "4",
+    ]);
+    fails_with(&out, &["gnn", "--time-step"]);
+    let out = robocraft(&[
+        "train",
+        "--data",
+        d,
+        "--out",
+        dir.join("other").to_str().unwrap(),
+        "--init",
+        dir.join("nowhere").to_str().unwrap(),
+    ]);
+    fails_with(&out, &["nowhere", "config.json"]);
+
     let out = ok(&robocraft(&["eval", "--model", m, "--data", d, "--json"]));
     let v: serde_json::Value = serde_json::from_str(out.trim()).unwrap();
     for k in ["cd", "emd", "hd", "cd_std", "emd_std", "hd_std", "cd_s"] {
