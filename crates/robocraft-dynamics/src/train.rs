@@ -190,9 +190,10 @@ pub fn train(run: &TrainRun, hook: &mut dyn FnMut(TrainEvent)) -> Result<TrainSt
             valid: pick(&split.valid),
             test: pick(&split.test),
             version: env!("CARGO_PKG_VERSION").into(),
-            init: init
+            init: run
+                .init
                 .as_ref()
-                .and(run.init.as_ref())
+                .filter(|_| init.is_some())
                 .map(|p| p.display().to_string()),
         },
     };
