@@ -17,6 +17,7 @@ pub use action::{grip_of, ActionSpace, Bounds, GripParams, Plan};
 pub use error::{PlannerError, Result};
 pub use mpc::{Mpc, MpcConfig, MpcResult, MpcStep, Observe, PlanWith, Scores, World};
 pub use objective::{
-    shape_cost, CostWeights, ModelObjective, Objective, PlanningModel, SimObjective,
+    shape_cost, Combine, CostWeights, EnsembleObjective, ModelObjective, Objective, PlanningModel,
+    SimObjective,
 };
 pub use planners::{PlanOutcome, Planner, PlannerConfig, PlannerKind, TracePoint};

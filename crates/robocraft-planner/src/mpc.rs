@@ -11,10 +11,11 @@ use robocraft_render::{default_rig, FrameSet, RenderParams, Renderer, RigParams,
 use robocraft_sim::{Grip, Scene, Simulator};
 use serde::{Deserialize, Serialize};
 
-use crate::action::{grip_of, ActionSpace, GripParams, Plan};
+use crate::action::{grip_of, ActionSpace, Bounds, GripParams, Plan};
 use crate::error::{PlannerError, Result};
 use crate::objective::{
-    shape_cost, CostWeights, ModelObjective, Objective, PlanningModel, SimObjective,
+    shape_cost, Combine, CostWeights, EnsembleObjective, ModelObjective, Objective, PlanningModel,
+    SimObjective,
 };
 use crate::planners::{PlanOutcome, Planner, PlannerConfig};
 
@@ -218,6 +219,8 @@ impl MpcResult {
 pub enum PlanWith<'a> {
     /// The learned dynamics.
     Model(&'a PlanningModel),
+    /// Several learned models, planning by their combined cost ([`EnsembleObjective`]).
+    Ensemble(&'a [PlanningModel], Combine),
     /// The MPM simulator, on a copy of the world's state.
     Simulator,
     /// Nothing: for the random-grip baseline, whose planner evaluates no plan.
@@ -291,19 +294,14 @@ impl Mpc<'_> {
             };
             let t0 = Instant::now();
             let (outcome, predicted): (PlanOutcome, Vec<[f32; 3]>) = match &self.plan_with {
-                PlanWith::Model(model) => {
-                    let mut objective = ModelObjective::new(
-                        model,
-                        &observed,
-                        target,
-                        horizon,
-                        self.config.weights,
-                    )?;
-                    let outcome = planner.plan(&mut objective, &bounds)?;
-                    let mut first =
-                        ModelObjective::new(model, &observed, target, 1, self.config.weights)?;
-                    let predicted = first.predict(&outcome.plan[..1].to_vec())?;
-                    (outcome, predicted)
+                PlanWith::Model(model) => plan_and_predict(&planner, &bounds, horizon, |h| {
+                    ModelObjective::new(model, &observed, target, h, self.config.weights)
+                })?,
+                PlanWith::Ensemble(models, combine) => {
+                    plan_and_predict(&planner, &bounds, horizon, |h| {
+                        let w = self.config.weights;
+                        EnsembleObjective::new(models, &observed, target, h, w, *combine)
+                    })?
                 }
                 PlanWith::Simulator => {
                     let mut objective =
@@ -367,6 +365,19 @@ impl Mpc<'_> {
             stopped,
         })
     }
+}
+
+/// Plans `horizon` grips through the objective `make` builds, and predicts the first grip's
+/// result alone.
+fn plan_and_predict<O: Objective>(
+    planner: &PlannerConfig,
+    bounds: &Bounds,
+    horizon: usize,
+    make: impl Fn(usize) -> Result<O>,
+) -> Result<(PlanOutcome, Vec<[f32; 3]>)> {
+    let outcome = planner.plan(&mut make(horizon)?, bounds)?;
+    let predicted = make(1)?.predict(&outcome.plan[..1].to_vec())?;
+    Ok((outcome, predicted))
 }
 
 /// The objective of [`PlanWith::Nothing`]: it has a horizon and refuses every evaluation.

@@ -8,9 +8,9 @@ use robocraft_dynamics::burn::prelude::Device;
 use robocraft_dynamics::load_model;
 use robocraft_geom::ops::farthest_point_sampling;
 use robocraft_planner::{
-    grip_of, ActionSpace, Bounds, CostWeights, ModelObjective, Mpc, MpcConfig, Objective, Observe,
-    Plan, PlanWith, Planner, PlannerConfig, PlannerKind, PlanningModel, Result, Scores,
-    SimObjective, World,
+    grip_of, ActionSpace, Bounds, Combine, CostWeights, EnsembleObjective, ModelObjective, Mpc,
+    MpcConfig, Objective, Observe, Plan, PlanWith, Planner, PlannerConfig, PlannerKind,
+    PlanningModel, Result, Scores, SimObjective, World,
 };
 use robocraft_sim::{Scene, Simulator};
 
@@ -245,6 +245,113 @@ fn block_particles(sim: &Simulator) -> Vec<[f32; 3]> {
     let all = sim.mpm().positions();
     let idx = farthest_point_sampling(&all, 300, 0).unwrap();
     idx.into_iter().map(|i| all[i]).collect()
+}
+
+/// The shipped network with its output scale changed: a second model that predicts otherwise.
+fn rescaled_model(factor: f32) -> PlanningModel {
+    let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../models/default");
+    let (_, mut config) = load_model(&dir, &Device::flex()).expect("models/default");
+    for s in &mut config.normalization.displacement_std {
+        *s *= factor;
+    }
+    let (model, _) = load_model(&dir, &Device::flex().autodiff()).expect("models/default");
+    let model = robocraft_dynamics::DynamicsModel::new(
+        model.gnn,
+        model.config,
+        config.normalization.clone(),
+    );
+    PlanningModel::new(model, &config, Scene::default().gripper).expect("a planning model")
+}
+
+/// An ensemble scores a plan by its members' mean cost and gradient, predicts their mean
+/// particles, and counts plan evaluations as one model does.
+#[test]
+fn an_ensemble_plans_by_its_members_mean() {
+    let scene = Scene::default();
+    let start = block_particles(&Simulator::new(&scene).unwrap());
+    let models = [shipped_model(), rescaled_model(1.5)];
+    let target = {
+        let mut maker =
+            ModelObjective::new(&models[0], &start, &start, 1, CostWeights::default()).unwrap();
+        maker.predict(&vec![KNOWN]).unwrap()
+    };
+    let plans: Vec<Plan> = vec![
+        vec![KNOWN],
+        vec![[0.0, 0.0, 0.002, 0.1, 0.03]],
+        vec![[-0.006, 0.004, 0.003, 2.0, 0.015]],
+    ];
+    let weights = CostWeights::default();
+    let mut members: Vec<ModelObjective> = models
+        .iter()
+        .map(|m| ModelObjective::new(m, &start, &target, 1, weights).unwrap())
+        .collect();
+    let each: Vec<Vec<f64>> = members
+        .iter_mut()
+        .map(|m| m.costs(&plans).unwrap())
+        .collect();
+    assert!(
+        each[0]
+            .iter()
+            .zip(&each[1])
+            .any(|(a, b)| (a - b).abs() > 1e-5),
+        "the two members must differ: {each:?}"
+    );
+    let mut ensemble =
+        EnsembleObjective::new(&models, &start, &target, 1, weights, Combine::Mean).unwrap();
+    let mean = ensemble.costs(&plans).unwrap();
+    for (k, m) in mean.iter().enumerate() {
+        let want = 0.5 * (each[0][k] + each[1][k]);
+        assert!(
+            (m - want).abs() <= 1e-12 * want.max(1e-6),
+            "{m} against {want}"
+        );
+    }
+    assert_eq!(ensemble.spent(), 3.0);
+    let member_grads: Vec<Vec<Plan>> = members
+        .iter_mut()
+        .map(|m| m.costs_and_gradients(&plans).unwrap().unwrap().1)
+        .collect();
+    let (costs, grads) = ensemble.costs_and_gradients(&plans).unwrap().unwrap();
+    for (k, c) in costs.iter().enumerate() {
+        assert!(
+            (c - mean[k]).abs() < 1e-6 * mean[k],
+            "{c} against {}",
+            mean[k]
+        );
+        for i in 0..5 {
+            let want = 0.5 * (member_grads[0][k][0][i] + member_grads[1][k][0][i]);
+            let got = grads[k][0][i];
+            assert!(
+                (got - want).abs() <= 1e-6 * want.abs().max(1e-3),
+                "plan {k} parameter {i}: {got} against {want}"
+            );
+        }
+    }
+    let a = members[0].predict(&plans[1]).unwrap();
+    let b = members[1].predict(&plans[1]).unwrap();
+    let p = ensemble.predict(&plans[1]).unwrap();
+    for ((x, y), z) in a.iter().zip(&b).zip(&p) {
+        for i in 0..3 {
+            assert!((0.5 * (x[i] + y[i]) - z[i]).abs() < 1e-7);
+        }
+    }
+    // One member is that model.
+    let mut alone =
+        EnsembleObjective::new(&models[..1], &start, &target, 1, weights, Combine::Mean).unwrap();
+    assert_eq!(alone.costs(&plans).unwrap(), each[0]);
+    assert!(EnsembleObjective::new(&[], &start, &target, 1, weights, Combine::Mean).is_err());
+    // The worst member's cost, and that member's gradient.
+    let mut worst =
+        EnsembleObjective::new(&models, &start, &target, 1, weights, Combine::Worst).unwrap();
+    let (costs, grads) = worst.costs_and_gradients(&plans).unwrap().unwrap();
+    for (k, c) in costs.iter().enumerate() {
+        let m = usize::from(each[1][k] > each[0][k]);
+        assert!(
+            (c - each[m][k]).abs() < 1e-6 * each[m][k],
+            "{c} against {each:?}"
+        );
+        assert_eq!(grads[k], member_grads[m][k], "plan {k}");
+    }
 }
 
 const KNOWN: [f32; 5] = [0.004, -0.003, 0.002, 0.6, 0.02];

@@ -11,7 +11,7 @@ use robocraft_dynamics::load_model;
 use robocraft_geom::io::write_atomic;
 use robocraft_geom::Points;
 use robocraft_planner::{
-    grip_of, ActionSpace, CostWeights, ModelObjective, Mpc, MpcConfig, MpcResult, MpcStep,
+    grip_of, ActionSpace, Combine, CostWeights, ModelObjective, Mpc, MpcConfig, MpcResult, MpcStep,
     Objective, Observe, PlanWith, Planner, PlannerConfig, PlannerKind, PlanningModel,
 };
 use robocraft_shapes::{canonical_name, resolve_target, target_names, TargetSpec};
@@ -45,9 +45,14 @@ fn default_model() -> Result<PathBuf> {
 /// Settings shared by `shape` and `benchmark`.
 #[derive(Args, Clone)]
 pub struct ShapeSettings {
-    /// Model folder (default: the shipped `models/default`).
+    /// Model folder (default: the shipped `models/default`). Repeat it to plan with an
+    /// ensemble: the mean of the models' costs, about as many times slower as there are models.
     #[arg(long)]
-    pub model: Option<PathBuf>,
+    pub model: Vec<PathBuf>,
+    /// How several models' costs of a plan combine: mean, or worst (a plan looks good only if
+    /// every model predicts it does).
+    #[arg(long, default_value = "mean")]
+    pub ensemble: String,
     /// Planner: rs-lbfgs (the paper's), rs, cem, gd, lbfgs, random (no model), or sim (random
     /// shooting through the MPM simulator itself).
     #[arg(long, default_value = "rs-lbfgs")]
@@ -105,13 +110,16 @@ pub struct ShapeArgs {
 /// One shaping run, everything it needs.
 struct Shaper {
     scene: Scene,
-    model: Option<PlanningModel>,
+    /// The learned models to plan with: one, several (an ensemble), or none.
+    models: Vec<PlanningModel>,
+    /// How several models' costs combine.
+    combine: Combine,
     planner: PlannerConfig,
     use_sim: bool,
     mpc: MpcConfig,
     observe: Observe,
     spacing: f64,
-    model_dir: Option<PathBuf>,
+    model_dirs: Vec<PathBuf>,
 }
 
 fn parse_planner(name: &str) -> Result<(PlannerKind, bool)> {
@@ -137,24 +145,23 @@ impl Shaper {
             o => bail!("--observe `{o}` must be perception or gt"),
         };
         let needs_model = !use_sim && kind != PlannerKind::Random;
-        let (model, model_dir) = if needs_model {
-            let dir = match &settings.model {
-                Some(d) => d.clone(),
-                None => default_model()?,
-            };
-            let device = Device::flex().autodiff();
-            let (model, config) = load_model(&dir, &device)
-                .with_context(|| format!("loading the model {}", dir.display()))?;
-            (
-                Some(
-                    PlanningModel::new(model, &config, scene.gripper.clone())
-                        .with_context(|| format!("planning with the model {}", dir.display()))?,
-                ),
-                Some(dir),
-            )
+        let model_dirs = if !needs_model {
+            Vec::new()
+        } else if settings.model.is_empty() {
+            vec![default_model()?]
         } else {
-            (None, None)
+            settings.model.clone()
         };
+        let device = Device::flex().autodiff();
+        let models = model_dirs
+            .iter()
+            .map(|dir| {
+                let (model, config) = load_model(dir, &device)
+                    .with_context(|| format!("loading the model {}", dir.display()))?;
+                PlanningModel::new(model, &config, scene.gripper.clone())
+                    .with_context(|| format!("planning with the model {}", dir.display()))
+            })
+            .collect::<Result<Vec<_>>>()?;
         let filled = fill_object(&scene.object.shape, scene.object.particles)
             .context("filling the scene's object to measure its volume")?;
         let particles = 300usize;
@@ -186,15 +193,18 @@ impl Shaper {
         mpc.action_space
             .validate(scene.gripper.opening)
             .context("checking --center-reach")?;
+        let combine = Combine::parse(&settings.ensemble)
+            .with_context(|| format!("--ensemble `{}` must be mean or worst", settings.ensemble))?;
         Ok(Shaper {
             scene,
-            model,
+            models,
+            combine,
             planner,
             use_sim,
             mpc,
             observe,
             spacing,
-            model_dir,
+            model_dirs,
         })
     }
 
@@ -228,11 +238,12 @@ impl Shaper {
         let mpc = Mpc {
             config: self.mpc.clone(),
             planner: self.planner.clone(),
-            plan_with: match (&self.model, self.use_sim) {
+            plan_with: match (self.models.as_slice(), self.use_sim) {
                 (_, true) => PlanWith::Simulator,
-                (Some(m), false) => PlanWith::Model(m),
                 // Only the random baseline comes without a model.
-                (None, false) => PlanWith::Nothing,
+                ([], false) => PlanWith::Nothing,
+                ([m], false) => PlanWith::Model(m),
+                (all, false) => PlanWith::Ensemble(all, self.combine),
             },
             spacing: self.spacing,
         };
@@ -387,6 +398,9 @@ pub struct ShapeReport {
     planner: String,
     observe: String,
     model: Option<String>,
+    /// How the models' costs combined, when there were several (`mean` or `worst`).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    ensemble: Option<Combine>,
     budget: f64,
     horizon: usize,
     /// The action space's reach from the centroid, m.
@@ -444,7 +458,15 @@ impl ShapeReport {
                 Observe::Perception => "perception".into(),
                 Observe::Gt => "gt".into(),
             },
-            model: shaper.model_dir.as_ref().map(|d| d.display().to_string()),
+            model: (!shaper.model_dirs.is_empty()).then(|| {
+                let dirs: Vec<String> = shaper
+                    .model_dirs
+                    .iter()
+                    .map(|d| d.display().to_string())
+                    .collect();
+                dirs.join(", ")
+            }),
+            ensemble: (shaper.models.len() > 1).then_some(shaper.combine),
             budget: shaper.planner.budget,
             horizon: shaper.mpc.horizon,
             center_reach: shaper.mpc.action_space.center_reach,
@@ -692,8 +714,12 @@ fn compare_planners(args: &BenchmarkArgs, shaper: &Shaper, names: &[String]) -> 
             })
         })
         .collect::<Result<_>>()?;
-    let Some(model) = &shaper.model else {
-        bail!("the optimiser comparison plans through the learned model; give a model planner");
+    let model = match shaper.models.as_slice() {
+        [] => {
+            bail!("the optimiser comparison plans through the learned model; give a model planner")
+        }
+        [m] => m,
+        _ => bail!("the optimiser comparison plans through one model; give one --model"),
     };
     let world = robocraft_planner::World::new(&shaper.scene, Observe::Gt, 300, 0)?;
     let start = world.true_particles()?;

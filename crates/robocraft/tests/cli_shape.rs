@@ -145,6 +145,58 @@ fn benchmark_tabulates_targets_and_compares_planners() {
 }
 
 #[test]
+fn shape_plans_with_an_ensemble_of_models() {
+    let dir = temp_dir("shape-ensemble");
+    let model = repo("models/default");
+    let out = robocraft(&[
+        "shape",
+        "--target",
+        "C",
+        "--out",
+        dir.join("C").to_str().unwrap(),
+        "--model",
+        &model,
+        "--model",
+        &model,
+        "--ensemble",
+        "worst",
+        "--observe",
+        "gt",
+        "--max-grips",
+        "1",
+        "--horizon",
+        "1",
+        "--budget",
+        "2",
+        "--min-gain",
+        "0",
+        "--json",
+    ]);
+    assert!(out.status.success(), "{}", stderr(&out));
+    let result: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.join("C/result.json")).unwrap()).unwrap();
+    assert_eq!(result["model"], format!("{model}, {model}"));
+    assert_eq!(result["ensemble"], "worst");
+    assert_eq!(result["per_grip"].as_array().unwrap().len(), 1);
+    // The optimiser comparison scores one model's costs, so it takes one.
+    let out = robocraft(&[
+        "benchmark",
+        "--out",
+        dir.join("cmp").to_str().unwrap(),
+        "--targets",
+        "heart",
+        "--planners",
+        "rs",
+        "--model",
+        &model,
+        "--model",
+        &model,
+    ]);
+    assert_eq!(out.status.code(), Some(1));
+    assert!(stderr(&out).contains("one --model"), "{}", stderr(&out));
+}
+
+#[test]
 fn shape_explains_bad_targets_models_and_planners() {
     let dir = temp_dir("shape-errors");
     let run = |args: &[&str]| {
