@@ -46,7 +46,7 @@ fn default_model() -> Result<PathBuf> {
 #[derive(Args, Clone)]
 pub struct ShapeSettings {
     /// Model folder (default: the shipped `models/default`). Repeat it to plan with an
-    /// ensemble: the mean of the models' costs, about as many times slower as there are models.
+    /// ensemble (see --ensemble), about as many times slower as there are models.
     #[arg(long)]
     pub model: Vec<PathBuf>,
     /// How several models' costs of a plan combine: mean, or worst (a plan looks good only if

@@ -225,6 +225,10 @@ fn shape_explains_bad_targets_models_and_planners() {
         stderr(&out)
     );
 
+    let out = run(&["--target", "C", "--model", &model, "--ensemble", "median"]);
+    assert_eq!(out.status.code(), Some(1));
+    assert!(stderr(&out).contains("median"), "{}", stderr(&out));
+
     let out = run(&["--target", "C", "--model", &model, "--planner", "annealing"]);
     assert_eq!(out.status.code(), Some(1));
     assert!(stderr(&out).contains("annealing"), "{}", stderr(&out));
