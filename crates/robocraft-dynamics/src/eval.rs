@@ -1,7 +1,7 @@
 //! Open-loop rollouts over whole grips, scored against the observed particles step by step.
 
 use rayon::prelude::*;
-use robocraft_geom::metrics::EmdWorkspace;
+use robocraft_geom::metrics::{hausdorff_parts, EmdWorkspace};
 use serde::Serialize;
 
 use crate::data::DynamicsData;
@@ -54,6 +54,10 @@ pub struct EvalReport {
     pub emd_std: f64,
     /// Standard deviation of the per-frame HD, m.
     pub hd_std: f64,
+    /// `hd`'s two directed parts, means over the frames, m: the predicted particle farthest
+    /// from every observed one (the model puts material where there is none), and the observed
+    /// particle farthest from every predicted one (the model leaves it uncovered).
+    pub hd_parts: [f64; 2],
     /// Predicted frames scored.
     pub frames: usize,
     /// Episodes rolled out.
@@ -65,6 +69,8 @@ pub struct EvalReport {
     /// The same scores for a model that predicts no motion (each grip's first frame held still):
     /// CD, EMD, HD means, m. What learning has to beat.
     pub still: [f64; 3],
+    /// `still`'s HD in the two directed parts of `hd_parts`, m.
+    pub still_hd_parts: [f64; 2],
     /// Means per horizon.
     pub horizon: Vec<HorizonRow>,
     /// A few frames of the first grip, for pictures.
@@ -85,6 +91,8 @@ pub fn evaluate(
     let stride = model.config.time_step.max(1);
     let mut per_frame: Vec<(usize, [f64; 3])> = Vec::new();
     let mut still = [0.0f64; 3];
+    let mut parts = [0.0f64; 2];
+    let mut still_parts = [0.0f64; 2];
     let mut examples = Vec::new();
     let mut grips = 0;
     let direct = crate::direct::supports(&model.config)
@@ -112,21 +120,33 @@ pub fn evaluate(
                     .map(to_points)
                     .collect(),
             };
-            let scores: Vec<Result<([f64; 3], [f64; 3])>> = pred
+            type FrameScores = ([f64; 3], [f64; 2], [f64; 3], [f64; 2]);
+            let scores: Vec<Result<FrameScores>> = pred
                 .par_iter()
                 .enumerate()
                 .map_init(EmdWorkspace::new, |work, (k, p)| {
                     let truth = ep.object_at(s + (k + 1) * stride);
-                    let mut score = |p: &[[f32; 3]]| -> Result<[f64; 3]> {
-                        Ok(work.scores(p, truth)?.to_array())
+                    let mut score = |p: &[[f32; 3]]| -> Result<([f64; 3], [f64; 2])> {
+                        Ok((
+                            work.scores(p, truth)?.to_array(),
+                            hausdorff_parts(p, truth)?,
+                        ))
                     };
-                    Ok((score(p)?, score(ep.object_at(s))?))
+                    let (m, m_parts) = score(p)?;
+                    let (st, st_parts) = score(ep.object_at(s))?;
+                    Ok((m, m_parts, st, st_parts))
                 })
                 .collect();
             for (k, sc) in scores.into_iter().enumerate() {
-                let (model_score, still_score) = sc?;
+                let (model_score, model_parts, still_score, st_parts) = sc?;
                 per_frame.push(((k + 1) * stride, model_score));
                 for (acc, v) in still.iter_mut().zip(still_score) {
+                    *acc += v;
+                }
+                for (acc, v) in parts.iter_mut().zip(model_parts) {
+                    *acc += v;
+                }
+                for (acc, v) in still_parts.iter_mut().zip(st_parts) {
                     *acc += v;
                 }
             }
@@ -188,11 +208,13 @@ pub fn evaluate(
         cd_std: std(0, cd),
         emd_std: std(1, emd),
         hd_std: std(2, hd),
+        hd_parts: parts.map(|v| v / n),
         frames: per_frame.len(),
         episodes: episodes.len(),
         grips,
         spacing: data.spacing,
         still: still.map(|v| v / n),
+        still_hd_parts: still_parts.map(|v| v / n),
         horizon,
         examples,
     })

@@ -122,6 +122,16 @@ pub fn hausdorff(a: &[[f32; 3]], b: &[[f32; 3]]) -> Result<f64> {
     Ok(max(&ab) + max(&ba))
 }
 
+/// The two directed Hausdorff distances, metres: max over `a` of the nearest distance to `b`,
+/// and max over `b` of the nearest distance to `a`. [`hausdorff`] is their sum; which of the two
+/// dominates tells a cloud that strays (`a`'s worst point lies off `b`) from one that misses
+/// part of the other (`b`'s worst point is left uncovered).
+pub fn hausdorff_parts(a: &[[f32; 3]], b: &[[f32; 3]]) -> Result<[f64; 2]> {
+    check_nonempty(a, b)?;
+    let (ab, ba) = nearest_distances(a, b);
+    Ok([max(&ab), max(&ba)])
+}
+
 /// Chamfer and Hausdorff from one nearest-neighbour pass.
 pub fn chamfer_and_hausdorff(a: &[[f32; 3]], b: &[[f32; 3]]) -> Result<(f64, f64)> {
     check_nonempty(a, b)?;
@@ -384,5 +394,18 @@ mod tests {
         let in_cm = s.in_spacings(0.01);
         assert!((in_cm.cd - 6.0).abs() < 1e-5 && (in_cm.emd - 3.0).abs() < 1e-5);
         assert!(Scores::of(&a, &[]).is_err());
+    }
+
+    #[test]
+    fn hausdorff_parts_tell_straying_from_missing() {
+        // `a` covers `b` and has one point 2 cm off it: `a`'s worst point is 2 cm from `b`,
+        // while every point of `b` lies on `a` (0).
+        let b = [[0.0f32, 0.0, 0.0], [0.01, 0.0, 0.0]];
+        let a = [b[0], b[1], [0.01, 0.02, 0.0]];
+        let [from_a, from_b] = hausdorff_parts(&a, &b).unwrap();
+        assert!((from_a - 0.02).abs() < 1e-7 && from_b.abs() < 1e-9);
+        assert_eq!(hausdorff_parts(&b, &a).unwrap(), [from_b, from_a]);
+        assert!((from_a + from_b - hausdorff(&a, &b).unwrap()).abs() < 1e-12);
+        assert!(hausdorff_parts(&a, &[]).is_err());
     }
 }

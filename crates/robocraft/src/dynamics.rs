@@ -393,7 +393,12 @@ pub fn run_eval(args: &EvalArgs) -> Result<()> {
         "cd": report.cd, "emd": report.emd, "hd": report.hd,
         "cd_std": report.cd_std, "emd_std": report.emd_std, "hd_std": report.hd_std,
         "cd_s": report.cd / s, "emd_s": report.emd / s, "hd_s": report.hd / s,
-        "still": {"cd": report.still[0], "emd": report.still[1], "hd": report.still[2]},
+        "hd_parts": {"predicted": report.hd_parts[0], "observed": report.hd_parts[1]},
+        "hd_parts_s": {"predicted": report.hd_parts[0] / s, "observed": report.hd_parts[1] / s},
+        "still": {
+            "cd": report.still[0], "emd": report.still[1], "hd": report.still[2],
+            "hd_parts": {"predicted": report.still_hd_parts[0], "observed": report.still_hd_parts[1]},
+        },
         "spacing": s, "frames": report.frames, "episodes": report.episodes, "grips": report.grips,
         "split": args.split, "on": source,
         "horizon": report.horizon,
@@ -427,10 +432,17 @@ pub fn run_eval(args: &EvalArgs) -> Result<()> {
             );
         }
         println!(
-            "  no motion at all (the grip's first frame held): CD {:.3}, EMD {:.3}, HD {:.3} spacings",
+            "  HD's parts: {:.3} from the worst predicted particle to the observed ones, {:.3} from the worst observed one to the predicted (spacings)",
+            report.hd_parts[0] / s,
+            report.hd_parts[1] / s
+        );
+        println!(
+            "  no motion at all (the grip's first frame held): CD {:.3}, EMD {:.3}, HD {:.3} ({:.3} + {:.3}) spacings",
             report.still[0] / s,
             report.still[1] / s,
-            report.still[2] / s
+            report.still[2] / s,
+            report.still_hd_parts[0] / s,
+            report.still_hd_parts[1] / s
         );
         println!(
             "  (spacing {:.2} mm) pictures in {}",

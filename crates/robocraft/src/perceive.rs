@@ -9,7 +9,7 @@ use clap::{Args, ValueEnum};
 use indicatif::{ProgressBar, ProgressStyle};
 use robocraft_data::{frame_dir, Dataset, Episode};
 use robocraft_geom::io::{read_npy, write_npy};
-use robocraft_geom::metrics::{chamfer, EmdWorkspace};
+use robocraft_geom::metrics::{chamfer, hausdorff_parts, EmdWorkspace};
 use robocraft_geom::Points;
 use robocraft_perception::motion::{Carry, CARRY_NEIGHBORS};
 use robocraft_perception::{Method, Perceiver, PerceptionParams, SurfaceMethod, TrackingParams};
@@ -315,15 +315,23 @@ struct Acc {
     /// CD between frames `STEP_LAGS[k]` apart within an episode, all such pairs.
     step_cd: [Vec<f64>; 2],
     /// Each grip's first perceived frame carried along the true motion, against the later
-    /// perceived frames: CD, EMD, HD.
-    floor: [Vec<f64>; 3],
+    /// perceived frames: CD, EMD, HD and HD's two directed parts ([`with_hd_parts`]).
+    floor: [Vec<f64>; 5],
     /// The same first frame held still, against the same frames.
-    still: [Vec<f64>; 3],
+    still: [Vec<f64>; 5],
 }
 
 /// CD, EMD and HD (m) between two clouds.
 fn scores(a: &[[f32; 3]], b: &[[f32; 3]], work: &mut EmdWorkspace) -> Result<[f64; 3]> {
     Ok(work.scores(a, b)?.to_array())
+}
+
+/// CD, EMD, HD (m) between two clouds, then HD's parts: from `a`'s worst point to `b`, and
+/// from `b`'s worst point to `a`.
+fn with_hd_parts(a: &[[f32; 3]], b: &[[f32; 3]], work: &mut EmdWorkspace) -> Result<[f64; 5]> {
+    let [cd, emd, hd] = scores(a, b, work)?;
+    let [from_a, from_b] = hausdorff_parts(a, b)?;
+    Ok([cd, emd, hd, from_a, from_b])
 }
 
 /// Appends the motion floor and the still scores of one episode's perceived frames to `acc`:
@@ -341,10 +349,13 @@ fn push_motion_floor(
         for t in (first + step..=last).step_by(step) {
             let carried = carry.along(&truth[first], &truth[t])?;
             for (out, s) in [
-                (&mut acc.floor, scores(&carried, &perceived[t], work)?),
+                (
+                    &mut acc.floor,
+                    with_hd_parts(&carried, &perceived[t], work)?,
+                ),
                 (
                     &mut acc.still,
-                    scores(&perceived[first], &perceived[t], work)?,
+                    with_hd_parts(&perceived[first], &perceived[t], work)?,
                 ),
             ] {
                 out.iter_mut().zip(s).for_each(|(v, x)| v.push(x));
@@ -354,8 +365,9 @@ fn push_motion_floor(
     Ok(())
 }
 
-/// `{cd, emd, hd}` means in metres and spacings, and the frame count, of `v`.
-fn scores_json(v: &[Vec<f64>; 3], spacing: f64) -> serde_json::Value {
+/// `{cd, emd, hd, hd_parts}` means in metres and spacings, and the frame count, of `v`
+/// ([`with_hd_parts`]'s five).
+fn scores_json(v: &[Vec<f64>; 5], spacing: f64) -> serde_json::Value {
     let m = |x: &[f64]| {
         if x.is_empty() {
             f64::NAN
@@ -364,9 +376,12 @@ fn scores_json(v: &[Vec<f64>; 3], spacing: f64) -> serde_json::Value {
         }
     };
     let (cd, e, hd) = (m(&v[0]), m(&v[1]), m(&v[2]));
+    let (from_carried, from_frame) = (m(&v[3]), m(&v[4]));
     serde_json::json!({
         "cd": cd, "emd": e, "hd": hd,
         "cd_s": cd / spacing, "emd_s": e / spacing, "hd_s": hd / spacing,
+        "hd_parts": {"predicted": from_carried, "observed": from_frame},
+        "hd_parts_s": {"predicted": from_carried / spacing, "observed": from_frame / spacing},
         "frames": v[0].len(),
     })
 }
@@ -536,11 +551,14 @@ pub fn eval(args: &EvalPerceptionArgs) -> Result<()> {
                 ("held still", "still"),
             ] {
                 let g = |k: &str| r[key][k].as_f64().unwrap_or(f64::NAN);
+                let part = |k: &str| r[key]["hd_parts_s"][k].as_f64().unwrap_or(f64::NAN);
                 println!(
-                    "{name:<7} {:.3} / {:.3} / {:.3}  {what}",
+                    "{name:<7} {:.3} / {:.3} / {:.3} ({:.3} + {:.3})  {what}",
                     g("cd_s"),
                     g("emd_s"),
-                    g("hd_s")
+                    g("hd_s"),
+                    part("predicted"),
+                    part("observed")
                 );
             }
         }

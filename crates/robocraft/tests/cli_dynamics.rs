@@ -137,6 +137,15 @@ fn train_then_eval_on_a_tiny_collection() {
         assert!(x.is_finite() && x >= 0.0, "{k} = {x}");
     }
     assert_eq!(v["episodes"], 3);
+    // HD's two directed parts sum to it, frame by frame and so in the mean.
+    for (parts, hd) in [
+        (&v["hd_parts"], &v["hd"]),
+        (&v["still"]["hd_parts"], &v["still"]["hd"]),
+    ] {
+        let (p, o) = (parts["predicted"].as_f64(), parts["observed"].as_f64());
+        let (p, o, hd) = (p.unwrap(), o.unwrap(), hd.as_f64().unwrap());
+        assert!(p > 0.0 && o > 0.0 && (p + o - hd).abs() < 1e-9, "{v}");
+    }
     // One grip of 40 frames an episode: 40 predicted frames each.
     assert_eq!(v["frames"], 120);
     // Errors grow with the horizon on average: the last step is no better than the first.

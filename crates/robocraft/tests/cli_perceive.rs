@@ -198,7 +198,15 @@ fn perceive_a_collection_then_evaluate_both_methods() {
         // The motion floor: the grip's 40 frames scored every 4th from its first.
         assert_eq!(report["time_step"], 4, "{report}");
         for key in ["motion_floor", "still"] {
-            assert_eq!(report["crop"][key]["frames"], 10, "{report}");
+            let r = &report["crop"][key];
+            assert_eq!(r["frames"], 10, "{report}");
+            // HD's two directed parts sum to it.
+            let part = |k: &str| r["hd_parts"][k].as_f64().unwrap();
+            let hd = r["hd"].as_f64().unwrap();
+            assert!(
+                (part("predicted") + part("observed") - hd).abs() < 1e-9,
+                "{report}"
+            );
         }
     }
     // Tracked frames share the first frame's sampling, so carrying it along the true motion
