@@ -319,6 +319,8 @@ struct Acc {
     floor: [Vec<f64>; 5],
     /// The same first frame held still, against the same frames.
     still: [Vec<f64>; 5],
+    /// Frames since the grip's first of each `floor` and `still` entry.
+    horizon: Vec<usize>,
 }
 
 /// CD, EMD and HD (m) between two clouds.
@@ -348,6 +350,7 @@ fn push_motion_floor(
         let carry = Carry::new(&perceived[first], &truth[first], CARRY_NEIGHBORS)?;
         for t in (first + step..=last).step_by(step) {
             let carried = carry.along(&truth[first], &truth[t])?;
+            acc.horizon.push(t - first);
             for (out, s) in [
                 (
                     &mut acc.floor,
@@ -384,6 +387,27 @@ fn scores_json(v: &[Vec<f64>; 5], spacing: f64) -> serde_json::Value {
         "hd_parts_s": {"predicted": from_carried / spacing, "observed": from_frame / spacing},
         "frames": v[0].len(),
     })
+}
+
+/// `[{step, cd_s, emd_s, hd_s, hd_parts_s, frames}]`: [`scores_json`] of the entries of `v`
+/// `step` frames after their grip's first, for each step in `horizon`.
+fn horizon_json(v: &[Vec<f64>; 5], horizon: &[usize], spacing: f64) -> serde_json::Value {
+    let mut steps = horizon.to_vec();
+    steps.sort_unstable();
+    steps.dedup();
+    let rows = steps.into_iter().map(|step| {
+        let at: [Vec<f64>; 5] = std::array::from_fn(|k| {
+            v[k].iter()
+                .zip(horizon)
+                .filter(|&(_, &h)| h == step)
+                .map(|(&x, _)| x)
+                .collect()
+        });
+        let mut row = scores_json(&at, spacing);
+        row["step"] = serde_json::json!(step);
+        row
+    });
+    serde_json::Value::Array(rows.collect())
 }
 
 /// `flat` (frames × `n` × 3) as one point list per frame.
@@ -487,6 +511,7 @@ pub fn eval(args: &EvalPerceptionArgs) -> Result<()> {
         });
         insert_step_cds(&mut r, &acc.step_cd, s);
         r["motion_floor"] = scores_json(&acc.floor, s);
+        r["motion_floor"]["horizon"] = horizon_json(&acc.floor, &acc.horizon, s);
         r["still"] = scores_json(&acc.still, s);
         results.insert(format!("{method:?}").to_lowercase(), r);
     }
@@ -561,6 +586,22 @@ pub fn eval(args: &EvalPerceptionArgs) -> Result<()> {
                     part("observed")
                 );
             }
+            let by_step: Vec<String> = r["motion_floor"]["horizon"]
+                .as_array()
+                .into_iter()
+                .flatten()
+                .map(|row| {
+                    format!(
+                        "{} {:.2}",
+                        row["step"],
+                        row["hd_s"].as_f64().unwrap_or(f64::NAN)
+                    )
+                })
+                .collect();
+            println!(
+                "{name:<7} the motion floor's HD / s by frames since the grip's first: {}",
+                by_step.join(", ")
+            );
         }
     }
     Ok(())

@@ -208,6 +208,24 @@ fn perceive_a_collection_then_evaluate_both_methods() {
                 "{report}"
             );
         }
+        // The floor by horizon: 4, 8, ..., 40 frames into the grip, one frame each, whose HDs
+        // average to the floor's.
+        let rows = report["crop"]["motion_floor"]["horizon"]
+            .as_array()
+            .unwrap();
+        let steps: Vec<u64> = rows.iter().map(|r| r["step"].as_u64().unwrap()).collect();
+        assert_eq!(
+            steps,
+            (1..=10).map(|k| 4 * k).collect::<Vec<u64>>(),
+            "{report}"
+        );
+        let mean_hd = rows
+            .iter()
+            .map(|r| r["hd_s"].as_f64().unwrap())
+            .sum::<f64>()
+            / 10.0;
+        let floor_hd = report["crop"]["motion_floor"]["hd_s"].as_f64().unwrap();
+        assert!((mean_hd - floor_hd).abs() < 1e-9, "{report}");
     }
     // Tracked frames share the first frame's sampling, so carrying it along the true motion
     // comes nearer the later frames than holding it still does.
