@@ -343,6 +343,25 @@ pub fn run_eval(args: &EvalArgs) -> Result<()> {
         .unwrap_or_else(|| args.model.join(format!("eval_{}", args.split)));
     std::fs::create_dir_all(&out).with_context(|| format!("creating {}", out.display()))?;
     let s = report.spacing;
+    // Against perceived frames, part of any model's error belongs to the frames: what the
+    // grip's first frame carried along the true motion scores (`eval-perception`).
+    let floor = if source == Source::Perceived {
+        let dirs: Vec<&Path> = episodes.iter().map(|&e| data.dirs[e].as_path()).collect();
+        match crate::perceive::motion_floor(&dirs, config.gnn.time_step.max(1)) {
+            Ok(f) => Some(f),
+            Err(e) => {
+                tracing::warn!("no motion floor beside the model's scores: {e:#}");
+                None
+            }
+        }
+    } else {
+        None
+    };
+    let floor_hd: Vec<(f64, f64)> = floor
+        .iter()
+        .flat_map(|f| f["horizon"].as_array().cloned().unwrap_or_default())
+        .filter_map(|r| Some((r["step"].as_f64()?, r["hd_s"].as_f64()?)))
+        .collect();
     let curve = |f: &dyn Fn(&robocraft_dynamics::eval::HorizonRow) -> f64| -> Vec<(f64, f64)> {
         report
             .horizon
@@ -371,6 +390,11 @@ pub fn run_eval(args: &EvalArgs) -> Result<()> {
                 name: "HD",
                 points: &hd,
                 color: [220, 90, 30],
+            },
+            Series {
+                name: "HD floor",
+                points: &floor_hd,
+                color: [240, 180, 130],
             },
         ],
     )?;
@@ -401,6 +425,7 @@ pub fn run_eval(args: &EvalArgs) -> Result<()> {
         },
         "spacing": s, "frames": report.frames, "episodes": report.episodes, "grips": report.grips,
         "split": args.split, "on": source,
+        "motion_floor": floor,
         "horizon": report.horizon,
     });
     robocraft_geom::io::write_atomic(
@@ -444,6 +469,18 @@ pub fn run_eval(args: &EvalArgs) -> Result<()> {
             report.still_hd_parts[0] / s,
             report.still_hd_parts[1] / s
         );
+        if let Some(f) = &floor {
+            let g = |k: &str| f[k].as_f64().unwrap_or(f64::NAN);
+            let part = |k: &str| f["hd_parts_s"][k].as_f64().unwrap_or(f64::NAN);
+            println!(
+                "  motion floor of these frames (each grip's first carried along the true motion): CD {:.3}, EMD {:.3}, HD {:.3} ({:.3} + {:.3}) spacings",
+                g("cd_s"),
+                g("emd_s"),
+                g("hd_s"),
+                part("predicted"),
+                part("observed")
+            );
+        }
         println!(
             "  (spacing {:.2} mm) pictures in {}",
             1e3 * s,

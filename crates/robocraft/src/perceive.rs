@@ -440,6 +440,52 @@ fn insert_step_cds(r: &mut serde_json::Value, step_cd: &[Vec<f64>; 2], spacing: 
     }
 }
 
+/// The frames of a perceived-particle file (`perceived.npy`, `perceived_patch.npy`) of `ep`,
+/// refused naming the file when its shape is not (frames, N, 3).
+fn read_perceived(path: &Path, ep: &Episode) -> Result<Vec<Vec<[f32; 3]>>> {
+    let p = read_npy(path)?;
+    if p.shape.len() != 3 || p.shape[0] != ep.frames() || p.shape[2] != 3 {
+        bail!(
+            "{}: shape {:?}, expected ({}, N, 3)",
+            path.display(),
+            p.shape,
+            ep.frames()
+        );
+    }
+    Ok(frames_of(&p.data, p.shape[1]))
+}
+
+/// The particle spacing `(V / N)^(1/3)` of `ep`'s object and tracked particles, m.
+fn object_spacing(ep: &Episode) -> Result<f64> {
+    let filled = robocraft_sim::objects::fill_object(
+        &ep.meta.scene.object.shape,
+        ep.meta.scene.object.particles,
+    )?;
+    Ok((filled.volume() as f64 / ep.tracked() as f64).cbrt())
+}
+
+/// The motion floor of the perceived frames (`perceived.npy`) of the episodes in `dirs`, every
+/// `step` frames of each grip: `eval-perception`'s `motion_floor` (with `horizon`), for `eval`
+/// to print beside a model scored against the same frames.
+pub(crate) fn motion_floor(dirs: &[&Path], step: usize) -> Result<serde_json::Value> {
+    let (mut acc, mut work, mut spacing) = (Acc::default(), EmdWorkspace::new(), None);
+    for dir in dirs {
+        let ep = Episode::read(dir).with_context(|| format!("reading {}", dir.display()))?;
+        let path = dir.join(MethodArg::Crop.file());
+        let perceived = read_perceived(&path, &ep)?;
+        let truth = frames_of(&ep.gt, ep.tracked());
+        if spacing.is_none() {
+            spacing = Some(object_spacing(&ep)?);
+        }
+        push_motion_floor(&ep, &perceived, &truth, step, &mut acc, &mut work)
+            .with_context(|| format!("{}: the motion floor", path.display()))?;
+    }
+    let s = spacing.context("no episode to score the motion floor on")?;
+    let mut floor = scores_json(&acc.floor, s);
+    floor["horizon"] = horizon_json(&acc.floor, &acc.horizon, s);
+    Ok(floor)
+}
+
 /// Runs `eval-perception`: CD, EMD and HD between perceived and true particles, both methods,
 /// how far each moves from frame to frame (the true particles' own motion beside them), and
 /// the motion floor: what a model that knew the true motion scores against these frames.
@@ -467,24 +513,10 @@ pub fn eval(args: &EvalPerceptionArgs) -> Result<()> {
                 continue;
             }
             let ep: &Episode = &ds.episodes[i];
-            let p = read_npy(&path)?;
-            if p.shape.len() != 3 || p.shape[0] != ep.frames() || p.shape[2] != 3 {
-                bail!(
-                    "{}: shape {:?}, expected ({}, N, 3)",
-                    path.display(),
-                    p.shape,
-                    ep.frames()
-                );
-            }
-            let n = p.shape[1];
+            let perceived = read_perceived(&path, ep)?;
             if spacing.is_none() {
-                let filled = robocraft_sim::objects::fill_object(
-                    &ep.meta.scene.object.shape,
-                    ep.meta.scene.object.particles,
-                )?;
-                spacing = Some((filled.volume() as f64 / ep.tracked() as f64).cbrt());
+                spacing = Some(object_spacing(ep)?);
             }
-            let perceived = frames_of(&p.data, n);
             for (t, (a, b)) in perceived.iter().zip(truth).enumerate() {
                 let [cd, e, hd] = scores(a, b, &mut work)
                     .with_context(|| format!("{}: frame {t}", path.display()))?;

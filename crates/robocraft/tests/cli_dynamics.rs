@@ -154,6 +154,35 @@ fn train_then_eval_on_a_tiny_collection() {
     let pictures = model.join("eval_all");
     assert!(pictures.join("error_horizon.png").exists());
     assert!(pictures.join("metrics.json").exists());
+    // Scored against the simulator's particles there is no perception to set a floor.
+    assert!(v["motion_floor"].is_null(), "{v}");
+    // Perceived frames that equal the true particles: the model scores as against them, and the
+    // motion floor (each grip's first frame carried along the true motion) is zero, to rounding.
+    for e in std::fs::read_dir(&data).unwrap() {
+        let ep = e.unwrap().path();
+        if ep.join("gt.npy").is_file() {
+            std::fs::copy(ep.join("gt.npy"), ep.join("perceived.npy")).unwrap();
+        }
+    }
+    let out = ok(&robocraft(&[
+        "eval",
+        "--model",
+        m,
+        "--data",
+        d,
+        "--on",
+        "perceived",
+        "--json",
+    ]));
+    let p: serde_json::Value = serde_json::from_str(out.trim()).unwrap();
+    for k in ["cd", "emd", "hd"] {
+        assert_eq!(p[k], v[k], "{k}: {p} against {v}");
+        let floor = p["motion_floor"][format!("{k}_s")].as_f64().unwrap();
+        assert!((0.0..1e-5).contains(&floor), "{k}: {}", p["motion_floor"]);
+    }
+    let rows = p["motion_floor"]["horizon"].as_array().unwrap();
+    assert_eq!(rows.len(), 40, "{}", p["motion_floor"]);
+    assert!(rows.iter().all(|r| r["hd_s"].as_f64().unwrap() < 1e-5));
 
     // The held-out episode of the model's split (one of three), by name.
     let out = ok(&robocraft(&[
