@@ -319,6 +319,9 @@ struct Acc {
     floor: [Vec<f64>; 5],
     /// The same first frame held still, against the same frames.
     still: [Vec<f64>; 5],
+    /// Each scored frame's previous scored one (`step` frames back) carried along the true
+    /// motion to it: how far the frames are predictable one model step ahead.
+    one_step: [Vec<f64>; 5],
     /// Frames since the grip's first of each `floor` and `still` entry.
     horizon: Vec<usize>,
 }
@@ -351,7 +354,14 @@ fn push_motion_floor(
         for t in (first + step..=last).step_by(step) {
             let carried = carry.along(&truth[first], &truth[t])?;
             acc.horizon.push(t - first);
+            let before = t - step;
+            let one_step = Carry::new(&perceived[before], &truth[before], CARRY_NEIGHBORS)?
+                .along(&truth[before], &truth[t])?;
             for (out, s) in [
+                (
+                    &mut acc.one_step,
+                    with_hd_parts(&one_step, &perceived[t], work)?,
+                ),
                 (
                     &mut acc.floor,
                     with_hd_parts(&carried, &perceived[t], work)?,
@@ -544,6 +554,7 @@ pub fn eval(args: &EvalPerceptionArgs) -> Result<()> {
         insert_step_cds(&mut r, &acc.step_cd, s);
         r["motion_floor"] = scores_json(&acc.floor, s);
         r["motion_floor"]["horizon"] = horizon_json(&acc.floor, &acc.horizon, s);
+        r["one_step_floor"] = scores_json(&acc.one_step, s);
         r["still"] = scores_json(&acc.still, s);
         results.insert(format!("{method:?}").to_lowercase(), r);
     }
@@ -606,6 +617,10 @@ pub fn eval(args: &EvalPerceptionArgs) -> Result<()> {
                     "motion_floor",
                 ),
                 ("held still", "still"),
+                (
+                    "the previous scored frame carried one step along the true motion",
+                    "one_step_floor",
+                ),
             ] {
                 let g = |k: &str| r[key][k].as_f64().unwrap_or(f64::NAN);
                 let part = |k: &str| r[key]["hd_parts_s"][k].as_f64().unwrap_or(f64::NAN);

@@ -197,7 +197,7 @@ fn perceive_a_collection_then_evaluate_both_methods() {
         assert!(hd >= cd && hd < 0.05, "{report}");
         // The motion floor: the grip's 40 frames scored every 4th from its first.
         assert_eq!(report["time_step"], 4, "{report}");
-        for key in ["motion_floor", "still"] {
+        for key in ["motion_floor", "still", "one_step_floor"] {
             let r = &report["crop"][key];
             assert_eq!(r["frames"], 10, "{report}");
             // HD's two directed parts sum to it.
@@ -234,6 +234,14 @@ fn perceive_a_collection_then_evaluate_both_methods() {
     for k in ["cd", "emd"] {
         assert!(
             floor[k].as_f64().unwrap() < still[k].as_f64().unwrap(),
+            "{k}: {tracked_table}"
+        );
+    }
+    // One step from the frame before comes nearer than from the grip's first frame.
+    let one_step = &tracked_table["crop"]["one_step_floor"];
+    for k in ["cd", "emd", "hd"] {
+        assert!(
+            one_step[k].as_f64().unwrap() <= floor[k].as_f64().unwrap(),
             "{k}: {tracked_table}"
         );
     }
