@@ -64,6 +64,10 @@ pub struct TrainArgs {
     /// At most this many training samples an epoch (0: all), for quick runs.
     #[arg(long, default_value_t = 0)]
     max_samples: usize,
+    /// Gaussian noise on the input positions, as a fraction of a step's displacement standard
+    /// deviation (the paper's 0.05).
+    #[arg(long, default_value_t = TrainConfig::default().noise)]
+    noise: f64,
     /// Message-passing steps [default: 2, or the --init model's or resumed run's].
     #[arg(long)]
     pstep: Option<usize>,
@@ -128,6 +132,7 @@ pub fn run_train(args: &TrainArgs) -> Result<()> {
             lr: args.lr,
             seq_len: args.seq_len,
             max_samples_per_epoch: args.max_samples,
+            noise: args.noise,
             seed: args.seed,
             ..TrainConfig::default()
         },

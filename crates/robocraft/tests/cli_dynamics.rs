@@ -129,6 +129,18 @@ fn train_then_eval_on_a_tiny_collection() {
         dir.join("nowhere").to_str().unwrap(),
     ]);
     fails_with(&out, &["nowhere", "config.json"]);
+    let out = robocraft(&[
+        "train",
+        "--data",
+        d,
+        "--out",
+        dir.join("noisy").to_str().unwrap(),
+        "--on",
+        "gt",
+        "--noise=-0.1",
+    ]);
+    fails_with(&out, &["noise must be non-negative"]);
+    assert!(!dir.join("noisy").exists(), "a refused run writes nothing");
 
     let out = ok(&robocraft(&["eval", "--model", m, "--data", d, "--json"]));
     let v: serde_json::Value = serde_json::from_str(out.trim()).unwrap();
