@@ -375,33 +375,36 @@ pub fn run_eval(args: &EvalArgs) -> Result<()> {
             .collect()
     };
     let (cd, emd, hd) = (curve(&|r| r.cd), curve(&|r| r.emd), curve(&|r| r.hd));
+    let mut series = vec![
+        Series {
+            name: "CD",
+            points: &cd,
+            color: [40, 90, 200],
+        },
+        Series {
+            name: "EMD",
+            points: &emd,
+            color: [30, 160, 80],
+        },
+        Series {
+            name: "HD",
+            points: &hd,
+            color: [220, 90, 30],
+        },
+    ];
+    if !floor_hd.is_empty() {
+        series.push(Series {
+            name: "HD floor",
+            points: &floor_hd,
+            color: [240, 180, 130],
+        });
+    }
     line_chart(
         &out.join("error_horizon.png"),
         "Rollout error",
         "Frames predicted",
         "Spacings",
-        &[
-            Series {
-                name: "CD",
-                points: &cd,
-                color: [40, 90, 200],
-            },
-            Series {
-                name: "EMD",
-                points: &emd,
-                color: [30, 160, 80],
-            },
-            Series {
-                name: "HD",
-                points: &hd,
-                color: [220, 90, 30],
-            },
-            Series {
-                name: "HD floor",
-                points: &floor_hd,
-                color: [240, 180, 130],
-            },
-        ],
+        &series,
     )?;
     let font = Lettering::new()?;
     for ex in &report.examples {
