@@ -1,7 +1,7 @@
 //! Open-loop rollouts over whole grips, scored against the observed particles step by step.
 
 use rayon::prelude::*;
-use robocraft_geom::metrics::{hausdorff_parts, EmdWorkspace};
+use robocraft_geom::metrics::EmdWorkspace;
 use serde::Serialize;
 
 use crate::data::DynamicsData;
@@ -127,10 +127,8 @@ pub fn evaluate(
                 .map_init(EmdWorkspace::new, |work, (k, p)| {
                     let truth = ep.object_at(s + (k + 1) * stride);
                     let mut score = |p: &[[f32; 3]]| -> Result<([f64; 3], [f64; 2])> {
-                        Ok((
-                            work.scores(p, truth)?.to_array(),
-                            hausdorff_parts(p, truth)?,
-                        ))
+                        let (scores, parts) = work.scores_with_hd_parts(p, truth)?;
+                        Ok((scores.to_array(), parts))
                     };
                     let (m, m_parts) = score(p)?;
                     let (st, st_parts) = score(ep.object_at(s))?;

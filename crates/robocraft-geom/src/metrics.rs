@@ -248,6 +248,25 @@ impl EmdWorkspace {
         let emd = self.emd(points, target)?.distance;
         Ok(Scores { cd, emd, hd })
     }
+
+    /// [`EmdWorkspace::scores`] and HD's two parts ([`hausdorff_parts`]) from one
+    /// nearest-neighbour pass.
+    pub fn scores_with_hd_parts(
+        &mut self,
+        points: &[[f32; 3]],
+        target: &[[f32; 3]],
+    ) -> Result<(Scores, [f64; 2])> {
+        check_nonempty(points, target)?;
+        let (ab, ba) = nearest_distances(points, target);
+        let parts = [max(&ab), max(&ba)];
+        let emd = self.emd(points, target)?.distance;
+        let scores = Scores {
+            cd: mean(&ab) + mean(&ba),
+            emd,
+            hd: parts[0] + parts[1],
+        };
+        Ok((scores, parts))
+    }
 }
 
 /// Exact Earth Mover's distance: the mean distance under the optimal one-to-one assignment of
@@ -407,5 +426,10 @@ mod tests {
         assert_eq!(hausdorff_parts(&b, &a).unwrap(), [from_b, from_a]);
         assert!((from_a + from_b - hausdorff(&a, &b).unwrap()).abs() < 1e-12);
         assert!(hausdorff_parts(&a, &[]).is_err());
+        // With the EMD (equal counts), from one nearest-neighbour pass: the same figures.
+        let c = [b[0], b[1], [0.0, 0.01, 0.0]];
+        let (scores, parts) = EmdWorkspace::new().scores_with_hd_parts(&a, &c).unwrap();
+        assert_eq!(parts, hausdorff_parts(&a, &c).unwrap());
+        assert_eq!(scores, Scores::of(&a, &c).unwrap());
     }
 }

@@ -9,7 +9,7 @@ use clap::{Args, ValueEnum};
 use indicatif::{ProgressBar, ProgressStyle};
 use robocraft_data::{frame_dir, Dataset, Episode};
 use robocraft_geom::io::{read_npy, write_npy};
-use robocraft_geom::metrics::{chamfer, hausdorff_parts, EmdWorkspace};
+use robocraft_geom::metrics::{chamfer, EmdWorkspace};
 use robocraft_geom::Points;
 use robocraft_perception::motion::{Carry, CARRY_NEIGHBORS};
 use robocraft_perception::{Method, Perceiver, PerceptionParams, SurfaceMethod, TrackingParams};
@@ -334,9 +334,8 @@ fn scores(a: &[[f32; 3]], b: &[[f32; 3]], work: &mut EmdWorkspace) -> Result<[f6
 /// CD, EMD, HD (m) between two clouds, then HD's parts: from `a`'s worst point to `b`, and
 /// from `b`'s worst point to `a`.
 fn with_hd_parts(a: &[[f32; 3]], b: &[[f32; 3]], work: &mut EmdWorkspace) -> Result<[f64; 5]> {
-    let [cd, emd, hd] = scores(a, b, work)?;
-    let [from_a, from_b] = hausdorff_parts(a, b)?;
-    Ok([cd, emd, hd, from_a, from_b])
+    let (s, [from_a, from_b]) = work.scores_with_hd_parts(a, b)?;
+    Ok([s.cd, s.emd, s.hd, from_a, from_b])
 }
 
 /// Appends the motion floor and the still scores of one episode's perceived frames to `acc`:
