@@ -514,7 +514,10 @@ impl Mpm {
                                 v[a] = 0.0;
                             }
                         }
-                        if kk < bound {
+                        // The nodes on the table plane too: left free, they carry 3/4 of a
+                        // resting particle's weight, and a pinch pressed material 1.4 mm into
+                        // the table.
+                        if kk <= bound {
                             match table {
                                 TableContact::Sticky => v = [0.0; 3],
                                 TableContact::Friction(mu) => {

@@ -95,6 +95,39 @@ fn default_block_rests_on_the_table() {
     );
 }
 
+/// The lowest particle height, m, at the end of closing a centred 2 cm pinch.
+fn lowest_when_closed(scene: &Scene) -> f32 {
+    let mut sim = Simulator::new(scene).unwrap();
+    let mut lowest = f32::INFINITY;
+    sim.run_grips(&[centre_pinch()], &mut |e| {
+        if let Event::Frame(info, mpm) = e {
+            if info.index == scene.gripper.close_frames {
+                lowest = mpm.positions().iter().fold(f32::INFINITY, |m, p| m.min(p[2]));
+            }
+        }
+    })
+    .unwrap();
+    lowest
+}
+
+#[test]
+fn a_pinch_does_not_push_material_into_the_table() {
+    // The fingers squeeze the material down as well as aside; the table must hold it, sticky
+    // (the held block) or with Coulomb friction (a block resting on the table).
+    let sticky = Scene::default();
+    let mut coulomb = Scene::default();
+    coulomb.object.fixed = false;
+    for (name, scene) in [("sticky", sticky), ("coulomb", coulomb)] {
+        let lowest = lowest_when_closed(&scene);
+        eprintln!("{name} table: lowest particle {:.3} mm", lowest * 1e3);
+        assert!(
+            lowest > -0.2e-3,
+            "{name} table: a particle {:.2} mm under the table at the end of closing",
+            -lowest * 1e3
+        );
+    }
+}
+
 /// Fraction of the particles deeper than `depth` (m) inside either finger at the closed pose.
 fn inside_closed_fingers(scene: &Scene, grip: &Grip, points: &[[f32; 3]], depth: f32) -> f32 {
     let traj = GripperTrajectory::new(grip, scene);
