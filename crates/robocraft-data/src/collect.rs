@@ -11,7 +11,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::episode::{DataError, Episode};
 use crate::policy::GripPolicy;
-use crate::record::{record_episode, HookError, RecordEvent, RecordSpec, TRACKED};
+use crate::record::{record_episode, GripSource, HookError, RecordEvent, RecordSpec, TRACKED};
 
 /// What a collection is; stored as `collect.json` in its folder so a rerun with other settings
 /// is refused rather than mixed in.
@@ -39,7 +39,7 @@ impl CollectConfig {
             episodes: 50,
             seed: 0,
             grips_per_episode: 3,
-            policy: GripPolicy::default(),
+            policy: GripPolicy::centred(),
             scene,
             render: false,
         }
@@ -243,15 +243,15 @@ pub fn collect_shared(
         }
         std::fs::create_dir_all(&dir).map_err(|e| io(&dir, e))?;
         hook(CollectEvent::Started { episode, frames }).map_err(DataError::Hook)?;
-        let grips =
-            config
-                .policy
-                .episode_grips(config.seed, episode, center, config.grips_per_episode);
         let start = Instant::now();
         let mut hook_seconds = 0.0;
         let spec = RecordSpec {
             scene: &config.scene,
-            grips: &grips,
+            grips: GripSource::Policy {
+                policy: &config.policy,
+                count: config.grips_per_episode,
+                center,
+            },
             seed: Some(config.seed),
             episode: Some(episode),
             tracked: TRACKED,

@@ -19,5 +19,5 @@ pub use collect::{
 };
 pub use dataset::{Dataset, MeanStd, Split, SplitParams, Stats};
 pub use episode::{DataError, Episode, EpisodeMeta, FrameMeta, EPISODE_FORMAT};
-pub use policy::GripPolicy;
-pub use record::{record_episode, HookError, RecordEvent, RecordSpec, TRACKED};
+pub use policy::{CentredPolicy, GripPolicy, ShapingPolicy};
+pub use record::{record_episode, GripSource, HookError, RecordEvent, RecordSpec, TRACKED};

@@ -6,6 +6,7 @@ use robocraft_geom::ops::farthest_point_sampling;
 use robocraft_sim::{Event, FrameInfo, Grip, Mpm, Scene, Simulator};
 
 use crate::episode::{DataError, Episode, EpisodeMeta, FrameMeta, EPISODE_FORMAT};
+use crate::policy::GripPolicy;
 
 /// Particles tracked in `gt.npy`: the paper's 300.
 pub const TRACKED: usize = 300;
@@ -26,16 +27,36 @@ pub enum RecordEvent<'a> {
 /// The error a recording hook returns; it ends the recording as [`DataError::Hook`].
 pub type HookError = Box<dyn std::error::Error + Send + Sync>;
 
+/// Where an episode's grips come from.
+#[derive(Clone, Copy, Debug)]
+pub enum GripSource<'a> {
+    /// These grips, validated against the scene before anything runs.
+    Fixed(&'a [Grip]),
+    /// `count` grips of a policy, each drawn from the state the previous one left, from the
+    /// episode's own stream of `(seed, episode)`; `center` is the object's initial xy centre.
+    Policy {
+        /// The behaviour policy.
+        policy: &'a GripPolicy,
+        /// Grips in the episode.
+        count: usize,
+        /// The object's initial xy centre, m.
+        center: [f32; 2],
+    },
+}
+
+/// The grip to run as grip `i`, given the state the grips before it left.
+type DrawGrip<'a> = Box<dyn FnMut(usize, &Mpm) -> Grip + 'a>;
+
 /// How an episode is recorded.
 #[derive(Clone, Debug)]
 pub struct RecordSpec<'a> {
     /// The scene.
     pub scene: &'a Scene,
-    /// The grips, validated against the scene before anything runs.
-    pub grips: &'a [Grip],
-    /// The policy's seed, if a policy chose the grips.
+    /// The grips.
+    pub grips: GripSource<'a>,
+    /// The policy's seed, if a policy chose the grips (required for [`GripSource::Policy`]).
     pub seed: Option<u64>,
-    /// The episode's index in its collection.
+    /// The episode's index in its collection (required for [`GripSource::Policy`]).
     pub episode: Option<usize>,
     /// Particles to track in `gt.npy` (at most the simulated count).
     pub tracked: usize,
@@ -49,25 +70,51 @@ pub fn record_episode(
     hook: &mut dyn FnMut(RecordEvent<'_>) -> Result<(), HookError>,
 ) -> Result<Episode, DataError> {
     let scene = spec.scene;
-    if spec.grips.is_empty() {
+    let (count, mut draw): (usize, DrawGrip<'_>) = match spec.grips {
+        GripSource::Fixed(grips) => {
+            for (i, g) in grips.iter().enumerate() {
+                g.validate(i, scene)?;
+            }
+            (grips.len(), Box::new(move |i, _| grips[i]))
+        }
+        GripSource::Policy {
+            policy,
+            count,
+            center,
+        } => {
+            policy.validate(scene)?;
+            let (Some(seed), Some(episode)) = (spec.seed, spec.episode) else {
+                return Err(DataError::Config(
+                    "a policy's episode needs its seed and index".into(),
+                ));
+            };
+            let mut rng = GripPolicy::episode_rng(seed, episode);
+            (
+                count,
+                Box::new(move |_, mpm: &Mpm| {
+                    policy.next_grip(&mut rng, center, &mpm.positions(), scene)
+                }),
+            )
+        }
+    };
+    if count == 0 {
         return Err(DataError::Config("the grip list is empty".into()));
-    }
-    for (i, g) in spec.grips.iter().enumerate() {
-        g.validate(i, scene)?;
     }
     let mut sim = Simulator::new(scene)?;
     let n_all = sim.mpm().particles().len();
     let per_grip = scene.gripper.close_frames + scene.gripper.open_frames;
-    let total = 1 + per_grip * spec.grips.len();
+    let total = 1 + per_grip * count;
     let tracked_count = spec.tracked.min(n_all).max(1);
     let mut tracked: Vec<usize> = Vec::new();
     let mut gt: Vec<f32> = Vec::with_capacity(total * tracked_count * 3);
     let mut tools: Vec<f32> = Vec::with_capacity(total * 14);
-    let mut gt_full: Vec<f32> = Vec::with_capacity(spec.grips.len() * n_all * 3);
+    let mut gt_full: Vec<f32> = Vec::with_capacity(count * n_all * 3);
     let mut frames: Vec<FrameMeta> = Vec::with_capacity(total);
-    let mut failure: Option<DataError> = None;
+    let mut grips: Vec<Grip> = Vec::with_capacity(count);
+    let failure: std::cell::RefCell<Option<DataError>> = Default::default();
     let start = Instant::now();
-    sim.run_grips(spec.grips, &mut |event| {
+    let mut on_event = |event: Event<'_>| {
+        let mut failure = failure.borrow_mut();
         if failure.is_some() {
             return;
         }
@@ -78,7 +125,7 @@ pub fn record_episode(
                     match farthest_point_sampling(&mpm.positions(), tracked_count, 0) {
                         Ok(idx) => tracked = idx,
                         Err(e) => {
-                            failure = Some(e.into());
+                            *failure = Some(e.into());
                             return;
                         }
                     }
@@ -97,7 +144,7 @@ pub fn record_episode(
                     tools: poses,
                 });
                 if let Err(e) = hook(RecordEvent::Frame(&info, mpm)) {
-                    failure = Some(DataError::Hook(e));
+                    *failure = Some(DataError::Hook(e));
                 }
             }
             Event::GripEnd { grip, mpm } => {
@@ -105,12 +152,20 @@ pub fn record_episode(
                     gt_full.extend_from_slice(p);
                 }
                 if let Err(e) = hook(RecordEvent::GripEnd { grip, mpm }) {
-                    failure = Some(DataError::Hook(e));
+                    *failure = Some(DataError::Hook(e));
                 }
             }
         }
-    })?;
-    if let Some(e) = failure {
+    };
+    for i in 0..count {
+        let grip = draw(i, sim.mpm());
+        sim.run_grip(&grip, &mut on_event)?;
+        grips.push(grip);
+        if failure.borrow().is_some() {
+            break;
+        }
+    }
+    if let Some(e) = failure.into_inner() {
         return Err(e);
     }
     let meta = EpisodeMeta {
@@ -119,7 +174,7 @@ pub fn record_episode(
         seed: spec.seed,
         episode: spec.episode,
         frame_sets: false,
-        grips: spec.grips.to_vec(),
+        grips,
         particles: n_all,
         tracked,
         frames,

@@ -4,7 +4,7 @@
 use std::path::Path;
 
 use robocraft_data::{
-    record_episode, Dataset, Episode, EpisodeMeta, FrameMeta, RecordSpec, SplitParams,
+    record_episode, Dataset, Episode, EpisodeMeta, FrameMeta, GripSource, RecordSpec, SplitParams,
     EPISODE_FORMAT,
 };
 use robocraft_sim::{Grip, GripPhase, Scene};
@@ -172,7 +172,7 @@ fn a_recorded_episode_conserves_its_particles_and_round_trips() {
     let ep = record_episode(
         &RecordSpec {
             scene: &scene,
-            grips: &grips,
+            grips: GripSource::Fixed(&grips),
             seed: Some(1),
             episode: Some(4),
             tracked: 300,
@@ -202,7 +202,7 @@ fn a_recorded_episode_conserves_its_particles_and_round_trips() {
     let e = record_episode(
         &RecordSpec {
             scene: &scene,
-            grips: &bad,
+            grips: GripSource::Fixed(&bad),
             seed: None,
             episode: None,
             tracked: 300,
@@ -212,4 +212,57 @@ fn a_recorded_episode_conserves_its_particles_and_round_trips() {
     .unwrap_err()
     .to_string();
     assert!(e.contains("grip 0"), "{e}");
+}
+
+#[test]
+fn a_shaping_episode_draws_each_grip_from_the_state_and_is_the_same_for_the_same_seed() {
+    let mut scene = Scene::default();
+    scene.object.particles = 800;
+    scene.gripper.close_frames = 6;
+    scene.gripper.open_frames = 2;
+    let policy = robocraft_data::GripPolicy::default();
+    let center = robocraft_data::collect::object_center(&scene).unwrap();
+    let record = |seed: u64| {
+        record_episode(
+            &RecordSpec {
+                scene: &scene,
+                grips: GripSource::Policy {
+                    policy: &policy,
+                    count: 3,
+                    center,
+                },
+                seed: Some(seed),
+                episode: Some(2),
+                tracked: 100,
+            },
+            &mut |_| Ok(()),
+        )
+        .unwrap()
+    };
+    let a = record(11);
+    assert_eq!(a.meta.grips.len(), 3);
+    assert_eq!(a.frames(), 1 + 3 * 8);
+    let b = record(11);
+    assert_eq!(a.meta.grips, b.meta.grips);
+    assert!(a.gt == b.gt, "the same seed gave other particles");
+    assert_ne!(a.meta.grips, record(12).meta.grips);
+    // Each grip is the policy's draw from the state the one before left.
+    let full = a.meta.particles * 3;
+    let mut rng = robocraft_data::GripPolicy::episode_rng(11, 2);
+    let start: Vec<[f32; 3]> = {
+        let sim = robocraft_sim::Simulator::new(&scene).unwrap();
+        sim.mpm().positions()
+    };
+    assert_eq!(
+        policy.next_grip(&mut rng, center, &start, &scene),
+        a.meta.grips[0]
+    );
+    let after_first: Vec<[f32; 3]> = a.gt_full[..full]
+        .chunks(3)
+        .map(|c| [c[0], c[1], c[2]])
+        .collect();
+    assert_eq!(
+        policy.next_grip(&mut rng, center, &after_first, &scene),
+        a.meta.grips[1]
+    );
 }

@@ -6,7 +6,7 @@ use burn::module::{Param, ParamId};
 use burn::optim::{AdamConfig, GradientsParams};
 use burn::prelude::*;
 use rand::{Rng, SeedableRng};
-use robocraft_data::{record_episode, Episode, RecordSpec};
+use robocraft_data::{record_episode, Episode, GripSource, RecordSpec};
 use robocraft_dynamics::config::{ModelConfig, Source};
 use robocraft_dynamics::graph::Relations;
 use robocraft_dynamics::loss::set_losses;
@@ -485,7 +485,7 @@ fn tiny_dataset(root: &Path) {
         let grips = [Grip::new(0.0, 0.0, 0.002, rz, 0.035)];
         let spec = RecordSpec {
             scene: &scene,
-            grips: &grips,
+            grips: GripSource::Fixed(&grips),
             seed: None,
             episode: Some(i),
             tracked: 300,

@@ -43,6 +43,7 @@ pub struct Simulator {
     mpm: Mpm,
     table: TableContact,
     frames: usize,
+    grips: usize,
 }
 
 impl Simulator {
@@ -71,6 +72,7 @@ impl Simulator {
             scene: scene.clone(),
             mpm,
             frames: 0,
+            grips: 0,
         })
     }
 
@@ -195,47 +197,57 @@ impl Simulator {
     /// All grips are validated before the first substep.
     pub fn run_grips(&mut self, grips: &[Grip], on_event: &mut dyn FnMut(Event<'_>)) -> Result<()> {
         for (i, g) in grips.iter().enumerate() {
-            g.validate(i, &self.scene)?;
+            g.validate(self.grips + i, &self.scene)?;
         }
+        for grip in grips {
+            self.run_grip(grip, on_event)?;
+        }
+        Ok(())
+    }
+
+    /// Executes one more grip after those already run, so a policy can choose each grip from
+    /// the state the last one left; frames and grips are numbered on from the earlier ones.
+    pub fn run_grip(&mut self, grip: &Grip, on_event: &mut dyn FnMut(Event<'_>)) -> Result<()> {
+        let gi = self.grips;
+        grip.validate(gi, &self.scene)?;
         let dt = self.scene.material.dt;
         let spf = self.scene.substeps_per_frame();
-        for (gi, grip) in grips.iter().enumerate() {
-            let traj = GripperTrajectory::new(grip, &self.scene);
-            self.approach(&traj)?;
-            if self.frames == 0 {
-                let info = FrameInfo {
-                    index: 0,
-                    time: self.time(),
-                    grip: gi,
-                    phase: GripPhase::Start,
-                    fingers: traj.poses_at(0.0),
-                };
-                on_event(Event::Frame(info, &self.mpm));
-                self.frames = 1;
-            }
-            for j in 0..traj.frames() {
-                for s in 0..spf {
-                    let t = (j * spf + s) as f32 * dt;
-                    let colliders = self.colliders(&traj.poses_at(t), traj.velocities_at(t));
-                    self.mpm.substep(&colliders, self.table);
-                }
-                self.check()?;
-                let info = FrameInfo {
-                    index: self.frames,
-                    time: self.time(),
-                    grip: gi,
-                    phase: traj.phase(j + 1),
-                    fingers: traj.poses_at(((j + 1) * spf) as f32 * dt),
-                };
-                on_event(Event::Frame(info, &self.mpm));
-                self.frames += 1;
-            }
-            self.withdraw(&traj)?;
-            on_event(Event::GripEnd {
+        let traj = GripperTrajectory::new(grip, &self.scene);
+        self.approach(&traj)?;
+        if self.frames == 0 {
+            let info = FrameInfo {
+                index: 0,
+                time: self.time(),
                 grip: gi,
-                mpm: &self.mpm,
-            });
+                phase: GripPhase::Start,
+                fingers: traj.poses_at(0.0),
+            };
+            on_event(Event::Frame(info, &self.mpm));
+            self.frames = 1;
         }
+        for j in 0..traj.frames() {
+            for s in 0..spf {
+                let t = (j * spf + s) as f32 * dt;
+                let colliders = self.colliders(&traj.poses_at(t), traj.velocities_at(t));
+                self.mpm.substep(&colliders, self.table);
+            }
+            self.check()?;
+            let info = FrameInfo {
+                index: self.frames,
+                time: self.time(),
+                grip: gi,
+                phase: traj.phase(j + 1),
+                fingers: traj.poses_at(((j + 1) * spf) as f32 * dt),
+            };
+            on_event(Event::Frame(info, &self.mpm));
+            self.frames += 1;
+        }
+        self.withdraw(&traj)?;
+        self.grips += 1;
+        on_event(Event::GripEnd {
+            grip: gi,
+            mpm: &self.mpm,
+        });
         Ok(())
     }
 }

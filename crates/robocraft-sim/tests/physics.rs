@@ -102,7 +102,10 @@ fn lowest_when_closed(scene: &Scene) -> f32 {
     sim.run_grips(&[centre_pinch()], &mut |e| {
         if let Event::Frame(info, mpm) = e {
             if info.index == scene.gripper.close_frames {
-                lowest = mpm.positions().iter().fold(f32::INFINITY, |m, p| m.min(p[2]));
+                lowest = mpm
+                    .positions()
+                    .iter()
+                    .fold(f32::INFINITY, |m, p| m.min(p[2]));
             }
         }
     })

@@ -10,7 +10,8 @@ use anyhow::{Context, Result};
 use clap::Args;
 use indicatif::{ProgressBar, ProgressStyle};
 use robocraft_data::{
-    collect_shared, frame_dir, CollectConfig, CollectEvent, CollectSummary, HookError, Shard,
+    collect_shared, frame_dir, CollectConfig, CollectEvent, CollectSummary, GripPolicy, HookError,
+    Shard,
 };
 use robocraft_render::noise::mix;
 use robocraft_render::{
@@ -36,9 +37,15 @@ pub struct CollectArgs {
     /// Render each frame's four RGBD views to `episode_<i>/frames/<t>/`.
     #[arg(long)]
     pub render: bool,
-    /// Grips per episode.
-    #[arg(long, default_value_t = 3)]
-    pub grips_per_episode: usize,
+    /// Grips per episode (the policy's: 5 for `shaping`, the paper's 3 for `centred`).
+    #[arg(long)]
+    pub grips_per_episode: Option<usize>,
+    /// The behaviour policy: `shaping` (grips anywhere on the object's footprint and 1 cm
+    /// past it, closing from 0.5 cm up to its width, each drawn from the state the last one
+    /// left), `centred` (the paper's: within 1.5 cm of the centre, closing to 1.5–3.5 cm), or a
+    /// policy JSON file (`{"kind": "shaping", "margin": …}`; `collect.json`'s `"policy"`).
+    #[arg(long, default_value = "shaping")]
+    pub policy: String,
     /// A preset or scene JSON file.
     #[arg(long, default_value = "default")]
     pub scene: String,
@@ -199,6 +206,20 @@ fn on_event(
     Ok(())
 }
 
+/// A policy by name (`shaping`, `centred`) or from a JSON file.
+pub fn resolve_policy(name: &str) -> Result<GripPolicy> {
+    match name {
+        "shaping" => Ok(GripPolicy::default()),
+        "centred" => Ok(GripPolicy::centred()),
+        path => {
+            let text = std::fs::read_to_string(path).with_context(|| {
+                format!("--policy `{path}` is neither `shaping`, `centred` nor a readable file")
+            })?;
+            serde_json::from_str(&text).with_context(|| format!("{path} is not a grip policy"))
+        }
+    }
+}
+
 /// Runs the collection.
 pub fn run(args: &CollectArgs) -> Result<()> {
     let mut scene = Scene::resolve(&args.scene)
@@ -207,12 +228,17 @@ pub fn run(args: &CollectArgs) -> Result<()> {
         anyhow::ensure!(n > 0, "--particles must be at least 1");
         scene.object.particles = n;
     }
+    let policy = resolve_policy(&args.policy)?;
+    let grips_per_episode = args
+        .grips_per_episode
+        .unwrap_or_else(|| policy.default_grips_per_episode());
     let config = CollectConfig {
         episodes: args.episodes,
         seed: args.seed,
-        grips_per_episode: args.grips_per_episode,
+        grips_per_episode,
+        policy,
+        scene: scene.clone(),
         render: args.render,
-        ..CollectConfig::paper(scene.clone())
     };
     config
         .validate()
@@ -227,7 +253,7 @@ pub fn run(args: &CollectArgs) -> Result<()> {
         .filter(|&i| args.shard.contains(i))
         .count();
     let per_grip = scene.gripper.close_frames + scene.gripper.open_frames;
-    let frames_each = 1 + per_grip * args.grips_per_episode;
+    let frames_each = 1 + per_grip * grips_per_episode;
     let bar = ProgressBar::new((mine * frames_each) as u64);
     bar.set_style(
         ProgressStyle::with_template(

@@ -5,7 +5,7 @@ use std::path::PathBuf;
 use anyhow::{bail, Context, Result};
 use clap::Args;
 use indicatif::{ProgressBar, ProgressStyle};
-use robocraft_data::{record_episode, RecordEvent, RecordSpec, TRACKED};
+use robocraft_data::{record_episode, GripSource, RecordEvent, RecordSpec, TRACKED};
 use robocraft_sim::grip::finger_shape;
 use robocraft_sim::{ColliderShape, GripList, GripPhase, Scene};
 
@@ -77,7 +77,7 @@ pub fn run(args: &SimulateArgs) -> Result<()> {
     let mut closed_fingers = None;
     let spec = RecordSpec {
         scene: &scene,
-        grips: &grips,
+        grips: GripSource::Fixed(&grips),
         seed: None,
         episode: None,
         tracked: TRACKED,
