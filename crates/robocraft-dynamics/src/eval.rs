@@ -39,6 +39,24 @@ pub struct Example {
     pub observed: Vec<[f32; 3]>,
 }
 
+/// How much of one grip's motion a rollout explains, at the grip's last predicted frame.
+#[derive(Clone, Debug, Serialize)]
+pub struct GripScore {
+    /// Episode name.
+    pub episode: String,
+    /// Grip index within the episode.
+    pub grip: usize,
+    /// Frames predicted ahead at the scored frame.
+    pub step: usize,
+    /// EMD of the prediction to the observed particles, m.
+    pub emd: f64,
+    /// EMD of the grip's first frame held still to them, m: the motion to explain.
+    pub still_emd: f64,
+    /// `1 − emd / still_emd`: 1 for the true motion, 0 for none, below 0 for a prediction worse
+    /// than holding still; `None` where the grip moved nothing (`still_emd` 0).
+    pub explained: Option<f64>,
+}
+
 /// Accuracy of open-loop rollouts over every grip of a set of episodes.
 #[derive(Clone, Debug, Serialize)]
 pub struct EvalReport {
@@ -73,6 +91,11 @@ pub struct EvalReport {
     pub still_hd_parts: [f64; 2],
     /// Means per horizon.
     pub horizon: Vec<HorizonRow>,
+    /// Mean over the grips of the share of the motion explained at the grip's last frame
+    /// ([`GripScore::explained`]; grips that moved nothing left out).
+    pub motion_explained: f64,
+    /// Each grip's last frame scored against holding still.
+    pub per_grip: Vec<GripScore>,
     /// A few frames of the first grip, for pictures.
     #[serde(skip)]
     pub examples: Vec<Example>,
@@ -89,14 +112,43 @@ pub fn evaluate(
     let device = model.device();
     let his = model.config.n_his;
     let stride = model.config.time_step.max(1);
+    let direct = crate::direct::supports(&model.config)
+        .then(|| crate::direct::DirectModel::from_model(model));
+    let mut predict = |e: usize, s: usize, steps: usize| -> Result<Vec<Vec<[f32; 3]>>> {
+        let (past, tool, _) = data.batch(&[(e, s)], his, steps, stride, None, &device);
+        Ok(match &direct {
+            Some(d) => {
+                let (past, tool) = (host_points(&past), host_points(&tool));
+                d.predict(1, &past, &tool, steps)
+            }
+            None => model
+                .rollout(past, tool, steps)
+                .0
+                .iter()
+                .map(to_points)
+                .collect(),
+        })
+    };
+    evaluate_predictions(data, episodes, stride, &mut predict, hook)
+}
+
+/// [`evaluate`] for any predictor: `predict(episode, first_frame, steps)` gives the object's
+/// particles after each of `steps` steps of `stride` frames from a grip's first frame.
+pub fn evaluate_predictions(
+    data: &DynamicsData,
+    episodes: &[usize],
+    stride: usize,
+    predict: &mut dyn FnMut(usize, usize, usize) -> Result<Vec<Vec<[f32; 3]>>>,
+    hook: &mut dyn FnMut(usize),
+) -> Result<EvalReport> {
+    let stride = stride.max(1);
     let mut per_frame: Vec<(usize, [f64; 3])> = Vec::new();
     let mut still = [0.0f64; 3];
     let mut parts = [0.0f64; 2];
     let mut still_parts = [0.0f64; 2];
     let mut examples = Vec::new();
+    let mut per_grip = Vec::new();
     let mut grips = 0;
-    let direct = crate::direct::supports(&model.config)
-        .then(|| crate::direct::DirectModel::from_model(model));
     for (done, &e) in episodes.iter().enumerate() {
         let ep = &data.episodes[e];
         let mut starts: Vec<usize> = ep.grip_start.clone();
@@ -107,19 +159,13 @@ pub fn evaluate(
                 continue;
             }
             grips += 1;
-            let (past, tool, _) = data.batch(&[(e, s)], his, steps, stride, None, &device);
-            let pred: Vec<Vec<[f32; 3]>> = match &direct {
-                Some(d) => {
-                    let (past, tool) = (host_points(&past), host_points(&tool));
-                    d.predict(1, &past, &tool, steps)
-                }
-                None => model
-                    .rollout(past, tool, steps)
-                    .0
-                    .iter()
-                    .map(to_points)
-                    .collect(),
-            };
+            let pred = predict(e, s, steps)?;
+            if pred.len() != steps {
+                return Err(crate::error::DynamicsError::Config(format!(
+                    "the predictor gave {} frames for {steps} steps",
+                    pred.len()
+                )));
+            }
             type FrameScores = ([f64; 3], [f64; 2], [f64; 3], [f64; 2]);
             let scores: Vec<Result<FrameScores>> = pred
                 .par_iter()
@@ -138,6 +184,17 @@ pub fn evaluate(
             for (k, sc) in scores.into_iter().enumerate() {
                 let (model_score, model_parts, still_score, st_parts) = sc?;
                 per_frame.push(((k + 1) * stride, model_score));
+                if k + 1 == steps {
+                    let (emd, still_emd) = (model_score[1], still_score[1]);
+                    per_grip.push(GripScore {
+                        episode: ep.name.clone(),
+                        grip: g,
+                        step: steps * stride,
+                        emd,
+                        still_emd,
+                        explained: (still_emd > 0.0).then(|| 1.0 - emd / still_emd),
+                    });
+                }
                 for (acc, v) in still.iter_mut().zip(still_score) {
                     *acc += v;
                 }
@@ -199,6 +256,8 @@ pub fn evaluate(
         row.emd /= c;
         row.hd /= c;
     }
+    let explained: Vec<f64> = per_grip.iter().filter_map(|g| g.explained).collect();
+    let motion_explained = explained.iter().sum::<f64>() / explained.len().max(1) as f64;
     Ok(EvalReport {
         cd,
         emd,
@@ -214,6 +273,8 @@ pub fn evaluate(
         still: still.map(|v| v / n),
         still_hd_parts: still_parts.map(|v| v / n),
         horizon,
+        motion_explained,
+        per_grip,
         examples,
     })
 }

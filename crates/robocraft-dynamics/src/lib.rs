@@ -28,7 +28,7 @@ pub mod train;
 pub use config::{GnnConfig, LossKind, ModelConfig, Normalization, Source, TrainConfig};
 pub use data::DynamicsData;
 pub use error::{DynamicsError, Result};
-pub use eval::{evaluate, EvalReport};
+pub use eval::{evaluate, evaluate_predictions, EvalReport, GripScore};
 pub use model::{from_points, to_points, DynamicsModel, Gnn};
 pub use store::{load_model, save_model};
 pub use tools::{every_time_step, grip_tool_trajectory, ToolPoints};

@@ -721,11 +721,96 @@ fn a_model_that_moves_nothing_scores_the_still_baseline() {
     }
     // The grips move the block: holding it still is wrong by more at the end than at the start.
     assert!(report.horizon[39].emd > report.horizon[0].emd);
+    // It explains none of any grip's motion.
+    assert_eq!(report.per_grip.len(), 3);
+    assert!(
+        report.motion_explained.abs() < 1e-9,
+        "{}",
+        report.motion_explained
+    );
+    for g in &report.per_grip {
+        assert_eq!(g.step, 40);
+        assert!(
+            g.still_emd > 0.0 && g.explained.unwrap().abs() < 1e-9,
+            "{g:?}"
+        );
+    }
     assert!(
         report.spacing > 0.006 && report.spacing < 0.0075,
         "{}",
         report.spacing
     );
+}
+
+#[test]
+fn a_predictor_of_the_true_motion_explains_all_of_it() {
+    let dir = tempfile::tempdir().unwrap();
+    let data_dir = dir.path().join("data");
+    tiny_dataset(&data_dir);
+    let config = GnnConfig::default();
+    let data = robocraft_dynamics::DynamicsData::open(&[data_dir], Source::Gt, &config).unwrap();
+    for stride in [1, 4] {
+        let mut truth = |e: usize, s: usize, steps: usize| {
+            let ep = &data.episodes[e];
+            Ok((1..=steps)
+                .map(|k| ep.object_at(s + k * stride).to_vec())
+                .collect())
+        };
+        let report = robocraft_dynamics::evaluate_predictions(
+            &data,
+            &[0, 1, 2],
+            stride,
+            &mut truth,
+            &mut |_| {},
+        )
+        .unwrap();
+        assert!(
+            (report.motion_explained - 1.0).abs() < 1e-12,
+            "{}",
+            report.motion_explained
+        );
+        assert!(report.cd.abs() < 1e-12 && report.emd.abs() < 1e-12);
+        // Halfway between the first frame and the truth, particle by particle: part of the
+        // motion, neither none nor all of it (the EMD need not halve exactly, since the optimal
+        // matching of the halfway cloud may differ from the tracking).
+        let mut half = |e: usize, s: usize, steps: usize| {
+            let ep = &data.episodes[e];
+            let first = ep.object_at(s);
+            Ok((1..=steps)
+                .map(|k| {
+                    let t = ep.object_at(s + k * stride);
+                    first
+                        .iter()
+                        .zip(t)
+                        .map(|(a, b)| [0, 1, 2].map(|i| 0.5 * (a[i] + b[i])))
+                        .collect()
+                })
+                .collect())
+        };
+        let report = robocraft_dynamics::evaluate_predictions(
+            &data,
+            &[0, 1, 2],
+            stride,
+            &mut half,
+            &mut |_| {},
+        )
+        .unwrap();
+        assert!(
+            report.motion_explained >= 0.5 - 1e-6,
+            "{}",
+            report.motion_explained
+        );
+        // A predictor that gives the wrong number of frames is refused.
+        let mut short = |_: usize, _: usize, _: usize| Ok(Vec::new());
+        assert!(robocraft_dynamics::evaluate_predictions(
+            &data,
+            &[0],
+            stride,
+            &mut short,
+            &mut |_| {}
+        )
+        .is_err());
+    }
 }
 
 #[test]

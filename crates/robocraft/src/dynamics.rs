@@ -434,6 +434,8 @@ pub fn run_eval(args: &EvalArgs) -> Result<()> {
         "spacing": s, "frames": report.frames, "episodes": report.episodes, "grips": report.grips,
         "split": args.split, "on": source,
         "motion_floor": floor,
+        "motion_explained": report.motion_explained,
+        "per_grip": report.per_grip,
         "horizon": report.horizon,
     });
     robocraft_geom::io::write_atomic(
@@ -476,6 +478,15 @@ pub fn run_eval(args: &EvalArgs) -> Result<()> {
             report.still[2] / s,
             report.still_hd_parts[0] / s,
             report.still_hd_parts[1] / s
+        );
+        let last = |k: fn(&robocraft_dynamics::GripScore) -> f64| {
+            report.per_grip.iter().map(k).sum::<f64>() / report.per_grip.len().max(1) as f64 / s
+        };
+        println!(
+            "  share of a grip's motion explained at its last frame (1 - EMD to the truth / EMD held still): {:.3} (EMD {:.3} against {:.3} held still, spacings)",
+            report.motion_explained,
+            last(|g| g.emd),
+            last(|g| g.still_emd)
         );
         if let Some(f) = &floor {
             let g = |k: &str| f[k].as_f64().unwrap_or(f64::NAN);

@@ -160,6 +160,23 @@ fn train_then_eval_on_a_tiny_collection() {
     }
     // One grip of 40 frames an episode: 40 predicted frames each.
     assert_eq!(v["frames"], 120);
+    // Each grip's share of the motion explained, and their mean.
+    let grips = v["per_grip"].as_array().unwrap();
+    assert_eq!(grips.len(), 3, "{v}");
+    let mean = grips
+        .iter()
+        .map(|g| g["explained"].as_f64().unwrap())
+        .sum::<f64>()
+        / 3.0;
+    assert!(
+        (mean - v["motion_explained"].as_f64().unwrap()).abs() < 1e-12,
+        "{v}"
+    );
+    for g in grips {
+        let (e, st) = (g["emd"].as_f64().unwrap(), g["still_emd"].as_f64().unwrap());
+        let x = g["explained"].as_f64().unwrap();
+        assert!((x - (1.0 - e / st)).abs() < 1e-12 && g["step"] == 40, "{g}");
+    }
     // Errors grow with the horizon on average: the last step is no better than the first.
     let h = v["horizon"].as_array().unwrap();
     assert!(h.last().unwrap()["emd"].as_f64() >= h[0]["emd"].as_f64());
