@@ -12,6 +12,7 @@
 //! - [`direct`]: the same network's forward and backward on host buffers, for fast training.
 //! - [`loss`]: CD, EMD and HD as differentiable losses.
 //! - [`data`], [`train`](mod@train), [`eval`], [`store`]: samples, training, evaluation, model folders.
+#![warn(missing_docs)]
 
 pub mod config;
 pub mod data;

@@ -3,6 +3,7 @@
 //! operations perception and the dynamics model are built on.
 //!
 //! Units are SI (metres); frames follow DESIGN.md (world z up, OpenCV cameras).
+#![warn(missing_docs)]
 
 pub mod camera;
 pub mod cpu;

@@ -1,4 +1,4 @@
-//! Metrics against SciPy's values (`tests/data/expected.json`, see its README), relative 1e-5.
+//! Metrics against SciPy's values (`tests/data/expected.json`, made by `tests/data/make_expected.py`), relative 1e-5.
 
 use std::path::PathBuf;
 

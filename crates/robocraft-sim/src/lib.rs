@@ -3,7 +3,7 @@
 //! [`Scene`] describes the world (domain, material, object, fingers, gripper timing),
 //! [`Simulator`] fills the object with particles and executes [`Grip`]s, reporting recorded
 //! frames; [`solver::Mpm`] is the solver underneath.
-
+#![warn(missing_docs)]
 // Index loops over 3×3 matrices and lanes read like the formulas they implement.
 #![allow(clippy::needless_range_loop)]
 

@@ -10,12 +10,14 @@ use robocraft_sim::{
     SimError, Simulator,
 };
 
-fn testdata(name: &str) -> Option<Vec<[f32; 3]>> {
+/// A golden cloud of `tests/data` (see its README): missing or unreadable, the test fails.
+fn testdata(name: &str) -> Vec<[f32; 3]> {
     let path = Path::new(env!("CARGO_MANIFEST_DIR"))
         .join("tests/data")
         .join(name);
-    let a = read_npy(&path).ok()?;
-    Some(a.data.chunks(3).map(|c| [c[0], c[1], c[2]]).collect())
+    let a = read_npy(&path)
+        .unwrap_or_else(|e| panic!("the golden file {} is unreadable: {e}", path.display()));
+    a.data.chunks(3).map(|c| [c[0], c[1], c[2]]).collect()
 }
 
 fn centre_pinch() -> Grip {
@@ -199,14 +201,13 @@ fn pinch_carves_a_lasting_groove_like_the_reference() {
         "{:.2} % inside after",
         inside_after * 100.0
     );
-    if let Some(reference) = testdata("pinch_center_after.npy") {
-        let ours = inside_closed_fingers(&scene, &grip, &after, 0.0);
-        let theirs = inside_closed_fingers(&scene, &grip, &reference, 0.0);
-        assert!(
-            (ours - theirs).abs() < 0.01,
-            "rim inside the fingers: {ours} here, {theirs} in the reference"
-        );
-    }
+    let reference = testdata("pinch_center_after.npy");
+    let ours = inside_closed_fingers(&scene, &grip, &after, 0.0);
+    let theirs = inside_closed_fingers(&scene, &grip, &reference, 0.0);
+    assert!(
+        (ours - theirs).abs() < 0.01,
+        "rim inside the fingers: {ours} here, {theirs} in the reference"
+    );
 
     let (v0, v1) = (
         occupied_voxels(&before, 0.002),
@@ -234,31 +235,28 @@ fn pinch_carves_a_lasting_groove_like_the_reference() {
     assert!(f0 > 0.4 && f1 < 0.2, "strip fraction {f0} -> {f1}");
     // Two samplings of one shape are a Chamfer distance apart by their spacing alone, so the
     // pinched blocks are compared against that floor (the pinch itself moves the block 3 mm).
-    if let (Some(ref_before), Some(ref_after)) = (
-        testdata("pinch_center_before.npy"),
-        testdata("pinch_center_after.npy"),
-    ) {
-        let floor = robocraft_geom::chamfer(&before, &ref_before).unwrap();
-        let cd = robocraft_geom::chamfer(&after, &ref_after).unwrap();
-        let moved = robocraft_geom::chamfer(&before, &after).unwrap();
-        eprintln!(
-            "CD floor {:.2} mm, to the reference after {:.2} mm, moved {:.2} mm",
-            floor * 1e3,
-            cd * 1e3,
-            moved * 1e3
-        );
-        assert!(
-            cd < floor + 0.3e-3,
-            "Chamfer to the reference's pinched block {:.2} mm (sampling floor {:.2} mm)",
-            cd * 1e3,
-            floor * 1e3
-        );
-        assert!(
-            (moved - 3.1e-3).abs() < 0.8e-3,
-            "the pinch moved the block {:.2} mm, the reference 3.1 mm",
-            moved * 1e3
-        );
-    }
+    let ref_before = testdata("pinch_center_before.npy");
+    let ref_after = testdata("pinch_center_after.npy");
+    let floor = robocraft_geom::chamfer(&before, &ref_before).unwrap();
+    let cd = robocraft_geom::chamfer(&after, &ref_after).unwrap();
+    let moved = robocraft_geom::chamfer(&before, &after).unwrap();
+    eprintln!(
+        "CD floor {:.2} mm, to the reference after {:.2} mm, moved {:.2} mm",
+        floor * 1e3,
+        cd * 1e3,
+        moved * 1e3
+    );
+    assert!(
+        cd < floor + 0.3e-3,
+        "Chamfer to the reference's pinched block {:.2} mm (sampling floor {:.2} mm)",
+        cd * 1e3,
+        floor * 1e3
+    );
+    assert!(
+        (moved - 3.1e-3).abs() < 0.8e-3,
+        "the pinch moved the block {:.2} mm, the reference 3.1 mm",
+        moved * 1e3
+    );
 }
 
 #[test]
