@@ -1,5 +1,5 @@
 //! `robocraft collect --episodes N --out DIR [--seed S] [--shard I/N] [--render]
-//! [--grips-per-episode K]`: the paper's random-grip data collection.
+//! [--grips-per-episode K] [--policy P]`: random-grip data collection.
 
 use std::path::PathBuf;
 use std::sync::atomic::{AtomicUsize, Ordering};

@@ -224,7 +224,7 @@ pub fn run_train(args: &TrainArgs) -> Result<()> {
             .rev()
             .find(|r| r.best)
             .context("no epoch in the log")?;
-        println!(
+        eprintln!(
             "{}: best epoch {} of {} (valid loss {:.3e}); log {}, curves {}",
             args.out.display(),
             best.epoch,
@@ -445,7 +445,7 @@ pub fn run_eval(args: &EvalArgs) -> Result<()> {
     if args.json {
         println!("{json}");
     } else {
-        println!(
+        eprintln!(
             "{} episodes, {} grips, {} predicted frames ({} split, against {})",
             report.episodes,
             report.grips,
@@ -458,7 +458,7 @@ pub fn run_eval(args: &EvalArgs) -> Result<()> {
             ("EMD", report.emd, report.emd_std),
             ("HD ", report.hd, report.hd_std),
         ] {
-            println!(
+            eprintln!(
                 "  {name} {:.5} ± {:.5} m   {:.3} ± {:.3} spacings",
                 m,
                 sd,
@@ -466,12 +466,12 @@ pub fn run_eval(args: &EvalArgs) -> Result<()> {
                 sd / s
             );
         }
-        println!(
+        eprintln!(
             "  HD's parts: {:.3} from the worst predicted particle to the observed ones, {:.3} from the worst observed one to the predicted (spacings)",
             report.hd_parts[0] / s,
             report.hd_parts[1] / s
         );
-        println!(
+        eprintln!(
             "  no motion at all (the grip's first frame held): CD {:.3}, EMD {:.3}, HD {:.3} ({:.3} + {:.3}) spacings",
             report.still[0] / s,
             report.still[1] / s,
@@ -482,7 +482,7 @@ pub fn run_eval(args: &EvalArgs) -> Result<()> {
         let last = |k: fn(&robocraft_dynamics::GripScore) -> f64| {
             report.per_grip.iter().map(k).sum::<f64>() / report.per_grip.len().max(1) as f64 / s
         };
-        println!(
+        eprintln!(
             "  share of a grip's motion explained at its last frame (1 - EMD to the truth / EMD held still): {:.3} (EMD {:.3} against {:.3} held still, spacings)",
             report.motion_explained,
             last(|g| g.emd),
@@ -491,7 +491,7 @@ pub fn run_eval(args: &EvalArgs) -> Result<()> {
         if let Some(f) = &floor {
             let g = |k: &str| f[k].as_f64().unwrap_or(f64::NAN);
             let part = |k: &str| f["hd_parts_s"][k].as_f64().unwrap_or(f64::NAN);
-            println!(
+            eprintln!(
                 "  motion floor of these frames (each grip's first carried along the true motion): CD {:.3}, EMD {:.3}, HD {:.3} ({:.3} + {:.3}) spacings",
                 g("cd_s"),
                 g("emd_s"),
@@ -500,7 +500,7 @@ pub fn run_eval(args: &EvalArgs) -> Result<()> {
                 part("observed")
             );
         }
-        println!(
+        eprintln!(
             "  (spacing {:.2} mm) pictures in {}",
             1e3 * s,
             out.display()

@@ -30,7 +30,7 @@ enum Command {
     Metrics(metrics::MetricsArgs),
     /// Run grips in the MPM simulator and write an episode (gt.npy, tools.npy, episode.json).
     Simulate(simulate::SimulateArgs),
-    /// Random-grip data collection: episodes of the paper's behaviour policy, optionally rendered.
+    /// Data collection: episodes of random grips (the shaping policy, or the paper's centred one), optionally rendered.
     Collect(collect::CollectArgs),
     /// RGBD frame sets to 300 particles: one frame set, or every frame of a data root.
     Perceive(perceive::PerceiveArgs),

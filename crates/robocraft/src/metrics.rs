@@ -48,15 +48,15 @@ pub fn run(args: &MetricsArgs) -> Result<()> {
             serde_json::json!({"cd": cd, "emd": emd, "hd": hd, "n_a": a.len(), "n_b": b.len()})
         );
     } else {
-        println!("points  {} vs {}", a.len(), b.len());
-        println!("cd      {cd:.6} m   (Chamfer: mean nearest distance, both ways, summed)");
+        eprintln!("points  {} vs {}", a.len(), b.len());
+        eprintln!("cd      {cd:.6} m   (Chamfer: mean nearest distance, both ways, summed)");
         match emd {
-            Some(e) => println!(
+            Some(e) => eprintln!(
                 "emd     {e:.6} m   (Earth Mover's: mean distance of the optimal matching)"
             ),
-            None => println!("emd     skipped"),
+            None => eprintln!("emd     skipped"),
         }
-        println!("hd      {hd:.6} m   (Hausdorff: largest nearest distance, both ways, summed)");
+        eprintln!("hd      {hd:.6} m   (Hausdorff: largest nearest distance, both ways, summed)");
     }
     Ok(())
 }

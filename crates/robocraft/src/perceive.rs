@@ -573,16 +573,16 @@ pub fn eval(args: &EvalPerceptionArgs) -> Result<()> {
         obj.insert("true".into(), truth);
         println!("{}", serde_json::Value::Object(obj));
     } else {
-        println!(
+        eprintln!(
             "particle spacing s = {:.2} mm; against the true particles:",
             s * 1e3
         );
-        println!(
+        eprintln!(
             "method  frames  CD (mm)        EMD (mm)       HD (mm)         CD / s         EMD / s        HD / s"
         );
         for (name, r) in &results {
             let g = |k: &str| r[k].as_f64().unwrap_or(f64::NAN);
-            println!(
+            eprintln!(
                 "{name:<7} {:>6}  {:.2} ± {:.2}    {:.2} ± {:.2}    {:.2} ± {:.2}    {:.3} ± {:.3}  {:.3} ± {:.3}  {:.3} ± {:.3}",
                 r["frames"],
                 g("cd") * 1e3,
@@ -599,13 +599,13 @@ pub fn eval(args: &EvalPerceptionArgs) -> Result<()> {
                 g("hd_s_std")
             );
         }
-        println!("frame to frame, CD / s between frames 1 and 4 apart:");
+        eprintln!("frame to frame, CD / s between frames 1 and 4 apart:");
         let rows = results.iter().map(|(k, v)| (k.as_str(), v));
         for (name, r) in rows.chain(std::iter::once(("true", &truth))) {
             let g = |k: &str| r[k].as_f64().unwrap_or(f64::NAN);
-            println!("{name:<7} {:.3} / {:.3}", g("step1_cd_s"), g("step4_cd_s"));
+            eprintln!("{name:<7} {:.3} / {:.3}", g("step1_cd_s"), g("step4_cd_s"));
         }
-        println!(
+        eprintln!(
             "against the perceived frames, every {} frames of each grip from its first, CD / EMD / HD / s:",
             args.time_step
         );
@@ -623,7 +623,7 @@ pub fn eval(args: &EvalPerceptionArgs) -> Result<()> {
             ] {
                 let g = |k: &str| r[key][k].as_f64().unwrap_or(f64::NAN);
                 let part = |k: &str| r[key]["hd_parts_s"][k].as_f64().unwrap_or(f64::NAN);
-                println!(
+                eprintln!(
                     "{name:<7} {:.3} / {:.3} / {:.3} ({:.3} + {:.3})  {what}",
                     g("cd_s"),
                     g("emd_s"),
@@ -644,7 +644,7 @@ pub fn eval(args: &EvalPerceptionArgs) -> Result<()> {
                     )
                 })
                 .collect();
-            println!(
+            eprintln!(
                 "{name:<7} the motion floor's HD / s by frames since the grip's first: {}",
                 by_step.join(", ")
             );

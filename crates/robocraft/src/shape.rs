@@ -51,16 +51,16 @@ pub struct ShapeSettings {
     pub model: Vec<PathBuf>,
     /// How several models' costs of a plan combine: mean, or worst (a plan looks good only if
     /// every model predicts it does).
-    #[arg(long, default_value = "mean")]
-    pub ensemble: String,
+    #[arg(long, value_enum, default_value_t = EnsembleArg::Mean)]
+    pub ensemble: EnsembleArg,
     /// Planner: rs-lbfgs (the paper's), rs, cem, gd, lbfgs, random (no model), or sim (random
     /// shooting through the MPM simulator itself).
-    #[arg(long, default_value = "rs-lbfgs")]
-    pub planner: String,
+    #[arg(long, value_enum, default_value_t = PlannerArg::RsLbfgs)]
+    pub planner: PlannerArg,
     /// How the object is observed between grips: perception (cameras and the perception
     /// pipeline) or gt (the simulator's particles).
-    #[arg(long, default_value = "perception")]
-    pub observe: String,
+    #[arg(long, value_enum, default_value_t = ObserveArg::Perception)]
+    pub observe: ObserveArg,
     /// Grips executed at most.
     #[arg(long, default_value_t = 5)]
     pub max_grips: usize,
@@ -122,27 +122,75 @@ struct Shaper {
     model_dirs: Vec<PathBuf>,
 }
 
-fn parse_planner(name: &str) -> Result<(PlannerKind, bool)> {
-    if name == "sim" {
-        return Ok((PlannerKind::Rs, true));
+/// `--planner`: a planner through the learned model, or random shooting through the simulator.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
+pub enum PlannerArg {
+    /// Random shooting refined by L-BFGS (the paper's).
+    RsLbfgs,
+    /// Random shooting.
+    Rs,
+    /// The cross-entropy method.
+    Cem,
+    /// Projected gradient descent (Adam).
+    Gd,
+    /// Projected L-BFGS.
+    Lbfgs,
+    /// Uniform grips, no model.
+    Random,
+    /// Random shooting through the MPM simulator itself.
+    Sim,
+}
+
+impl PlannerArg {
+    /// The planner and whether it plans through the simulator.
+    fn kind(self) -> (PlannerKind, bool) {
+        match self {
+            PlannerArg::RsLbfgs => (PlannerKind::RsLbfgs, false),
+            PlannerArg::Rs => (PlannerKind::Rs, false),
+            PlannerArg::Cem => (PlannerKind::Cem, false),
+            PlannerArg::Gd => (PlannerKind::Gd, false),
+            PlannerArg::Lbfgs => (PlannerKind::Lbfgs, false),
+            PlannerArg::Random => (PlannerKind::Random, false),
+            PlannerArg::Sim => (PlannerKind::Rs, true),
+        }
     }
-    match PlannerKind::parse(name) {
-        Some(k) => Ok((k, false)),
-        None => bail!(
-            "--planner `{name}` is not a planner; choose one of rs-lbfgs, rs, cem, gd, lbfgs, random, sim"
-        ),
+}
+
+/// `--observe`: how the object is seen between grips.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
+pub enum ObserveArg {
+    /// Cameras and the perception pipeline.
+    Perception,
+    /// The simulator's particles.
+    Gt,
+}
+
+impl ObserveArg {
+    fn name(self) -> &'static str {
+        match self {
+            ObserveArg::Perception => "perception",
+            ObserveArg::Gt => "gt",
+        }
     }
+}
+
+/// `--ensemble`: how several models' costs of a plan combine.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
+pub enum EnsembleArg {
+    /// Their mean.
+    Mean,
+    /// The highest.
+    Worst,
 }
 
 impl Shaper {
     fn new(settings: &ShapeSettings) -> Result<Shaper> {
         let scene = Scene::resolve(&settings.scene)
             .with_context(|| format!("loading the scene `{}`", settings.scene))?;
-        let (kind, use_sim) = parse_planner(&settings.planner)?;
-        let observe = match settings.observe.as_str() {
-            "perception" => Observe::Perception,
-            "gt" => Observe::Gt,
-            o => bail!("--observe `{o}` must be perception or gt"),
+        let (kind, use_sim) = settings.planner.kind();
+        let observe = match settings.observe {
+            ObserveArg::Perception => Observe::Perception,
+            ObserveArg::Gt => Observe::Gt,
         };
         let needs_model = !use_sim && kind != PlannerKind::Random;
         let model_dirs = if !needs_model {
@@ -193,8 +241,10 @@ impl Shaper {
         mpc.action_space
             .validate(scene.gripper.opening)
             .context("checking --center-reach")?;
-        let combine = Combine::parse(&settings.ensemble)
-            .with_context(|| format!("--ensemble `{}` must be mean or worst", settings.ensemble))?;
+        let combine = match settings.ensemble {
+            EnsembleArg::Mean => Combine::Mean,
+            EnsembleArg::Worst => Combine::Worst,
+        };
         Ok(Shaper {
             scene,
             models,
@@ -532,8 +582,8 @@ pub struct BenchmarkArgs {
     pub targets: String,
     /// The optimiser comparison: these planners (comma-separated, e.g. rs,cem,gd,lbfgs,rs-lbfgs)
     /// each plan from the initial object toward every target at the same budget, three seeds.
-    #[arg(long, value_delimiter = ',')]
-    pub planners: Vec<String>,
+    #[arg(long, value_enum, value_delimiter = ',')]
+    pub planners: Vec<PlannerArg>,
     /// Only targets i with i % N = I (I/N), so shards on many machines fill one folder.
     #[arg(long, default_value = "0/1")]
     pub shard: robocraft_data::collect::Shard,
@@ -624,7 +674,7 @@ pub fn run_benchmark(args: &BenchmarkArgs) -> Result<()> {
     let five = stats(&|v| PAPER_FIVE.contains(&v["target"].as_str().unwrap_or("")));
     let results = serde_json::json!({
         "planner": shaper.planner_name(),
-        "observe": args.settings.observe,
+        "observe": args.settings.observe.name(),
         "budget": shaper.planner.budget,
         "seconds": total.elapsed().as_secs_f64(),
         "all": all,
@@ -636,7 +686,7 @@ pub fn run_benchmark(args: &BenchmarkArgs) -> Result<()> {
     md.push_str(&format!(
         "# Shaping benchmark: planner {}, observe {}, budget {} rollouts\n\nDistances in particle spacings ({:.2} mm), final true state against the target.\n\n| target | grips | CD | EMD | HD | CD before | EMD before | plan s/grip |\n|---|---|---|---|---|---|---|---|\n",
         shaper.planner_name(),
-        args.settings.observe,
+        args.settings.observe.name(),
         shaper.planner.budget,
         shaper.spacing * 1e3
     ));
@@ -708,10 +758,9 @@ fn compare_planners(args: &BenchmarkArgs, shaper: &Shaper, names: &[String]) -> 
     let kinds: Vec<PlannerKind> = args
         .planners
         .iter()
-        .map(|p| {
-            PlannerKind::parse(p).with_context(|| {
-                format!("--planners: `{p}` is not a planner (rs, cem, gd, lbfgs, rs-lbfgs, random)")
-            })
+        .map(|p| match p.kind() {
+            (_, true) => bail!("--planners compares planners through the learned model, not sim"),
+            (k, false) => Ok(k),
         })
         .collect::<Result<_>>()?;
     let model = match shaper.models.as_slice() {

@@ -168,3 +168,42 @@ fn a_bad_shard_is_a_usage_error() {
     assert_eq!(o.status.code(), Some(2));
     assert!(String::from_utf8_lossy(&o.stderr).contains("0 <= I < N"));
 }
+
+#[test]
+fn the_policy_is_recorded_and_bad_policies_are_refused_naming_the_field() {
+    let root = temp_dir("collect-policy");
+    // The default is the shaping policy; collect.json records it.
+    let out = root.join("shaping");
+    let o = collect(&out, &[]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let config: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("collect.json")).unwrap()).unwrap();
+    assert_eq!(config["policy"]["kind"], "shaping", "{config}");
+    // The paper's policy by name; its settings are other settings for the same folder.
+    let o = collect(&out, &["--policy", "centred"]);
+    assert_eq!(o.status.code(), Some(1));
+    assert!(String::from_utf8_lossy(&o.stderr).contains("policy"));
+    // A policy file: a bad value and an unknown field are each named.
+    for (text, needle) in [
+        (
+            r#"{"kind": "shaping", "margin": 0.01, "rz": [0, 3], "d_min": -0.01, "band": 0.01, "z": 0.002}"#,
+            "d_min",
+        ),
+        (
+            r#"{"kind": "centred", "center_offset": 0.01, "rz": [0, 3], "d": [0.01, 0.02], "z": 0.002, "tilt": 1}"#,
+            "tilt",
+        ),
+        (r#"{"kind": "spiral"}"#, "spiral"),
+    ] {
+        let file = root.join("policy.json");
+        std::fs::write(&file, text).unwrap();
+        let o = collect(&root.join("other"), &["--policy", file.to_str().unwrap()]);
+        assert_eq!(o.status.code(), Some(1), "{text}");
+        let err = String::from_utf8_lossy(&o.stderr);
+        assert!(err.contains(needle), "{needle}: {err}");
+    }
+    let o = collect(&root.join("other"), &["--policy", "nowhere.json"]);
+    assert_eq!(o.status.code(), Some(1));
+    assert!(String::from_utf8_lossy(&o.stderr).contains("nowhere.json"));
+    std::fs::remove_dir_all(root).ok();
+}

@@ -63,7 +63,13 @@ fn readme_example_runs() {
         "{}",
         String::from_utf8_lossy(&out.stderr)
     );
-    let text = String::from_utf8_lossy(&out.stdout);
+    // Human-readable reports go to stderr; stdout carries only --json output.
+    assert!(
+        out.stdout.is_empty(),
+        "{}",
+        String::from_utf8_lossy(&out.stdout)
+    );
+    let text = String::from_utf8_lossy(&out.stderr);
     assert!(
         text.contains("cd") && text.contains("emd") && text.contains("hd"),
         "{text}"

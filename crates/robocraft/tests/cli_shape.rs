@@ -225,13 +225,26 @@ fn shape_explains_bad_targets_models_and_planners() {
         stderr(&out)
     );
 
-    let out = run(&["--target", "C", "--model", &model, "--ensemble", "median"]);
-    assert_eq!(out.status.code(), Some(1));
-    assert!(stderr(&out).contains("median"), "{}", stderr(&out));
-
-    let out = run(&["--target", "C", "--model", &model, "--planner", "annealing"]);
-    assert_eq!(out.status.code(), Some(1));
-    assert!(stderr(&out).contains("annealing"), "{}", stderr(&out));
+    // Enumerated flags are bad usage (exit 2), with clap's list of the possible values.
+    for (flag, value, choice) in [
+        ("--ensemble", "median", "worst"),
+        ("--planner", "annealing", "rs-lbfgs"),
+        ("--observe", "lidar", "perception"),
+    ] {
+        let out = run(&["--target", "C", "--model", &model, flag, value]);
+        assert_eq!(out.status.code(), Some(2), "{flag} {value}");
+        let err = stderr(&out);
+        assert!(err.contains(value) && err.contains(choice), "{err}");
+    }
+    let out = robocraft(&[
+        "benchmark",
+        "--out",
+        dir.to_str().unwrap(),
+        "--planners",
+        "rs,sa",
+    ]);
+    assert_eq!(out.status.code(), Some(2));
+    assert!(stderr(&out).contains("'sa'"), "{}", stderr(&out));
 
     let out = run(&["--target", "C", "--model", &model, "--center-reach=-0.01"]);
     assert_eq!(out.status.code(), Some(1));
