@@ -9,7 +9,7 @@ use crate::episode::{DataError, Episode, EpisodeMeta, FrameMeta, EPISODE_FORMAT}
 use crate::policy::GripPolicy;
 
 /// Particles tracked in `gt.npy`: the paper's 300.
-pub const TRACKED: usize = 300;
+pub const TRACKED: usize = robocraft_geom::PARTICLES;
 
 /// What a recording reports to its caller while it runs.
 pub enum RecordEvent<'a> {

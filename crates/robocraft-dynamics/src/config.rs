@@ -56,7 +56,7 @@ fn one() -> usize {
 impl Default for GnnConfig {
     fn default() -> Self {
         GnnConfig {
-            particles: 300,
+            particles: robocraft_geom::PARTICLES,
             n_his: 4,
             hidden: 150,
             pstep: 2,

@@ -166,12 +166,10 @@ impl DynamicsData {
                     )));
                 }
                 if spacing.is_none() {
-                    let filled = robocraft_sim::objects::fill_object(
-                        &ep.meta.scene.object.shape,
-                        ep.meta.scene.object.particles,
-                    )
-                    .map_err(|e| DynamicsError::Data(format!("{}: {e}", dir.display())))?;
-                    spacing = Some((filled.volume() as f64 / arrays.n as f64).cbrt());
+                    let s =
+                        robocraft_sim::objects::particle_spacing(&ep.meta.scene.object, arrays.n)
+                            .map_err(|e| DynamicsError::Data(format!("{}: {e}", dir.display())))?;
+                    spacing = Some(s);
                 }
                 episodes.push(arrays);
                 dirs.push(dir.clone());

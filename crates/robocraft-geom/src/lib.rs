@@ -17,6 +17,9 @@ pub mod pose;
 pub mod sdf;
 pub mod spatial;
 
+/// The object's particle count of the paper (perceived, tracked, modelled and targeted alike).
+pub const PARTICLES: usize = 300;
+
 pub use camera::{BackProjection, Camera, Intrinsics, Projection};
 pub use error::{GeomError, Result};
 pub use metrics::{chamfer, emd, hausdorff, Emd, EmdWorkspace, Scores};

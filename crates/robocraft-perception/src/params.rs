@@ -170,7 +170,7 @@ impl Default for SamplingParams {
                 neighbors: 40,
                 std_ratio: 1.5,
             },
-            particles: 300,
+            particles: robocraft_geom::PARTICLES,
             seed: 0,
         }
     }

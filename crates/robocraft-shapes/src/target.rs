@@ -40,7 +40,7 @@ impl Default for TargetParams {
             height: 0.025,
             volume: 0.06 * 0.06 * 0.025,
             center: [0.0, 0.0],
-            particles: 300,
+            particles: robocraft_geom::PARTICLES,
             dense_samples: 30_000,
             seed: 0,
         }

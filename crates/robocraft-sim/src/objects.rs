@@ -126,6 +126,14 @@ fn lattice_fill(
     }
 }
 
+/// The particle spacing `(V / N)^(1/3)`, m, of `particles` particles standing for the object
+/// of `spec` (its volume as filled with its own particle count): the unit DESIGN.md's
+/// figures are given in (6.7 mm for the default block at 300 particles).
+pub fn particle_spacing(spec: &crate::scene::ObjectSpec, particles: usize) -> Result<f64> {
+    let filled = fill_object(&spec.shape, spec.particles)?;
+    Ok((filled.volume() as f64 / particles.max(1) as f64).cbrt())
+}
+
 /// Fills `shape` with about `target` particles.
 pub fn fill_object(shape: &ObjectShape, target: usize) -> Result<FilledObject> {
     match shape {

@@ -466,11 +466,10 @@ fn read_perceived(path: &Path, ep: &Episode) -> Result<Vec<Vec<[f32; 3]>>> {
 
 /// The particle spacing `(V / N)^(1/3)` of `ep`'s object and tracked particles, m.
 fn object_spacing(ep: &Episode) -> Result<f64> {
-    let filled = robocraft_sim::objects::fill_object(
-        &ep.meta.scene.object.shape,
-        ep.meta.scene.object.particles,
-    )?;
-    Ok((filled.volume() as f64 / ep.tracked() as f64).cbrt())
+    Ok(robocraft_sim::objects::particle_spacing(
+        &ep.meta.scene.object,
+        ep.tracked(),
+    )?)
 }
 
 /// The motion floor of the perceived frames (`perceived.npy`) of the episodes in `dirs`, every

@@ -10,12 +10,13 @@ use robocraft_dynamics::burn::prelude::Device;
 use robocraft_dynamics::load_model;
 use robocraft_geom::io::write_atomic;
 use robocraft_geom::Points;
+use robocraft_geom::PARTICLES;
 use robocraft_planner::{
     grip_of, ActionSpace, Combine, CostWeights, ModelObjective, Mpc, MpcConfig, MpcResult, MpcStep,
     Objective, Observe, PlanWith, Planner, PlannerConfig, PlannerKind, PlanningModel,
 };
 use robocraft_shapes::{canonical_name, resolve_target, target_names, TargetSpec};
-use robocraft_sim::objects::fill_object;
+use robocraft_sim::objects::particle_spacing;
 use robocraft_sim::{FingerShape, GripList, GripperTrajectory, Scene};
 use serde::Serialize;
 
@@ -210,10 +211,8 @@ impl Shaper {
                     .with_context(|| format!("planning with the model {}", dir.display()))
             })
             .collect::<Result<Vec<_>>>()?;
-        let filled = fill_object(&scene.object.shape, scene.object.particles)
+        let spacing = particle_spacing(&scene.object, PARTICLES)
             .context("filling the scene's object to measure its volume")?;
-        let particles = 300usize;
-        let spacing = (filled.volume() as f64 / particles as f64).cbrt();
         let planner = PlannerConfig {
             kind,
             budget: settings.budget.unwrap_or(if use_sim {
@@ -267,12 +266,12 @@ impl Shaper {
     }
 
     fn target(&self, spec: &str) -> Result<TargetSpec> {
-        let params = params_for_scene(&self.scene, 300, None, 0)?;
+        let params = params_for_scene(&self.scene, PARTICLES, None, 0)?;
         let target = resolve_target(spec, &params)
             .with_context(|| format!("reading the target `{spec}`"))?;
-        if target.points().len() != 300 {
+        if target.points().len() != PARTICLES {
             bail!(
-                "the target `{spec}` has {} points; shaping compares 300 particles (EMD needs equal counts)",
+                "the target `{spec}` has {} points; shaping compares {PARTICLES} particles (EMD needs equal counts)",
                 target.points().len()
             );
         }
@@ -283,7 +282,7 @@ impl Shaper {
     fn run(&self, target: &TargetSpec, out: &Path, quiet: bool) -> Result<ShapeReport> {
         std::fs::create_dir_all(out).with_context(|| format!("creating {}", out.display()))?;
         let mut world =
-            robocraft_planner::World::new(&self.scene, self.observe, 300, self.planner.seed)
+            robocraft_planner::World::new(&self.scene, self.observe, PARTICLES, self.planner.seed)
                 .context("starting the simulated world")?;
         let mpc = Mpc {
             config: self.mpc.clone(),
@@ -770,7 +769,7 @@ fn compare_planners(args: &BenchmarkArgs, shaper: &Shaper, names: &[String]) -> 
         [m] => m,
         _ => bail!("the optimiser comparison plans through one model; give one --model"),
     };
-    let world = robocraft_planner::World::new(&shaper.scene, Observe::Gt, 300, 0)?;
+    let world = robocraft_planner::World::new(&shaper.scene, Observe::Gt, PARTICLES, 0)?;
     let start = world.true_particles()?;
     let bounds = shaper.mpc.action_space.bounds(&start)?;
     let mut rows = Vec::new();

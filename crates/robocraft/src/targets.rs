@@ -19,7 +19,7 @@ pub struct TargetsArgs {
     #[arg(long)]
     pub out: PathBuf,
     /// Particles per target (the paper's 300).
-    #[arg(long, default_value_t = 300)]
+    #[arg(long, default_value_t = robocraft_geom::PARTICLES)]
     pub particles: usize,
     /// A preset or scene JSON whose object gives the targets' volume and centre.
     #[arg(long, default_value = "default")]
