@@ -91,9 +91,14 @@ pub struct EvalReport {
     pub still_hd_parts: [f64; 2],
     /// Means per horizon.
     pub horizon: Vec<HorizonRow>,
-    /// Mean over the grips of the share of the motion explained at the grip's last frame
-    /// ([`GripScore::explained`]; grips that moved nothing left out).
+    /// The share of the grips' motion explained at their last frames, pooled: `1 − Σ emd /
+    /// Σ still_emd` over [`EvalReport::per_grip`]. 1 for the true motion, 0 for none. Pooled
+    /// rather than a mean of the grips' shares, which a grip that moves almost nothing (a light
+    /// touch at an edge) sends anywhere.
     pub motion_explained: f64,
+    /// The median of the grips' own shares ([`GripScore::explained`], grips that moved nothing
+    /// left out).
+    pub motion_explained_median: f64,
     /// Each grip's last frame scored against holding still.
     pub per_grip: Vec<GripScore>,
     /// A few frames of the first grip, for pictures.
@@ -256,8 +261,21 @@ pub fn evaluate_predictions(
         row.emd /= c;
         row.hd /= c;
     }
-    let explained: Vec<f64> = per_grip.iter().filter_map(|g| g.explained).collect();
-    let motion_explained = explained.iter().sum::<f64>() / explained.len().max(1) as f64;
+    let (moved, still_moved) = per_grip
+        .iter()
+        .fold((0.0, 0.0), |(a, b), g| (a + g.emd, b + g.still_emd));
+    let motion_explained = if still_moved > 0.0 {
+        1.0 - moved / still_moved
+    } else {
+        0.0
+    };
+    let mut shares: Vec<f64> = per_grip.iter().filter_map(|g| g.explained).collect();
+    shares.sort_by(f64::total_cmp);
+    let motion_explained_median = match shares.len() {
+        0 => 0.0,
+        n if n % 2 == 1 => shares[n / 2],
+        n => 0.5 * (shares[n / 2 - 1] + shares[n / 2]),
+    };
     Ok(EvalReport {
         cd,
         emd,
@@ -274,6 +292,7 @@ pub fn evaluate_predictions(
         still_hd_parts: still_parts.map(|v| v / n),
         horizon,
         motion_explained,
+        motion_explained_median,
         per_grip,
         examples,
     })

@@ -723,11 +723,9 @@ fn a_model_that_moves_nothing_scores_the_still_baseline() {
     assert!(report.horizon[39].emd > report.horizon[0].emd);
     // It explains none of any grip's motion.
     assert_eq!(report.per_grip.len(), 3);
-    assert!(
-        report.motion_explained.abs() < 1e-9,
-        "{}",
-        report.motion_explained
-    );
+    for share in [report.motion_explained, report.motion_explained_median] {
+        assert!(share.abs() < 1e-9, "{share}");
+    }
     for g in &report.per_grip {
         assert_eq!(g.step, 40);
         assert!(
@@ -764,11 +762,9 @@ fn a_predictor_of_the_true_motion_explains_all_of_it() {
             &mut |_| {},
         )
         .unwrap();
-        assert!(
-            (report.motion_explained - 1.0).abs() < 1e-12,
-            "{}",
-            report.motion_explained
-        );
+        for share in [report.motion_explained, report.motion_explained_median] {
+            assert!((share - 1.0).abs() < 1e-12, "{share}");
+        }
         assert!(report.cd.abs() < 1e-12 && report.emd.abs() < 1e-12);
         // Halfway between the first frame and the truth, particle by particle: part of the
         // motion, neither none nor all of it (the EMD need not halve exactly, since the optimal
@@ -795,11 +791,9 @@ fn a_predictor_of_the_true_motion_explains_all_of_it() {
             &mut |_| {},
         )
         .unwrap();
-        assert!(
-            report.motion_explained >= 0.5 - 1e-6,
-            "{}",
-            report.motion_explained
-        );
+        for share in [report.motion_explained, report.motion_explained_median] {
+            assert!((0.3..0.8).contains(&share), "{share}");
+        }
         // A predictor that gives the wrong number of frames is refused.
         let mut short = |_: usize, _: usize, _: usize| Ok(Vec::new());
         assert!(robocraft_dynamics::evaluate_predictions(

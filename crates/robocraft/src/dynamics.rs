@@ -435,6 +435,7 @@ pub fn run_eval(args: &EvalArgs) -> Result<()> {
         "split": args.split, "on": source,
         "motion_floor": floor,
         "motion_explained": report.motion_explained,
+        "motion_explained_median": report.motion_explained_median,
         "per_grip": report.per_grip,
         "horizon": report.horizon,
     });
@@ -483,8 +484,9 @@ pub fn run_eval(args: &EvalArgs) -> Result<()> {
             report.per_grip.iter().map(k).sum::<f64>() / report.per_grip.len().max(1) as f64 / s
         };
         eprintln!(
-            "  share of a grip's motion explained at its last frame (1 - EMD to the truth / EMD held still): {:.3} (EMD {:.3} against {:.3} held still, spacings)",
+            "  share of the grips' motion explained at their last frames (1 - EMD to the truth / EMD held still, pooled): {:.3}, median over grips {:.3} (EMD {:.3} against {:.3} held still, spacings)",
             report.motion_explained,
+            report.motion_explained_median,
             last(|g| g.emd),
             last(|g| g.still_emd)
         );

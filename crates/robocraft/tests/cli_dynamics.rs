@@ -160,16 +160,23 @@ fn train_then_eval_on_a_tiny_collection() {
     }
     // One grip of 40 frames an episode: 40 predicted frames each.
     assert_eq!(v["frames"], 120);
-    // Each grip's share of the motion explained, and their mean.
+    // Each grip's share of the motion explained, and the pooled share.
     let grips = v["per_grip"].as_array().unwrap();
     assert_eq!(grips.len(), 3, "{v}");
-    let mean = grips
+    let total = |k: &str| grips.iter().map(|g| g[k].as_f64().unwrap()).sum::<f64>();
+    let pooled = 1.0 - total("emd") / total("still_emd");
+    assert!(
+        (pooled - v["motion_explained"].as_f64().unwrap()).abs() < 1e-12,
+        "{v}"
+    );
+    let mut shares: Vec<f64> = grips
         .iter()
         .map(|g| g["explained"].as_f64().unwrap())
-        .sum::<f64>()
-        / 3.0;
-    assert!(
-        (mean - v["motion_explained"].as_f64().unwrap()).abs() < 1e-12,
+        .collect();
+    shares.sort_by(f64::total_cmp);
+    assert_eq!(
+        v["motion_explained_median"].as_f64(),
+        Some(shares[1]),
         "{v}"
     );
     for g in grips {
