@@ -199,7 +199,7 @@ fn top_views_match_the_glyph_rasters() {
         assert!(solid >= 0.9, "{}: solid top view IoU {solid:.3}", t.name);
         let particles = t.particle_view(&grid).iou(&reference);
         // 300 particles blur sharp corners and notches; measured worst 0.907 (W), mean 0.952, for
-        // targets as tall as the block (fourteenth session's closing note).
+        // targets as tall as the block.
         assert!(
             particles >= 0.88,
             "{}: particle top view IoU {particles:.3}",
