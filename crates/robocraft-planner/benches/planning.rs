@@ -10,11 +10,12 @@ use robocraft_dynamics::burn::prelude::Device;
 use robocraft_dynamics::direct::Taping;
 use robocraft_dynamics::load_model;
 use robocraft_planner::{
-    ActionSpace, Bounds, CostWeights, ModelObjective, Objective, Observe, Planner, PlannerConfig,
-    PlannerKind, PlanningModel, World,
+    ActionSpace, Bounds, CostWeights, ModelObjective, Objective, Planner, PlannerConfig,
+    PlannerKind, PlanningModel,
 };
 use robocraft_shapes::{build_target, TargetParams};
 use robocraft_sim::Scene;
+use robocraft_world::{Observe, World};
 
 fn main() {
     // The binary's allocator settings (robocraft's main): freed pages are kept, not returned.

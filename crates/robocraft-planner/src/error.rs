@@ -12,12 +12,10 @@ pub enum PlannerError {
     /// The simulator refused a grip or failed.
     #[error(transparent)]
     Sim(#[from] robocraft_sim::SimError),
-    /// Rendering the observation failed.
+    /// The environment failed to execute a grip or to observe the object (rendering,
+    /// perception, a robot).
     #[error(transparent)]
-    Render(#[from] robocraft_render::RenderError),
-    /// Perceiving the observation failed.
-    #[error(transparent)]
-    Perception(#[from] robocraft_perception::PerceptionError),
+    Environment(Box<dyn std::error::Error + Send + Sync>),
     /// A geometry operation (a metric, sampling) failed.
     #[error(transparent)]
     Geom(#[from] robocraft_geom::GeomError),

@@ -8,14 +8,16 @@
 #![warn(missing_docs)]
 
 pub mod action;
+pub mod environment;
 pub mod error;
 pub mod mpc;
 pub mod objective;
 pub mod planners;
 
 pub use action::{grip_of, ActionSpace, Bounds, GripParams, Plan};
+pub use environment::Environment;
 pub use error::{PlannerError, Result};
-pub use mpc::{Mpc, MpcConfig, MpcResult, MpcStep, Observe, PlanWith, Scores, World};
+pub use mpc::{Mpc, MpcConfig, MpcResult, MpcStep, PlanWith, Scores};
 pub use objective::{
     shape_cost, Combine, CostWeights, EnsembleObjective, ModelObjective, Objective, PlanningModel,
     SimObjective,

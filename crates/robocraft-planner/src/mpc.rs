@@ -4,129 +4,17 @@
 use std::time::Instant;
 
 pub use robocraft_geom::metrics::Scores;
-use robocraft_geom::ops::farthest_point_sampling;
 use robocraft_geom::{EmdWorkspace, Points};
-use robocraft_perception::{Method, Perceiver, PerceptionParams};
-use robocraft_render::{default_rig, FrameSet, RenderParams, Renderer, RigParams, SceneState};
-use robocraft_sim::{Grip, Scene, Simulator};
 use serde::{Deserialize, Serialize};
 
 use crate::action::{grip_of, ActionSpace, Bounds, GripParams, Plan};
+use crate::environment::Environment;
 use crate::error::{PlannerError, Result};
 use crate::objective::{
     shape_cost, Combine, CostWeights, EnsembleObjective, ModelObjective, Objective, PlanningModel,
     SimObjective,
 };
 use crate::planners::{PlanOutcome, Planner, PlannerConfig};
-
-/// How the controller sees the object between grips.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
-#[serde(rename_all = "lowercase")]
-pub enum Observe {
-    /// Render the four cameras and run the perception pipeline (the real rig's path).
-    Perception,
-    /// The simulator's particles, sampled down by farthest point sampling.
-    Gt,
-}
-
-/// The simulated world the plans are executed in: the MPM simulation, and the cameras and
-/// perception that observe it.
-pub struct World {
-    sim: Simulator,
-    observe: Observe,
-    renderer: Option<Renderer>,
-    perceiver: Perceiver,
-    seed: u64,
-    grips: usize,
-    particles: usize,
-}
-
-impl World {
-    /// The scene's object at rest, observed as `observe` says, in clouds of `particles` points.
-    pub fn new(scene: &Scene, observe: Observe, particles: usize, seed: u64) -> Result<World> {
-        let sim = Simulator::new(scene)?;
-        let renderer = match observe {
-            Observe::Perception => Some(Renderer::new(
-                default_rig(&RigParams::default())?,
-                RenderParams::default(),
-            )?),
-            Observe::Gt => None,
-        };
-        let mut params = PerceptionParams::default();
-        params.sampling.particles = particles;
-        Ok(World {
-            sim,
-            observe,
-            renderer,
-            perceiver: Perceiver::new(params)?,
-            seed,
-            grips: 0,
-            particles,
-        })
-    }
-
-    /// The simulation.
-    pub fn sim(&self) -> &Simulator {
-        &self.sim
-    }
-
-    /// Executes one grip.
-    pub fn execute(&mut self, grip: &Grip) -> Result<()> {
-        self.sim
-            .run_grips(std::slice::from_ref(grip), &mut |_| {})?;
-        self.grips += 1;
-        Ok(())
-    }
-
-    /// The true particles, sampled down to the observation's count (the benchmark scores these).
-    pub fn true_particles(&self) -> Result<Vec<[f32; 3]>> {
-        let all = self.sim.mpm().positions();
-        let idx = farthest_point_sampling(&all, self.particles.min(all.len()), 0)?;
-        Ok(idx.into_iter().map(|i| all[i]).collect())
-    }
-
-    /// What the controller sees now (the gripper has withdrawn).
-    pub fn observe(&mut self) -> Result<Vec<[f32; 3]>> {
-        let Some(renderer) = self.renderer.as_mut() else {
-            return self.true_particles();
-        };
-        let positions = self.sim.mpm().positions();
-        // Each observation's noise from (seed, grip).
-        let noise = self.seed.wrapping_mul(0x9E37_79B9_7F4A_7C15) ^ self.grips as u64;
-        let cameras = renderer.cameras().to_vec();
-        let images = renderer.render(
-            &SceneState {
-                particles: &positions,
-                particle_volume: self.sim.mpm().particle_volume(),
-                fingers: &[],
-            },
-            noise,
-        )?;
-        let frames = FrameSet {
-            cameras,
-            images: images.into_iter().map(|im| Ok(im.clone())).collect(),
-            tools: Vec::new(),
-        };
-        let seen = self.perceiver.perceive(&frames, None, Method::Crop)?;
-        for w in &seen.warnings {
-            tracing::warn!("{w}");
-        }
-        let points = seen.particles.into_inner();
-        if points.len() != self.particles {
-            return Err(PlannerError::Config(format!(
-                "perception found {} particles, not {}: the object is mostly out of view",
-                points.len(),
-                self.particles
-            )));
-        }
-        Ok(points)
-    }
-
-    /// How it observes.
-    pub fn observation(&self) -> Observe {
-        self.observe
-    }
-}
 
 /// Settings of the closed loop. `Default` is the paper's: a look-ahead of 2 grips, at most 5.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -181,7 +69,7 @@ pub struct MpcStep {
     pub predicted: Vec<[f32; 3]>,
     /// The observation after the grip.
     pub observed: Vec<[f32; 3]>,
-    /// The true particles after the grip.
+    /// The true particles after the grip (the observation where the environment knows no truth).
     pub truth: Vec<[f32; 3]>,
     /// The true particles' scores against the target.
     pub scores: Scores,
@@ -196,7 +84,7 @@ pub struct MpcStep {
 /// The closed loop's record.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct MpcResult {
-    /// The true particles before the first grip and their scores.
+    /// The true particles before the first grip (or the first observation) and their scores.
     pub initial: Vec<[f32; 3]>,
     /// Scores of the initial state.
     pub initial_scores: Scores,
@@ -243,7 +131,7 @@ impl Mpc<'_> {
     /// Shapes the world's object toward `target`; `hook` sees each step as it is done.
     pub fn run(
         &self,
-        world: &mut World,
+        world: &mut dyn Environment,
         target: &Points,
         hook: &mut dyn FnMut(&MpcStep),
     ) -> Result<MpcResult> {
@@ -261,8 +149,10 @@ impl Mpc<'_> {
         }
         self.config
             .action_space
-            .validate(world.sim().scene().gripper.opening)?;
-        let initial = world.true_particles()?;
+            .validate(world.scene().gripper.opening)?;
+        let mut observed = world.observe()?;
+        let initial_observed = observed.clone();
+        let initial = world.truth()?.unwrap_or_else(|| observed.clone());
         if initial.len() != target.len() {
             return Err(PlannerError::Config(format!(
                 "the target has {} particles and the observation {}",
@@ -271,8 +161,6 @@ impl Mpc<'_> {
             )));
         }
         let initial_scores = Scores::of(&initial, target)?;
-        let mut observed = world.observe()?;
-        let initial_observed = observed.clone();
         let mut steps = Vec::new();
         let mut work = EmdWorkspace::new();
         let mut stopped = format!("{} grips done", self.config.max_grips);
@@ -304,8 +192,13 @@ impl Mpc<'_> {
                     })?
                 }
                 PlanWith::Simulator => {
+                    let sim = world.simulator().ok_or_else(|| {
+                        PlannerError::Config(
+                            "planning through the simulator needs a simulated environment".into(),
+                        )
+                    })?;
                     let mut objective =
-                        SimObjective::new(world.sim(), target, horizon, self.config.weights);
+                        SimObjective::new(sim, target, horizon, self.config.weights);
                     // The simulator's prediction is the execution itself: none is stored.
                     (planner.plan(&mut objective, &bounds)?, Vec::new())
                 }
@@ -339,7 +232,7 @@ impl Mpc<'_> {
             let t1 = Instant::now();
             world.execute(&grip_of(&grip))?;
             observed = world.observe()?;
-            let truth = world.true_particles()?;
+            let truth = world.truth()?.unwrap_or_else(|| observed.clone());
             let scores = Scores::of(&truth, target)?;
             let step = MpcStep {
                 grip,

@@ -9,10 +9,11 @@ use robocraft_dynamics::load_model;
 use robocraft_geom::ops::farthest_point_sampling;
 use robocraft_planner::{
     grip_of, ActionSpace, Bounds, Combine, CostWeights, EnsembleObjective, ModelObjective, Mpc,
-    MpcConfig, Objective, Observe, Plan, PlanWith, Planner, PlannerConfig, PlannerKind,
-    PlanningModel, Result, Scores, SimObjective, World,
+    MpcConfig, Objective, Plan, PlanWith, Planner, PlannerConfig, PlannerKind, PlanningModel,
+    Result, Scores, SimObjective,
 };
 use robocraft_sim::{Scene, Simulator};
+use robocraft_world::{Observe, World};
 
 /// A smooth bowl with its minimum at `optimum`, in metres of cost, with exact gradients;
 /// it records every plan it is asked about.
@@ -575,4 +576,79 @@ fn a_model_whose_time_step_does_not_divide_a_grip_is_refused() {
     assert!(err.to_string().contains("does not divide"), "{err}");
     model.config.time_step = 4;
     assert!(PlanningModel::new(model, &config, Scene::default().gripper).is_ok());
+}
+
+/// An environment that is not a simulation: it records the grips it is sent and shows a fixed
+/// object, as a rig between two of its frames would.
+struct Rig {
+    scene: Scene,
+    seen: Vec<[f32; 3]>,
+    executed: Vec<robocraft_sim::Grip>,
+}
+
+impl robocraft_planner::Environment for Rig {
+    fn scene(&self) -> &Scene {
+        &self.scene
+    }
+    fn execute(&mut self, grip: &robocraft_sim::Grip) -> Result<()> {
+        self.executed.push(*grip);
+        Ok(())
+    }
+    fn observe(&mut self) -> Result<Vec<[f32; 3]>> {
+        Ok(self.seen.clone())
+    }
+    fn truth(&self) -> Result<Option<Vec<[f32; 3]>>> {
+        Ok(None)
+    }
+    fn simulator(&self) -> Option<&Simulator> {
+        None
+    }
+}
+
+#[test]
+fn the_loop_acts_on_any_environment_and_scores_what_it_sees_where_no_truth_is_known() {
+    let scene = Scene::default();
+    let start = block_particles(&Simulator::new(&scene).unwrap());
+    let target: robocraft_geom::Points = start.iter().map(|p| [p[0] + 0.01, p[1], p[2]]).collect();
+    let spacing = (0.06f64 * 0.06 * 0.025 / 300.0).cbrt();
+    let mut rig = Rig {
+        scene: scene.clone(),
+        seen: start.clone(),
+        executed: Vec::new(),
+    };
+    let mpc = Mpc {
+        config: MpcConfig {
+            max_grips: 2,
+            min_gain: 0.0,
+            ..MpcConfig::default()
+        },
+        planner: PlannerConfig {
+            kind: PlannerKind::Random,
+            ..PlannerConfig::default()
+        },
+        plan_with: PlanWith::Nothing,
+        spacing,
+    };
+    let result = mpc.run(&mut rig, &target, &mut |_| {}).unwrap();
+    assert_eq!(result.steps.len(), 2, "{}", result.stopped);
+    assert_eq!(rig.executed.len(), 2);
+    let bounds = ActionSpace::default().bounds(&start).unwrap();
+    for (step, sent) in result.steps.iter().zip(&rig.executed) {
+        assert_eq!(grip_of(&step.grip), *sent);
+        assert!(bounds.contains(&step.grip, 1e-6));
+        // No truth is known: the loop scores the observation.
+        assert_eq!(step.truth, step.observed);
+    }
+    assert_eq!(result.initial, start);
+    assert_eq!(result.initial_scores, Scores::of(&start, &target).unwrap());
+    // Planning through the simulator needs one.
+    let through_sim = Mpc {
+        plan_with: PlanWith::Simulator,
+        ..mpc
+    };
+    let err = through_sim
+        .run(&mut rig, &target, &mut |_| {})
+        .unwrap_err()
+        .to_string();
+    assert!(err.contains("simulated environment"), "{err}");
 }

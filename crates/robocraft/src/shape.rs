@@ -13,11 +13,12 @@ use robocraft_geom::Points;
 use robocraft_geom::PARTICLES;
 use robocraft_planner::{
     grip_of, ActionSpace, Combine, CostWeights, ModelObjective, Mpc, MpcConfig, MpcResult, MpcStep,
-    Objective, Observe, PlanWith, Planner, PlannerConfig, PlannerKind, PlanningModel,
+    Objective, PlanWith, Planner, PlannerConfig, PlannerKind, PlanningModel,
 };
 use robocraft_shapes::{canonical_name, resolve_target, target_names, TargetSpec};
 use robocraft_sim::objects::particle_spacing;
 use robocraft_sim::{FingerShape, GripList, GripperTrajectory, Scene};
+use robocraft_world::{Observe, World};
 use serde::Serialize;
 
 use crate::plot::TopSide;
@@ -281,9 +282,8 @@ impl Shaper {
     /// Shapes toward `target`, writing everything into `out`.
     fn run(&self, target: &TargetSpec, out: &Path, quiet: bool) -> Result<ShapeReport> {
         std::fs::create_dir_all(out).with_context(|| format!("creating {}", out.display()))?;
-        let mut world =
-            robocraft_planner::World::new(&self.scene, self.observe, PARTICLES, self.planner.seed)
-                .context("starting the simulated world")?;
+        let mut world = World::new(&self.scene, self.observe, PARTICLES, self.planner.seed)
+            .context("starting the simulated world")?;
         let mpc = Mpc {
             config: self.mpc.clone(),
             planner: self.planner.clone(),
@@ -769,7 +769,7 @@ fn compare_planners(args: &BenchmarkArgs, shaper: &Shaper, names: &[String]) -> 
         [m] => m,
         _ => bail!("the optimiser comparison plans through one model; give one --model"),
     };
-    let world = robocraft_planner::World::new(&shaper.scene, Observe::Gt, PARTICLES, 0)?;
+    let world = World::new(&shaper.scene, Observe::Gt, PARTICLES, 0)?;
     let start = world.true_particles()?;
     let bounds = shaper.mpc.action_space.bounds(&start)?;
     let mut rows = Vec::new();
