@@ -276,9 +276,67 @@ pub fn emd(a: &[[f32; 3]], b: &[[f32; 3]]) -> Result<Emd> {
     EmdWorkspace::new().emd(a, b)
 }
 
+/// Voxel IoU (RoboCook's reading of a shape against its target): the cells of a grid of
+/// `cell` m that hold a point of `a`, against those that hold a point of `b`, as
+/// `|A ∩ B| / |A ∪ B|`. 1 for clouds in the same cells, 0 for disjoint ones.
+pub fn voxel_iou(a: &[[f32; 3]], b: &[[f32; 3]], cell: f32) -> Result<f64> {
+    check_finite(a, "first cloud")?;
+    check_finite(b, "second cloud")?;
+    if !(cell > 0.0 && cell.is_finite()) {
+        return Err(GeomError::param(
+            "cell",
+            format!("{cell} m must be positive"),
+        ));
+    }
+    let cells = |pts: &[[f32; 3]]| -> std::collections::HashSet<[i64; 3]> {
+        pts.iter()
+            .map(|p| p.map(|v| (v / cell).floor() as i64))
+            .collect()
+    };
+    let (ca, cb) = (cells(a), cells(b));
+    let union = ca.union(&cb).count();
+    if union == 0 {
+        return Err(GeomError::Empty {
+            what: "voxel IoU of two clouds".into(),
+        });
+    }
+    Ok(ca.intersection(&cb).count() as f64 / union as f64)
+}
+
+/// The share of the gap to a target that shaping closed, DESIGN.md's `closed`:
+/// `(untouched − final) / (untouched − floor)` for a distance D (CD or EMD) of the untouched
+/// object, the final one and the floor (the target against a fresh sample of itself). 1 at the
+/// floor, 0 untouched, below 0 worse than untouched; `None` where there is no gap to close (the
+/// untouched object already at or under the floor).
+pub fn gap_closed(untouched: f64, final_distance: f64, floor: f64) -> Option<f64> {
+    let gap = untouched - floor;
+    (gap > 0.0 && gap.is_finite()).then(|| (untouched - final_distance) / gap)
+}
+
 #[cfg(test)]
 mod tests {
+
     use super::*;
+
+    #[test]
+    fn voxel_iou_counts_shared_cells() {
+        let a = [[0.001, 0.001, 0.001], [0.011, 0.001, 0.001]];
+        let b = [[0.002, 0.002, 0.002], [0.021, 0.001, 0.001]];
+        // Cells {0, 1} against {0, 2} along x: one shared of three.
+        assert!((voxel_iou(&a, &b, 0.01).unwrap() - 1.0 / 3.0).abs() < 1e-12);
+        assert_eq!(voxel_iou(&a, &a, 0.01).unwrap(), 1.0);
+        assert!(voxel_iou(&a, &b, 0.0).is_err());
+        assert!(voxel_iou(&[], &[], 0.01).is_err());
+    }
+
+    #[test]
+    fn gap_closed_is_zero_untouched_and_one_at_the_floor() {
+        assert_eq!(gap_closed(2.0, 2.0, 1.0), Some(0.0));
+        assert_eq!(gap_closed(2.0, 1.0, 1.0), Some(1.0));
+        assert_eq!(gap_closed(2.0, 1.5, 1.0), Some(0.5));
+        assert_eq!(gap_closed(2.0, 2.5, 1.0), Some(-0.5));
+        assert_eq!(gap_closed(1.0, 0.8, 1.0), None);
+    }
     use rand::{Rng, SeedableRng};
 
     fn cloud(rng: &mut impl Rng, n: usize) -> Vec<[f32; 3]> {

@@ -21,6 +21,6 @@ pub use outline::{Outline, Placement};
 pub use raster::{ParticleView, TopView};
 pub use sources::{letter_contours, letter_outline, shape_outline, LETTER_FONT, OTHER_SHAPES};
 pub use target::{
-    build_target, build_targets, canonical_name, resolve_target, source_outline, target_names,
-    Target, TargetParams, TargetSpec,
+    build_target, build_targets, canonical_name, resolve_target, sampling_floor, source_outline,
+    target_names, Target, TargetParams, TargetSpec,
 };

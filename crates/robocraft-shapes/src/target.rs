@@ -3,6 +3,7 @@
 use std::path::Path;
 
 use rand::{Rng, SeedableRng};
+use robocraft_geom::metrics::Scores;
 use robocraft_geom::ops::farthest_point_sampling;
 use robocraft_geom::Points;
 
@@ -217,6 +218,18 @@ pub fn build_target(name: &str, params: &TargetParams) -> Result<Target> {
         points,
         dense: Points::new(dense),
     })
+}
+
+/// The sampling floor of a built-in target: the target against a fresh sample of the same
+/// solid (built with the next seed), as CD, EMD and HD. Two samplings of one solid are about a
+/// spacing apart in CD, so shaping's share of the gap closed is measured against this.
+pub fn sampling_floor(target: &Target, params: &TargetParams) -> Result<Scores> {
+    let other = TargetParams {
+        seed: params.seed.wrapping_add(1),
+        ..params.clone()
+    };
+    let fresh = build_target(&target.name, &other)?;
+    Ok(Scores::of(&target.points, &fresh.points)?)
 }
 
 /// Builds several targets in parallel, in the order given. Each is the same as built alone.

@@ -9,13 +9,14 @@ use indicatif::{ProgressBar, ProgressStyle};
 use robocraft_dynamics::burn::prelude::Device;
 use robocraft_dynamics::load_model;
 use robocraft_geom::io::write_atomic;
+use robocraft_geom::metrics::{gap_closed, voxel_iou};
 use robocraft_geom::Points;
 use robocraft_geom::PARTICLES;
 use robocraft_planner::{
     grip_of, ActionSpace, Combine, CostWeights, ModelObjective, Mpc, MpcConfig, MpcResult, MpcStep,
     Objective, PlanWith, Planner, PlannerConfig, PlannerKind, PlanningModel,
 };
-use robocraft_shapes::{canonical_name, resolve_target, target_names, TargetSpec};
+use robocraft_shapes::{canonical_name, resolve_target, sampling_floor, target_names, TargetSpec};
 use robocraft_sim::objects::particle_spacing;
 use robocraft_sim::{FingerShape, GripList, GripperTrajectory, Scene};
 use robocraft_world::{Observe, World};
@@ -332,7 +333,14 @@ impl Shaper {
         Points::new(result.initial_observed.clone())
             .write(&out.join("initial_observed.npy"))
             .context("writing initial_observed.npy")?;
-        let report = ShapeReport::new(self, target, &result);
+        let floor = match target {
+            TargetSpec::Builtin(t) => {
+                let params = params_for_scene(&self.scene, PARTICLES, None, 0)?;
+                Some(sampling_floor(t, &params).context("sampling the target's floor")?)
+            }
+            TargetSpec::Cloud { .. } => None,
+        };
+        let report = ShapeReport::new(self, target, &result, floor)?;
         let actions = GripList {
             grips: result.steps.iter().map(|s| grip_of(&s.grip)).collect(),
         };
@@ -440,6 +448,9 @@ struct GripRecord {
     execute_seconds: f64,
 }
 
+/// The voxel size of the IoU reading, m (RoboCook's 1 cm).
+const IOU_CELL: f32 = 0.01;
+
 /// result.json, and the line `--json` prints.
 #[derive(Serialize, Clone)]
 pub struct ShapeReport {
@@ -464,6 +475,18 @@ pub struct ShapeReport {
     initial_cd_s: f64,
     initial_emd_s: f64,
     initial_hd_s: f64,
+    /// The target against a fresh sample of itself (another seed), spacings: what a perfect
+    /// shape scores. Unknown for a target read from a file.
+    floor_cd_s: Option<f64>,
+    floor_emd_s: Option<f64>,
+    /// The share of the gap to the target closed, by CD and by EMD: 0 untouched, 1 at the
+    /// floor, below 0 worse than untouched (DESIGN.md, Metrics).
+    closed_cd: Option<f64>,
+    closed_emd: Option<f64>,
+    /// Voxel IoU at 1 cm of the final true particles and of the untouched ones against the
+    /// target.
+    iou: f64,
+    initial_iou: f64,
     grips: usize,
     plan_seconds: Vec<f64>,
     stopped: String,
@@ -472,10 +495,21 @@ pub struct ShapeReport {
 }
 
 impl ShapeReport {
-    fn new(shaper: &Shaper, target: &TargetSpec, result: &MpcResult) -> ShapeReport {
+    fn new(
+        shaper: &Shaper,
+        target: &TargetSpec,
+        result: &MpcResult,
+        floor: Option<robocraft_planner::Scores>,
+    ) -> Result<ShapeReport> {
         let s = shaper.spacing;
         let f = result.final_scores();
         let i = result.initial_scores.in_spacings(s);
+        let final_particles = result.steps.last().map_or(&result.initial, |st| &st.truth);
+        let iou = voxel_iou(final_particles, target.points(), IOU_CELL)?;
+        let initial_iou = voxel_iou(&result.initial, target.points(), IOU_CELL)?;
+        let closed = |untouched: f64, end: f64, floor: Option<f64>| {
+            floor.and_then(|fl| gap_closed(untouched, end, fl))
+        };
         let per_grip = result
             .steps
             .iter()
@@ -500,7 +534,7 @@ impl ShapeReport {
                 .expect("serialisable")
             })
             .collect();
-        ShapeReport {
+        Ok(ShapeReport {
             target: target.name(),
             planner: shaper.planner_name().to_string(),
             observe: match shaper.observe {
@@ -529,11 +563,17 @@ impl ShapeReport {
             initial_cd_s: i.cd,
             initial_emd_s: i.emd,
             initial_hd_s: i.hd,
+            floor_cd_s: floor.map(|fl| fl.cd / s),
+            floor_emd_s: floor.map(|fl| fl.emd / s),
+            closed_cd: closed(result.initial_scores.cd, f.cd, floor.map(|fl| fl.cd)),
+            closed_emd: closed(result.initial_scores.emd, f.emd, floor.map(|fl| fl.emd)),
+            iou,
+            initial_iou,
             grips: result.steps.len(),
             plan_seconds: result.steps.iter().map(|st| st.plan_seconds).collect(),
             stopped: result.stopped.clone(),
             per_grip,
-        }
+        })
     }
 
     fn summary(&self) -> serde_json::Value {
@@ -541,6 +581,8 @@ impl ShapeReport {
             "cd": self.cd, "emd": self.emd, "hd": self.hd,
             "cd_s": self.cd_s, "emd_s": self.emd_s, "hd_s": self.hd_s,
             "grips": self.grips, "plan_seconds": self.plan_seconds,
+            "closed_cd": self.closed_cd, "closed_emd": self.closed_emd,
+            "iou": self.iou, "initial_iou": self.initial_iou,
         })
     }
 }
@@ -565,6 +607,14 @@ pub fn run_shape(args: &ShapeArgs) -> Result<()> {
             report.initial_emd_s,
             report.initial_hd_s,
             args.out.display()
+        );
+        let share = |v: Option<f64>| v.map_or("unknown (no floor)".into(), |v| format!("{v:.2}"));
+        eprintln!(
+            "  gap closed: {} by CD, {} by EMD; voxel IoU at 1 cm {:.2} (from {:.2})",
+            share(report.closed_cd),
+            share(report.closed_emd),
+            report.iou,
+            report.initial_iou
         );
     }
     Ok(())
@@ -662,8 +712,19 @@ pub fn run_benchmark(args: &BenchmarkArgs) -> Result<()> {
     let stats = |filter: &dyn Fn(&serde_json::Value) -> bool| {
         let sel: Vec<&serde_json::Value> = rows.iter().filter(|v| filter(v)).collect();
         let col = |k: &str| mean_std(&sel.iter().map(|v| get(v, k)).collect::<Vec<_>>());
+        // `closed` is unknown for a target without a floor (a cloud file): left out.
+        let known = |k: &str| {
+            mean_std(
+                &sel.iter()
+                    .map(|v| get(v, k))
+                    .filter(|x| x.is_finite())
+                    .collect::<Vec<_>>(),
+            )
+        };
         serde_json::json!({
             "targets": sel.len(),
+            "closed_cd": known("closed_cd"), "closed_emd": known("closed_emd"),
+            "iou": col("iou"), "initial_iou": col("initial_iou"),
             "cd_s": col("cd_s"), "emd_s": col("emd_s"), "hd_s": col("hd_s"),
             "initial_cd_s": col("initial_cd_s"), "initial_emd_s": col("initial_emd_s"),
             "plan_seconds": mean_std(&sel.iter().flat_map(|v| v["plan_seconds"].as_array().cloned().unwrap_or_default()).filter_map(|x| x.as_f64()).collect::<Vec<_>>()),
@@ -683,10 +744,35 @@ pub fn run_benchmark(args: &BenchmarkArgs) -> Result<()> {
     write_json(&args.out.join("results.json"), &results)?;
     let mut md = String::new();
     md.push_str(&format!(
-        "# Shaping benchmark: planner {}, observe {}, budget {} rollouts\n\nDistances in particle spacings ({:.2} mm), final true state against the target.\n\n| target | grips | CD | EMD | HD | CD before | EMD before | plan s/grip |\n|---|---|---|---|---|---|---|---|\n",
+        "# Shaping benchmark: planner {}, observe {}, budget {} rollouts\n\n",
         shaper.planner_name(),
         args.settings.observe.name(),
         shaper.planner.budget,
+    ));
+    let ms = |s: &serde_json::Value, k: &str| {
+        format!(
+            "{:.3} ± {:.3}",
+            s[k][0].as_f64().unwrap_or(f64::NAN),
+            s[k][1].as_f64().unwrap_or(f64::NAN)
+        )
+    };
+    md.push_str(
+        "The share of the gap to the target closed (`closed`: 0 untouched, 1 at the target's \
+         sampling floor, below 0 worse than untouched), by CD and by EMD, and voxel IoU at 1 cm:\n\n\
+         | targets | closed (CD) | closed (EMD) | IoU after | IoU before |\n|---|---|---|---|---|\n",
+    );
+    for (label, s) in [("all", &all), ("C, E, Y, Z, heart", &five)] {
+        md.push_str(&format!(
+            "| {label} ({}) | {} | {} | {} | {} |\n",
+            s["targets"],
+            ms(s, "closed_cd"),
+            ms(s, "closed_emd"),
+            ms(s, "iou"),
+            ms(s, "initial_iou")
+        ));
+    }
+    md.push_str(&format!(
+        "\nPer target; distances in particle spacings ({:.2} mm), final true state against the target.\n\n| target | grips | closed (CD) | closed (EMD) | IoU | CD | EMD | HD | CD before | EMD before | CD floor | EMD floor | plan s/grip |\n|---|---|---|---|---|---|---|---|---|---|---|---|---|\n",
         shaper.spacing * 1e3
     ));
     for v in &rows {
@@ -706,34 +792,35 @@ pub fn run_benchmark(args: &BenchmarkArgs) -> Result<()> {
             format!("{:.1}", ps.0)
         };
         md.push_str(&format!(
-            "| {} | {} | {:.3} | {:.3} | {:.3} | {:.3} | {:.3} | {} |\n",
+            "| {} | {} | {:.3} | {:.3} | {:.3} | {:.3} | {:.3} | {:.3} | {:.3} | {:.3} | {:.3} | {:.3} | {} |\n",
             v["target"].as_str().unwrap_or("?"),
             v["grips"],
+            get(v, "closed_cd"),
+            get(v, "closed_emd"),
+            get(v, "iou"),
             get(v, "cd_s"),
             get(v, "emd_s"),
             get(v, "hd_s"),
             get(v, "initial_cd_s"),
             get(v, "initial_emd_s"),
+            get(v, "floor_cd_s"),
+            get(v, "floor_emd_s"),
             ps
         ));
     }
     let line = |label: &str, s: &serde_json::Value| {
-        let ms = |k: &str| {
-            format!(
-                "{:.3} ± {:.3}",
-                s[k][0].as_f64().unwrap_or(f64::NAN),
-                s[k][1].as_f64().unwrap_or(f64::NAN)
-            )
-        };
         format!(
-            "| **{label}** ({} targets) | | {} | {} | {} | {} | {} | {} |\n",
+            "| **{label}** ({} targets) | | {} | {} | {} | {} | {} | {} | {} | {} | | | {} |\n",
             s["targets"],
-            ms("cd_s"),
-            ms("emd_s"),
-            ms("hd_s"),
-            ms("initial_cd_s"),
-            ms("initial_emd_s"),
-            ms("plan_seconds")
+            ms(s, "closed_cd"),
+            ms(s, "closed_emd"),
+            ms(s, "iou"),
+            ms(s, "cd_s"),
+            ms(s, "emd_s"),
+            ms(s, "hd_s"),
+            ms(s, "initial_cd_s"),
+            ms(s, "initial_emd_s"),
+            ms(s, "plan_seconds")
         )
     };
     md.push_str(&line("mean", &all));

@@ -5,7 +5,10 @@ use std::path::PathBuf;
 use anyhow::{bail, Context, Result};
 use clap::Args;
 use robocraft_geom::io::write_atomic;
-use robocraft_shapes::{build_targets, canonical_name, target_names, Target, TargetParams};
+use robocraft_geom::metrics::Scores;
+use robocraft_shapes::{
+    build_targets, canonical_name, sampling_floor, target_names, Target, TargetParams,
+};
 use robocraft_sim::objects::fill_object;
 use robocraft_sim::Scene;
 use serde::Serialize;
@@ -64,6 +67,9 @@ struct Entry {
     area: f64,
     /// Larger side of the outline's bounding box, m.
     span: f64,
+    /// The target against a fresh sample of itself (the next seed): CD, EMD and HD, m. What a
+    /// perfect shape scores; shaping's `closed` is measured against it.
+    floor: Scores,
 }
 
 /// Larger side of a target's outline's bounding box, m.
@@ -130,6 +136,8 @@ pub fn run(args: &TargetsArgs) -> Result<()> {
             height: t.height,
             area: t.outline.area(),
             span: span(t),
+            floor: sampling_floor(t, &params)
+                .with_context(|| format!("sampling the floor of target {}", t.name))?,
         });
     }
     contact_sheet(&targets)?.write_png(&args.out.join("contact_sheet.png"))?;

@@ -45,6 +45,36 @@ fn shape_runs_the_closed_loop_on_the_shipped_model() {
         assert!(x.is_finite() && x > 0.0, "{key} = {x}");
     }
     assert_eq!(v["grips"], 1);
+    // The share of the gap closed, from result.json's own distances and the target's floor.
+    let result: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out_dir.join("result.json")).unwrap())
+            .unwrap();
+    for d in ["cd", "emd"] {
+        let get = |k: String| {
+            result[&k]
+                .as_f64()
+                .unwrap_or_else(|| panic!("{k} in {result}"))
+        };
+        let (before, after, floor) = (
+            get(format!("initial_{d}_s")),
+            get(format!("{d}_s")),
+            get(format!("floor_{d}_s")),
+        );
+        let closed = get(format!("closed_{d}"));
+        assert!(
+            floor > 0.0 && floor < before,
+            "{d}: floor {floor}, untouched {before}"
+        );
+        assert!(
+            ((before - after) / (before - floor) - closed).abs() < 1e-9,
+            "{result}"
+        );
+        assert_eq!(v[format!("closed_{d}")], result[format!("closed_{d}")]);
+    }
+    for k in ["iou", "initial_iou"] {
+        let x = v[k].as_f64().unwrap();
+        assert!((0.0..=1.0).contains(&x), "{k} = {x}");
+    }
     let seconds = v["plan_seconds"].as_array().unwrap();
     assert_eq!(seconds.len(), 1);
     // Spacings are the metres over the particle spacing of the default block.
@@ -114,6 +144,10 @@ fn benchmark_tabulates_targets_and_compares_planners() {
     assert_eq!(v["targets"][0]["target"], "heart");
     let md = std::fs::read_to_string(dir.join("results.md")).unwrap();
     assert!(md.contains("| heart | 1 |"), "{md}");
+    // results.md leads with the share of the gap closed; its mean is the one target's.
+    assert!(md.find("closed (CD)").unwrap() < md.find("| heart | 1 |").unwrap());
+    let closed = v["targets"][0]["closed_cd"].as_f64().unwrap();
+    assert_eq!(v["all"]["closed_cd"][0].as_f64(), Some(closed), "{v}");
     assert!(dir.join("heart/grip_1.png").is_file());
 
     let cmp = dir.join("compare");

@@ -42,6 +42,14 @@ fn writes_every_target_a_contact_sheet_and_an_index() {
             top as f64 <= height + 1e-6 && top as f64 > height - 0.003,
             "{name}: top {top}, height {height}"
         );
+        // The sampling floor: two samplings of one solid are about a spacing (6.7 mm) apart in
+        // CD and 0.6 of one in EMD.
+        let (cd, emd) = (
+            t["floor"]["cd"].as_f64().unwrap(),
+            t["floor"]["emd"].as_f64().unwrap(),
+        );
+        assert!((0.005..0.009).contains(&cd), "{name}: floor CD {cd}");
+        assert!((0.0025..0.0055).contains(&emd), "{name}: floor EMD {emd}");
     }
     let sheet = std::fs::read(out.join("contact_sheet.png")).unwrap();
     assert_eq!(&sheet[1..4], b"PNG");
