@@ -12,6 +12,7 @@ pub mod params;
 pub mod patch;
 pub mod pipeline;
 pub mod poisson;
+pub mod tracking;
 
 use robocraft_geom::Points;
 use robocraft_render::{FrameSet, RgbdImage};
@@ -196,7 +197,7 @@ impl Perceiver {
                 lap("shape and physics priors", &mut times);
                 let r = match &p.tracking {
                     None => pipeline::post_process(&stages.samples, &p.sampling)?,
-                    Some(t) => pipeline::post_process_tracked(
+                    Some(t) => tracking::post_process_tracked(
                         &stages.samples,
                         previous,
                         &p.sampling,
