@@ -7,6 +7,7 @@
 #![warn(missing_docs)]
 
 pub mod error;
+pub mod evaluation;
 pub mod motion;
 pub mod params;
 pub mod patch;

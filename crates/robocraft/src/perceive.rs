@@ -9,9 +9,11 @@ use clap::{Args, ValueEnum};
 use indicatif::{ProgressBar, ProgressStyle};
 use robocraft_data::{frame_dir, Dataset, Episode};
 use robocraft_geom::io::{read_npy, write_npy};
-use robocraft_geom::metrics::{chamfer, EmdWorkspace};
+use robocraft_geom::metrics::EmdWorkspace;
 use robocraft_geom::Points;
-use robocraft_perception::motion::{Carry, CARRY_NEIGHBORS};
+use robocraft_perception::evaluation::{
+    mean_scores, step_chamfers, HorizonScores, MeanScores, MotionFloor, STEP_LAGS,
+};
 use robocraft_perception::{Method, Perceiver, PerceptionParams, SurfaceMethod, TrackingParams};
 use robocraft_render::FrameSet;
 
@@ -304,119 +306,45 @@ pub struct EvalPerceptionArgs {
     pub json: bool,
 }
 
-/// Frame gaps over which `eval-perception` measures how far particles move between frames.
-const STEP_LAGS: [usize; 2] = [1, 4];
-
 #[derive(Default)]
 struct Acc {
+    /// Perceived against true particles, frame by frame, m.
     cd: Vec<f64>,
     emd: Vec<f64>,
     hd: Vec<f64>,
     /// CD between frames `STEP_LAGS[k]` apart within an episode, all such pairs.
     step_cd: [Vec<f64>; 2],
-    /// Each grip's first perceived frame carried along the true motion, against the later
-    /// perceived frames: CD, EMD, HD and HD's two directed parts ([`with_hd_parts`]).
-    floor: [Vec<f64>; 5],
-    /// The same first frame held still, against the same frames.
-    still: [Vec<f64>; 5],
-    /// Each scored frame's previous scored one (`step` frames back) carried along the true
-    /// motion to it: how far the frames are predictable one model step ahead.
-    one_step: [Vec<f64>; 5],
-    /// Frames since the grip's first of each `floor` and `still` entry.
-    horizon: Vec<usize>,
+    floor: MotionFloor,
 }
 
-/// CD, EMD and HD (m) between two clouds.
-fn scores(a: &[[f32; 3]], b: &[[f32; 3]], work: &mut EmdWorkspace) -> Result<[f64; 3]> {
-    Ok(work.scores(a, b)?.to_array())
-}
-
-/// CD, EMD, HD (m) between two clouds, then HD's parts: from `a`'s worst point to `b`, and
-/// from `b`'s worst point to `a`.
-fn with_hd_parts(a: &[[f32; 3]], b: &[[f32; 3]], work: &mut EmdWorkspace) -> Result<[f64; 5]> {
-    let (s, [from_a, from_b]) = work.scores_with_hd_parts(a, b)?;
-    Ok([s.cd, s.emd, s.hd, from_a, from_b])
-}
-
-/// Appends the motion floor and the still scores of one episode's perceived frames to `acc`:
-/// every `step` frames of each grip, against the perceived frame.
-fn push_motion_floor(
-    ep: &Episode,
-    perceived: &[Vec<[f32; 3]>],
-    truth: &[Vec<[f32; 3]>],
-    step: usize,
-    acc: &mut Acc,
-    work: &mut EmdWorkspace,
-) -> Result<()> {
-    for (first, last) in ep.grip_frames() {
-        let carry = Carry::new(&perceived[first], &truth[first], CARRY_NEIGHBORS)?;
-        for t in (first + step..=last).step_by(step) {
-            let carried = carry.along(&truth[first], &truth[t])?;
-            acc.horizon.push(t - first);
-            let before = t - step;
-            let one_step = Carry::new(&perceived[before], &truth[before], CARRY_NEIGHBORS)?
-                .along(&truth[before], &truth[t])?;
-            for (out, s) in [
-                (
-                    &mut acc.one_step,
-                    with_hd_parts(&one_step, &perceived[t], work)?,
-                ),
-                (
-                    &mut acc.floor,
-                    with_hd_parts(&carried, &perceived[t], work)?,
-                ),
-                (
-                    &mut acc.still,
-                    with_hd_parts(&perceived[first], &perceived[t], work)?,
-                ),
-            ] {
-                out.iter_mut().zip(s).for_each(|(v, x)| v.push(x));
-            }
-        }
-    }
-    Ok(())
-}
-
-/// `{cd, emd, hd, hd_parts}` means in metres and spacings, and the frame count, of `v`
-/// ([`with_hd_parts`]'s five).
-fn scores_json(v: &[Vec<f64>; 5], spacing: f64) -> serde_json::Value {
-    let m = |x: &[f64]| {
-        if x.is_empty() {
-            f64::NAN
-        } else {
-            mean_std(x).0
-        }
-    };
-    let (cd, e, hd) = (m(&v[0]), m(&v[1]), m(&v[2]));
-    let (from_carried, from_frame) = (m(&v[3]), m(&v[4]));
+/// `{cd, emd, hd, hd_parts}` means in metres and spacings, and the frame count.
+fn scores_json(m: &MeanScores, spacing: f64) -> serde_json::Value {
     serde_json::json!({
-        "cd": cd, "emd": e, "hd": hd,
-        "cd_s": cd / spacing, "emd_s": e / spacing, "hd_s": hd / spacing,
-        "hd_parts": {"predicted": from_carried, "observed": from_frame},
-        "hd_parts_s": {"predicted": from_carried / spacing, "observed": from_frame / spacing},
-        "frames": v[0].len(),
+        "cd": m.cd, "emd": m.emd, "hd": m.hd,
+        "cd_s": m.cd / spacing, "emd_s": m.emd / spacing, "hd_s": m.hd / spacing,
+        "hd_parts": {"predicted": m.hd_from_first, "observed": m.hd_from_second},
+        "hd_parts_s": {
+            "predicted": m.hd_from_first / spacing,
+            "observed": m.hd_from_second / spacing,
+        },
+        "frames": m.frames,
     })
 }
 
-/// `[{step, cd_s, emd_s, hd_s, hd_parts_s, frames}]`: [`scores_json`] of the entries of `v`
-/// `step` frames after their grip's first, for each step in `horizon`.
-fn horizon_json(v: &[Vec<f64>; 5], horizon: &[usize], spacing: f64) -> serde_json::Value {
-    let mut steps = horizon.to_vec();
-    steps.sort_unstable();
-    steps.dedup();
-    let rows = steps.into_iter().map(|step| {
-        let at: [Vec<f64>; 5] = std::array::from_fn(|k| {
-            v[k].iter()
-                .zip(horizon)
-                .filter(|&(_, &h)| h == step)
-                .map(|(&x, _)| x)
-                .collect()
-        });
-        let mut row = scores_json(&at, spacing);
-        row["step"] = serde_json::json!(step);
-        row
-    });
-    serde_json::Value::Array(rows.collect())
+/// [`scores_json`] of a series' mean, with `horizon` (`[{step, cd_s, …}]`) when asked.
+fn series_json(series: &[HorizonScores], spacing: f64, horizon: bool) -> serde_json::Value {
+    let mut v = scores_json(&mean_scores(series.iter().map(|h| &h.scores)), spacing);
+    if horizon {
+        let rows = MotionFloor::by_horizon(series)
+            .into_iter()
+            .map(|(step, m)| {
+                let mut row = scores_json(&m, spacing);
+                row["step"] = serde_json::json!(step);
+                row
+            });
+        v["horizon"] = serde_json::Value::Array(rows.collect());
+    }
+    v
 }
 
 /// `flat` (frames × `n` × 3) as one point list per frame.
@@ -428,10 +356,8 @@ fn frames_of(flat: &[f32], n: usize) -> Vec<Vec<[f32; 3]>> {
 
 /// CD between each pair of frames `STEP_LAGS` apart, appended to `step_cd`.
 fn push_step_cds(frames: &[Vec<[f32; 3]>], step_cd: &mut [Vec<f64>; 2]) -> Result<()> {
-    for (lag, out) in STEP_LAGS.iter().zip(step_cd.iter_mut()) {
-        for pair in frames.windows(lag + 1) {
-            out.push(chamfer(&pair[0], &pair[*lag])?);
-        }
+    for (out, cds) in step_cd.iter_mut().zip(step_chamfers(frames)?) {
+        out.extend(cds);
     }
     Ok(())
 }
@@ -476,7 +402,7 @@ fn object_spacing(ep: &Episode) -> Result<f64> {
 /// `step` frames of each grip: `eval-perception`'s `motion_floor` (with `horizon`), for `eval`
 /// to print beside a model scored against the same frames.
 pub(crate) fn motion_floor(dirs: &[&Path], step: usize) -> Result<serde_json::Value> {
-    let (mut acc, mut work, mut spacing) = (Acc::default(), EmdWorkspace::new(), None);
+    let (mut floor, mut work, mut spacing) = (MotionFloor::default(), EmdWorkspace::new(), None);
     for dir in dirs {
         let ep = Episode::read(dir).with_context(|| format!("reading {}", dir.display()))?;
         let path = dir.join(MethodArg::Crop.file());
@@ -485,13 +411,12 @@ pub(crate) fn motion_floor(dirs: &[&Path], step: usize) -> Result<serde_json::Va
         if spacing.is_none() {
             spacing = Some(object_spacing(&ep)?);
         }
-        push_motion_floor(&ep, &perceived, &truth, step, &mut acc, &mut work)
+        floor
+            .add_episode(&perceived, &truth, &ep.grip_frames(), step, &mut work)
             .with_context(|| format!("{}: the motion floor", path.display()))?;
     }
     let s = spacing.context("no episode to score the motion floor on")?;
-    let mut floor = scores_json(&acc.floor, s);
-    floor["horizon"] = horizon_json(&acc.floor, &acc.horizon, s);
-    Ok(floor)
+    Ok(series_json(&floor.floor, s, true))
 }
 
 /// Runs `eval-perception`: CD, EMD and HD between perceived and true particles, both methods,
@@ -526,14 +451,22 @@ pub fn eval(args: &EvalPerceptionArgs) -> Result<()> {
                 spacing = Some(object_spacing(ep)?);
             }
             for (t, (a, b)) in perceived.iter().zip(truth).enumerate() {
-                let [cd, e, hd] = scores(a, b, &mut work)
+                let sc = work
+                    .scores(a, b)
                     .with_context(|| format!("{}: frame {t}", path.display()))?;
-                acc.cd.push(cd);
-                acc.emd.push(e);
-                acc.hd.push(hd);
+                acc.cd.push(sc.cd);
+                acc.emd.push(sc.emd);
+                acc.hd.push(sc.hd);
             }
             push_step_cds(&perceived, &mut acc.step_cd)?;
-            push_motion_floor(ep, &perceived, truth, args.time_step, &mut acc, &mut work)
+            acc.floor
+                .add_episode(
+                    &perceived,
+                    truth,
+                    &ep.grip_frames(),
+                    args.time_step,
+                    &mut work,
+                )
                 .with_context(|| format!("{}: the motion floor", path.display()))?;
         }
         if acc.cd.is_empty() {
@@ -550,10 +483,9 @@ pub fn eval(args: &EvalPerceptionArgs) -> Result<()> {
             "frames": acc.cd.len(),
         });
         insert_step_cds(&mut r, &acc.step_cd, s);
-        r["motion_floor"] = scores_json(&acc.floor, s);
-        r["motion_floor"]["horizon"] = horizon_json(&acc.floor, &acc.horizon, s);
-        r["one_step_floor"] = scores_json(&acc.one_step, s);
-        r["still"] = scores_json(&acc.still, s);
+        r["motion_floor"] = series_json(&acc.floor.floor, s, true);
+        r["one_step_floor"] = series_json(&acc.floor.one_step, s, false);
+        r["still"] = series_json(&acc.floor.still, s, false);
         results.insert(format!("{method:?}").to_lowercase(), r);
     }
     if results.is_empty() {
