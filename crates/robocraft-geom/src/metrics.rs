@@ -276,6 +276,18 @@ pub fn emd(a: &[[f32; 3]], b: &[[f32; 3]]) -> Result<Emd> {
     EmdWorkspace::new().emd(a, b)
 }
 
+/// Mean and population standard deviation of the finite values of `v`; NaN for none.
+pub fn mean_std(v: &[f64]) -> (f64, f64) {
+    let finite: Vec<f64> = v.iter().copied().filter(|x| x.is_finite()).collect();
+    if finite.is_empty() {
+        return (f64::NAN, f64::NAN);
+    }
+    let n = finite.len() as f64;
+    let m = finite.iter().sum::<f64>() / n;
+    let var = finite.iter().map(|x| (x - m).powi(2)).sum::<f64>() / n;
+    (m, var.sqrt())
+}
+
 /// Voxel IoU (RoboCook's reading of a shape against its target): the cells of a grid of
 /// `cell` m that hold a point of `a`, against those that hold a point of `b`, as
 /// `|A ∩ B| / |A ∪ B|`. 1 for clouds in the same cells, 0 for disjoint ones.

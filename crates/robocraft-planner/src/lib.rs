@@ -8,6 +8,7 @@
 #![warn(missing_docs)]
 
 pub mod action;
+pub mod benchmark;
 pub mod environment;
 pub mod error;
 pub mod mpc;

@@ -9,7 +9,6 @@ mod perceive;
 mod plot;
 mod shape;
 mod simulate;
-mod stats;
 mod targets;
 
 use std::process::ExitCode;

@@ -17,7 +17,7 @@ use robocraft_perception::evaluation::{
 use robocraft_perception::{Method, Perceiver, PerceptionParams, SurfaceMethod, TrackingParams};
 use robocraft_render::FrameSet;
 
-use crate::stats::mean_std;
+use robocraft_geom::metrics::mean_std;
 
 use crate::plot::TopSide;
 

@@ -12,6 +12,9 @@ use robocraft_geom::io::write_atomic;
 use robocraft_geom::metrics::{gap_closed, voxel_iou};
 use robocraft_geom::Points;
 use robocraft_geom::PARTICLES;
+use robocraft_planner::benchmark::{
+    compare, comparison_markdown, BenchmarkTables, ComparisonRun, TargetRow, COMPARISON_SEEDS,
+};
 use robocraft_planner::{
     grip_of, ActionSpace, Combine, CostWeights, ModelObjective, Mpc, MpcConfig, MpcResult, MpcStep,
     Objective, PlanWith, Planner, PlannerConfig, PlannerKind, PlanningModel,
@@ -23,7 +26,6 @@ use robocraft_world::{Observe, World};
 use serde::Serialize;
 
 use crate::plot::TopSide;
-use crate::stats::mean_std;
 use crate::targets::params_for_scene;
 
 /// Where `shape` looks for the shipped model when `--model` is not given: `models/default`
@@ -643,9 +645,6 @@ pub struct BenchmarkArgs {
     pub json: bool,
 }
 
-/// The paper's five targets (Table III).
-const PAPER_FIVE: [&str; 5] = ["C", "E", "Y", "Z", "heart"];
-
 fn parse_targets(spec: &str) -> Result<Vec<String>> {
     if spec == "all" {
         return Ok(target_names());
@@ -699,132 +698,35 @@ pub fn run_benchmark(args: &BenchmarkArgs) -> Result<()> {
         );
     }
     // The tables cover every target shaped in this folder, whichever shard shaped it.
-    let mut rows: Vec<serde_json::Value> = Vec::new();
+    let mut rows: Vec<TargetRow> = Vec::new();
     for name in &names {
         let path = args.out.join(name).join("result.json");
         if let Ok(text) = std::fs::read_to_string(&path) {
-            let v: serde_json::Value = serde_json::from_str(&text)
+            let row: TargetRow = serde_json::from_str(&text)
                 .with_context(|| format!("reading {}", path.display()))?;
-            rows.push(v);
+            rows.push(row);
         }
     }
-    let get = |v: &serde_json::Value, k: &str| v[k].as_f64().unwrap_or(f64::NAN);
-    let stats = |filter: &dyn Fn(&serde_json::Value) -> bool| {
-        let sel: Vec<&serde_json::Value> = rows.iter().filter(|v| filter(v)).collect();
-        let col = |k: &str| mean_std(&sel.iter().map(|v| get(v, k)).collect::<Vec<_>>());
-        // `closed` is unknown for a target without a floor (a cloud file): left out.
-        let known = |k: &str| {
-            mean_std(
-                &sel.iter()
-                    .map(|v| get(v, k))
-                    .filter(|x| x.is_finite())
-                    .collect::<Vec<_>>(),
-            )
-        };
-        serde_json::json!({
-            "targets": sel.len(),
-            "closed_cd": known("closed_cd"), "closed_emd": known("closed_emd"),
-            "iou": col("iou"), "initial_iou": col("initial_iou"),
-            "cd_s": col("cd_s"), "emd_s": col("emd_s"), "hd_s": col("hd_s"),
-            "initial_cd_s": col("initial_cd_s"), "initial_emd_s": col("initial_emd_s"),
-            "plan_seconds": mean_std(&sel.iter().flat_map(|v| v["plan_seconds"].as_array().cloned().unwrap_or_default()).filter_map(|x| x.as_f64()).collect::<Vec<_>>()),
-        })
-    };
-    let all = stats(&|_| true);
-    let five = stats(&|v| PAPER_FIVE.contains(&v["target"].as_str().unwrap_or("")));
+    let tables = BenchmarkTables::new(rows);
     let results = serde_json::json!({
         "planner": shaper.planner_name(),
         "observe": args.settings.observe.name(),
         "budget": shaper.planner.budget,
         "seconds": total.elapsed().as_secs_f64(),
-        "all": all,
-        "paper_five": five,
-        "targets": rows,
+        "all": tables.all,
+        "paper_five": tables.paper_five,
+        "targets": tables.targets,
     });
     write_json(&args.out.join("results.json"), &results)?;
-    let mut md = String::new();
-    md.push_str(&format!(
-        "# Shaping benchmark: planner {}, observe {}, budget {} rollouts\n\n",
-        shaper.planner_name(),
-        args.settings.observe.name(),
-        shaper.planner.budget,
-    ));
-    let ms = |s: &serde_json::Value, k: &str| {
-        format!(
-            "{:.3} ± {:.3}",
-            s[k][0].as_f64().unwrap_or(f64::NAN),
-            s[k][1].as_f64().unwrap_or(f64::NAN)
-        )
-    };
-    md.push_str(
-        "The share of the gap to the target closed (`closed`: 0 untouched, 1 at the target's \
-         sampling floor, below 0 worse than untouched), by CD and by EMD, and voxel IoU at 1 cm:\n\n\
-         | targets | closed (CD) | closed (EMD) | IoU after | IoU before |\n|---|---|---|---|---|\n",
+    let md = tables.markdown(
+        &format!(
+            "Shaping benchmark: planner {}, observe {}, budget {} rollouts",
+            shaper.planner_name(),
+            args.settings.observe.name(),
+            shaper.planner.budget
+        ),
+        shaper.spacing,
     );
-    for (label, s) in [("all", &all), ("C, E, Y, Z, heart", &five)] {
-        md.push_str(&format!(
-            "| {label} ({}) | {} | {} | {} | {} |\n",
-            s["targets"],
-            ms(s, "closed_cd"),
-            ms(s, "closed_emd"),
-            ms(s, "iou"),
-            ms(s, "initial_iou")
-        ));
-    }
-    md.push_str(&format!(
-        "\nPer target; distances in particle spacings ({:.2} mm), final true state against the target.\n\n| target | grips | closed (CD) | closed (EMD) | IoU | CD | EMD | HD | CD before | EMD before | CD floor | EMD floor | plan s/grip |\n|---|---|---|---|---|---|---|---|---|---|---|---|---|\n",
-        shaper.spacing * 1e3
-    ));
-    for v in &rows {
-        let ps = mean_std(
-            &v["plan_seconds"]
-                .as_array()
-                .cloned()
-                .unwrap_or_default()
-                .iter()
-                .filter_map(|x| x.as_f64())
-                .collect::<Vec<_>>(),
-        );
-        // A target shaped with no grip planned none to time.
-        let ps = if v["grips"].as_u64() == Some(0) {
-            "–".to_string()
-        } else {
-            format!("{:.1}", ps.0)
-        };
-        md.push_str(&format!(
-            "| {} | {} | {:.3} | {:.3} | {:.3} | {:.3} | {:.3} | {:.3} | {:.3} | {:.3} | {:.3} | {:.3} | {} |\n",
-            v["target"].as_str().unwrap_or("?"),
-            v["grips"],
-            get(v, "closed_cd"),
-            get(v, "closed_emd"),
-            get(v, "iou"),
-            get(v, "cd_s"),
-            get(v, "emd_s"),
-            get(v, "hd_s"),
-            get(v, "initial_cd_s"),
-            get(v, "initial_emd_s"),
-            get(v, "floor_cd_s"),
-            get(v, "floor_emd_s"),
-            ps
-        ));
-    }
-    let line = |label: &str, s: &serde_json::Value| {
-        format!(
-            "| **{label}** ({} targets) | | {} | {} | {} | {} | {} | {} | {} | {} | | | {} |\n",
-            s["targets"],
-            ms(s, "closed_cd"),
-            ms(s, "closed_emd"),
-            ms(s, "iou"),
-            ms(s, "cd_s"),
-            ms(s, "emd_s"),
-            ms(s, "hd_s"),
-            ms(s, "initial_cd_s"),
-            ms(s, "initial_emd_s"),
-            ms(s, "plan_seconds")
-        )
-    };
-    md.push_str(&line("mean", &all));
-    md.push_str(&line("C, E, Y, Z, heart", &five));
     write_atomic(&args.out.join("results.md"), md.as_bytes())
         .with_context(|| format!("writing {}", args.out.join("results.md").display()))?;
     if args.json {
@@ -859,12 +761,11 @@ fn compare_planners(args: &BenchmarkArgs, shaper: &Shaper, names: &[String]) -> 
     let world = World::new(&shaper.scene, Observe::Gt, PARTICLES, 0)?;
     let start = world.true_particles()?;
     let bounds = shaper.mpc.action_space.bounds(&start)?;
-    let mut rows = Vec::new();
-    let seeds = [0u64, 1, 2];
+    let mut rows: Vec<ComparisonRun> = Vec::new();
     for name in names {
         let target = shaper.target(name)?;
         for &kind in &kinds {
-            for &seed in &seeds {
+            for &seed in &COMPARISON_SEEDS {
                 let config = PlannerConfig {
                     kind,
                     seed,
@@ -890,39 +791,22 @@ fn compare_planners(args: &BenchmarkArgs, shaper: &Shaper, names: &[String]) -> 
                     outcome.spent,
                     outcome.seconds
                 );
-                rows.push(serde_json::json!({
-                    "target": name, "planner": kind.name(), "seed": seed,
-                    "cost": cost, "cost_s": cost / shaper.spacing,
-                    "rollouts": outcome.spent, "seconds": outcome.seconds,
-                    "trace": outcome.trace,
-                }));
+                rows.push(ComparisonRun {
+                    target: name.clone(),
+                    planner: kind.name().to_string(),
+                    seed,
+                    cost,
+                    cost_s: cost / shaper.spacing,
+                    rollouts: outcome.spent,
+                    seconds: outcome.seconds,
+                    trace: outcome.trace,
+                });
             }
         }
     }
-    let mut md = format!(
-        "# Optimiser comparison: model cost (0.9·EMD + 0.1·CD, particle spacings) of the best {}-grip plan from the initial block, budget {} rollouts, seeds 0–2\n\n| planner | mean cost | std | mean s |\n|---|---|---|---|\n",
-        shaper.mpc.horizon, shaper.planner.budget
-    );
-    let mut summary = Vec::new();
-    for &kind in &kinds {
-        let sel: Vec<&serde_json::Value> = rows
-            .iter()
-            .filter(|r| r["planner"] == kind.name())
-            .collect();
-        let (m, s) = mean_std(
-            &sel.iter()
-                .map(|r| r["cost_s"].as_f64().unwrap_or(f64::NAN))
-                .collect::<Vec<_>>(),
-        );
-        let (t, _) = mean_std(
-            &sel.iter()
-                .map(|r| r["seconds"].as_f64().unwrap_or(f64::NAN))
-                .collect::<Vec<_>>(),
-        );
-        md.push_str(&format!("| {} | {m:.3} | {s:.3} | {t:.1} |\n", kind.name()));
-        summary
-            .push(serde_json::json!({"planner": kind.name(), "cost_s": m, "std": s, "seconds": t}));
-    }
+    let names: Vec<&str> = kinds.iter().map(|k| k.name()).collect();
+    let summary = compare(&rows, &names);
+    let md = comparison_markdown(&summary, shaper.mpc.horizon, shaper.planner.budget);
     let results = serde_json::json!({"budget": shaper.planner.budget, "horizon": shaper.mpc.horizon, "summary": summary, "runs": rows});
     write_json(&args.out.join("comparison.json"), &results)?;
     write_atomic(&args.out.join("comparison.md"), md.as_bytes())

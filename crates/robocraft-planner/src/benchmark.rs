@@ -1,0 +1,347 @@
+//! The shaping benchmark's tables: each target's outcome, their summaries over all targets and
+//! over the paper's five, and the optimiser comparison, with their Markdown.
+
+use serde::{Deserialize, Serialize};
+
+pub use robocraft_geom::metrics::mean_std;
+
+use crate::planners::TracePoint;
+
+/// The paper's five targets.
+pub const PAPER_FIVE: [&str; 5] = ["C", "E", "Y", "Z", "heart"];
+
+/// The seeds each planner plans with in the optimiser comparison.
+pub const COMPARISON_SEEDS: [u64; 3] = [0, 1, 2];
+
+/// One target's shaping outcome: the fields of its `result.json` the tables read. Distances
+/// are in particle spacings.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct TargetRow {
+    /// The target's name.
+    pub target: String,
+    /// Grips executed.
+    pub grips: usize,
+    /// Final CD, EMD and HD of the true particles against the target.
+    pub cd_s: f64,
+    /// Final EMD.
+    pub emd_s: f64,
+    /// Final HD.
+    pub hd_s: f64,
+    /// The untouched object's CD.
+    pub initial_cd_s: f64,
+    /// The untouched object's EMD.
+    pub initial_emd_s: f64,
+    /// The target's sampling floor (CD), where known.
+    #[serde(default)]
+    pub floor_cd_s: Option<f64>,
+    /// The target's sampling floor (EMD), where known.
+    #[serde(default)]
+    pub floor_emd_s: Option<f64>,
+    /// The share of the gap closed by CD (DESIGN.md's `closed`), where the floor is known.
+    #[serde(default)]
+    pub closed_cd: Option<f64>,
+    /// The share of the gap closed by EMD.
+    #[serde(default)]
+    pub closed_emd: Option<f64>,
+    /// Voxel IoU at 1 cm after the grips.
+    #[serde(default)]
+    pub iou: Option<f64>,
+    /// Voxel IoU at 1 cm untouched.
+    #[serde(default)]
+    pub initial_iou: Option<f64>,
+    /// Planning time of each grip, s.
+    pub plan_seconds: Vec<f64>,
+}
+
+/// Means and standard deviations over a set of targets.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct Summary {
+    /// Targets summarised.
+    pub targets: usize,
+    /// `closed` by CD over the targets whose floor is known.
+    pub closed_cd: (f64, f64),
+    /// `closed` by EMD.
+    pub closed_emd: (f64, f64),
+    /// Voxel IoU after and untouched.
+    pub iou: (f64, f64),
+    /// Voxel IoU untouched.
+    pub initial_iou: (f64, f64),
+    /// Final CD, EMD, HD, spacings.
+    pub cd_s: (f64, f64),
+    /// Final EMD.
+    pub emd_s: (f64, f64),
+    /// Final HD.
+    pub hd_s: (f64, f64),
+    /// Untouched CD.
+    pub initial_cd_s: (f64, f64),
+    /// Untouched EMD.
+    pub initial_emd_s: (f64, f64),
+    /// Planning time over every grip, s.
+    pub plan_seconds: (f64, f64),
+}
+
+impl Summary {
+    /// The summary of `rows`.
+    pub fn of<'a>(rows: impl IntoIterator<Item = &'a TargetRow>) -> Summary {
+        let rows: Vec<&TargetRow> = rows.into_iter().collect();
+        let col =
+            |f: fn(&TargetRow) -> f64| mean_std(&rows.iter().map(|r| f(r)).collect::<Vec<_>>());
+        let opt = |f: fn(&TargetRow) -> Option<f64>| {
+            mean_std(&rows.iter().filter_map(|r| f(r)).collect::<Vec<_>>())
+        };
+        let plans: Vec<f64> = rows.iter().flat_map(|r| r.plan_seconds.clone()).collect();
+        Summary {
+            targets: rows.len(),
+            closed_cd: opt(|r| r.closed_cd),
+            closed_emd: opt(|r| r.closed_emd),
+            iou: opt(|r| r.iou),
+            initial_iou: opt(|r| r.initial_iou),
+            cd_s: col(|r| r.cd_s),
+            emd_s: col(|r| r.emd_s),
+            hd_s: col(|r| r.hd_s),
+            initial_cd_s: col(|r| r.initial_cd_s),
+            initial_emd_s: col(|r| r.initial_emd_s),
+            plan_seconds: mean_std(&plans),
+        }
+    }
+}
+
+/// The benchmark's tables over every target shaped in a folder.
+#[derive(Clone, Debug, Serialize)]
+pub struct BenchmarkTables {
+    /// Over all targets.
+    pub all: Summary,
+    /// Over the paper's five.
+    pub paper_five: Summary,
+    /// Each target.
+    pub targets: Vec<TargetRow>,
+}
+
+fn pm(v: (f64, f64)) -> String {
+    format!("{:.3} ± {:.3}", v.0, v.1)
+}
+
+fn num(v: Option<f64>) -> String {
+    v.map_or("–".into(), |v| format!("{v:.3}"))
+}
+
+impl BenchmarkTables {
+    /// The tables of `targets`.
+    pub fn new(targets: Vec<TargetRow>) -> BenchmarkTables {
+        BenchmarkTables {
+            all: Summary::of(&targets),
+            paper_five: Summary::of(
+                targets
+                    .iter()
+                    .filter(|r| PAPER_FIVE.contains(&r.target.as_str())),
+            ),
+            targets,
+        }
+    }
+
+    /// `results.md`: the share of the gap closed first, then each target. `title` heads it;
+    /// `spacing` is the particle spacing, m.
+    pub fn markdown(&self, title: &str, spacing: f64) -> String {
+        let mut md = format!("# {title}\n\n");
+        md.push_str(
+            "The share of the gap to the target closed (`closed`: 0 untouched, 1 at the target's \
+             sampling floor, below 0 worse than untouched), by CD and by EMD, and voxel IoU at 1 cm:\n\n\
+             | targets | closed (CD) | closed (EMD) | IoU after | IoU before |\n|---|---|---|---|---|\n",
+        );
+        for (label, s) in [("all", &self.all), ("C, E, Y, Z, heart", &self.paper_five)] {
+            md.push_str(&format!(
+                "| {label} ({}) | {} | {} | {} | {} |\n",
+                s.targets,
+                pm(s.closed_cd),
+                pm(s.closed_emd),
+                pm(s.iou),
+                pm(s.initial_iou)
+            ));
+        }
+        md.push_str(&format!(
+            "\nPer target; distances in particle spacings ({:.2} mm), final true state against the \
+             target.\n\n| target | grips | closed (CD) | closed (EMD) | IoU | CD | EMD | HD | CD before \
+             | EMD before | CD floor | EMD floor | plan s/grip |\n|---|---|---|---|---|---|---|---|---|---|---|---|---|\n",
+            spacing * 1e3
+        ));
+        for r in &self.targets {
+            // A target shaped with no grip planned none to time.
+            let plan = if r.grips == 0 {
+                "–".to_string()
+            } else {
+                format!("{:.1}", mean_std(&r.plan_seconds).0)
+            };
+            md.push_str(&format!(
+                "| {} | {} | {} | {} | {} | {:.3} | {:.3} | {:.3} | {:.3} | {:.3} | {} | {} | {plan} |\n",
+                r.target,
+                r.grips,
+                num(r.closed_cd),
+                num(r.closed_emd),
+                num(r.iou),
+                r.cd_s,
+                r.emd_s,
+                r.hd_s,
+                r.initial_cd_s,
+                r.initial_emd_s,
+                num(r.floor_cd_s),
+                num(r.floor_emd_s),
+            ));
+        }
+        for (label, s) in [("mean", &self.all), ("C, E, Y, Z, heart", &self.paper_five)] {
+            md.push_str(&format!(
+                "| **{label}** ({} targets) | | {} | {} | {} | {} | {} | {} | {} | {} | | | {} |\n",
+                s.targets,
+                pm(s.closed_cd),
+                pm(s.closed_emd),
+                pm(s.iou),
+                pm(s.cd_s),
+                pm(s.emd_s),
+                pm(s.hd_s),
+                pm(s.initial_cd_s),
+                pm(s.initial_emd_s),
+                pm(s.plan_seconds)
+            ));
+        }
+        md
+    }
+}
+
+/// One plan of the optimiser comparison.
+#[derive(Clone, Debug, Serialize)]
+pub struct ComparisonRun {
+    /// The target.
+    pub target: String,
+    /// The planner's name.
+    pub planner: String,
+    /// Its seed.
+    pub seed: u64,
+    /// The model's cost of the best plan, m.
+    pub cost: f64,
+    /// The same in particle spacings.
+    pub cost_s: f64,
+    /// Rollouts spent.
+    pub rollouts: f64,
+    /// Planning time, s.
+    pub seconds: f64,
+    /// The best cost after so many rollouts.
+    pub trace: Vec<TracePoint>,
+}
+
+/// One planner's mean over the comparison's targets and seeds.
+#[derive(Clone, Debug, Serialize)]
+pub struct ComparisonRow {
+    /// The planner's name.
+    pub planner: String,
+    /// Mean cost, spacings.
+    pub cost_s: f64,
+    /// Its standard deviation.
+    pub std: f64,
+    /// Mean planning time, s.
+    pub seconds: f64,
+}
+
+/// Each planner's row, in the order `planners` names them.
+pub fn compare(runs: &[ComparisonRun], planners: &[&str]) -> Vec<ComparisonRow> {
+    planners
+        .iter()
+        .map(|&p| {
+            let sel: Vec<&ComparisonRun> = runs.iter().filter(|r| r.planner == p).collect();
+            let (cost_s, std) = mean_std(&sel.iter().map(|r| r.cost_s).collect::<Vec<_>>());
+            let (seconds, _) = mean_std(&sel.iter().map(|r| r.seconds).collect::<Vec<_>>());
+            ComparisonRow {
+                planner: p.to_string(),
+                cost_s,
+                std,
+                seconds,
+            }
+        })
+        .collect()
+}
+
+/// `comparison.md`: each planner's mean cost, its spread and its time.
+pub fn comparison_markdown(rows: &[ComparisonRow], horizon: usize, budget: f64) -> String {
+    let mut md = format!(
+        "# Optimiser comparison: model cost (0.9·EMD + 0.1·CD, particle spacings) of the best \
+         {horizon}-grip plan from the initial block, budget {budget} rollouts, seeds 0–2\n\n\
+         | planner | mean cost | std | mean s |\n|---|---|---|---|\n"
+    );
+    for r in rows {
+        md.push_str(&format!(
+            "| {} | {:.3} | {:.3} | {:.1} |\n",
+            r.planner, r.cost_s, r.std, r.seconds
+        ));
+    }
+    md
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn row(target: &str, closed: Option<f64>, cd: f64) -> TargetRow {
+        TargetRow {
+            target: target.into(),
+            grips: 2,
+            cd_s: cd,
+            emd_s: 1.0,
+            hd_s: 4.0,
+            initial_cd_s: 2.0,
+            initial_emd_s: 1.5,
+            floor_cd_s: closed.map(|_| 1.0),
+            floor_emd_s: closed.map(|_| 0.6),
+            closed_cd: closed,
+            closed_emd: closed,
+            iou: Some(0.5),
+            initial_iou: Some(0.4),
+            plan_seconds: vec![1.0, 3.0],
+        }
+    }
+
+    #[test]
+    fn summaries_leave_out_unknown_shares_and_the_paper_five_are_picked_by_name() {
+        let t = BenchmarkTables::new(vec![
+            row("C", Some(0.5), 1.5),
+            row("A", Some(0.1), 1.9),
+            row("my_cloud", None, 1.7),
+        ]);
+        assert_eq!(t.all.targets, 3);
+        assert!((t.all.closed_cd.0 - 0.3).abs() < 1e-12);
+        assert!((t.all.cd_s.0 - 1.7).abs() < 1e-12);
+        assert_eq!(t.paper_five.targets, 1);
+        assert_eq!(t.paper_five.closed_cd, (0.5, 0.0));
+        assert_eq!(t.all.plan_seconds, (2.0, 1.0));
+        let md = t.markdown("Shaping", 0.0067);
+        assert!(md.find("closed (CD)").unwrap() < md.find("| C | 2 |").unwrap());
+        assert!(md.contains("| my_cloud | 2 | – | – |"), "{md}");
+        assert!(Summary::of(&[]).closed_cd.0.is_nan());
+    }
+
+    #[test]
+    fn a_result_file_of_an_older_run_reads_without_the_new_fields() {
+        let text = r#"{"target": "Z", "grips": 5, "cd_s": 1.4, "emd_s": 1.3, "hd_s": 4.3,
+            "initial_cd_s": 1.86, "initial_emd_s": 1.91, "plan_seconds": [6.0], "planner": "rs"}"#;
+        let r: TargetRow = serde_json::from_str(text).unwrap();
+        assert_eq!((r.closed_cd, r.iou), (None, None));
+    }
+
+    #[test]
+    fn the_comparison_averages_each_planner() {
+        let run = |planner: &str, cost_s: f64| ComparisonRun {
+            target: "C".into(),
+            planner: planner.into(),
+            seed: 0,
+            cost: cost_s * 0.0067,
+            cost_s,
+            rollouts: 16.0,
+            seconds: 2.0,
+            trace: Vec::new(),
+        };
+        let rows = compare(
+            &[run("rs", 1.0), run("rs", 2.0), run("cem", 3.0)],
+            &["rs", "cem"],
+        );
+        assert_eq!((rows[0].cost_s, rows[0].std), (1.5, 0.5));
+        assert_eq!(rows[1].cost_s, 3.0);
+        assert!(comparison_markdown(&rows, 2, 16.0).contains("| rs | 1.500 | 0.500 | 2.0 |"));
+    }
+}
