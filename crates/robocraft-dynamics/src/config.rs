@@ -296,6 +296,30 @@ pub struct Provenance {
     /// --init`), if any.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub init: Option<String>,
+    /// The collection settings of each data root that has a `collect.json`: the behaviour
+    /// policy the grips came from (which the planner's action space should stay within), the
+    /// seed, the episode count and the grips per episode.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub collections: Vec<CollectionRecord>,
+    /// The command that trained the model, as typed (`robocraft train …`), where known.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub command: Option<String>,
+}
+
+/// How one data root was collected (from its `collect.json`).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct CollectionRecord {
+    /// The data root.
+    pub root: String,
+    /// The behaviour policy.
+    pub policy: robocraft_data::GripPolicy,
+    /// Episodes in the collection.
+    pub episodes: usize,
+    /// Its seed.
+    pub seed: u64,
+    /// Grips per episode.
+    pub grips_per_episode: usize,
 }
 
 /// `config.json` of a model folder.

@@ -109,6 +109,32 @@ pub struct TrainRun {
     /// Start from this trained model folder's weights and normalisation (fine-tuning) instead of
     /// seeded weights; its network must be `gnn`. Ignored when resuming.
     pub init: Option<PathBuf>,
+    /// The command line that started the run, recorded in the model's provenance.
+    pub command: Option<String>,
+}
+
+/// The collection settings of each data root that has a `collect.json`.
+fn collections(roots: &[PathBuf]) -> Result<Vec<crate::config::CollectionRecord>> {
+    let mut out = Vec::new();
+    for root in roots {
+        let path = root.join("collect.json");
+        if !path.is_file() {
+            continue;
+        }
+        let text = std::fs::read_to_string(&path)
+            .map_err(|e| DynamicsError::Data(format!("{}: {e}", path.display())))?;
+        let c: robocraft_data::CollectConfig = serde_json::from_str(&text).map_err(|e| {
+            DynamicsError::Data(format!("{}: not collection settings: {e}", path.display()))
+        })?;
+        out.push(crate::config::CollectionRecord {
+            root: root.display().to_string(),
+            policy: c.policy,
+            episodes: c.episodes,
+            seed: c.seed,
+            grips_per_episode: c.grips_per_episode,
+        });
+    }
+    Ok(out)
 }
 
 /// Files of the checkpoint folder.
@@ -195,6 +221,8 @@ pub fn train(run: &TrainRun, hook: &mut dyn FnMut(TrainEvent)) -> Result<TrainSt
                 .as_ref()
                 .filter(|_| init.is_some())
                 .map(|p| p.display().to_string()),
+            collections: collections(&run.data)?,
+            command: run.command.clone(),
         },
     };
 

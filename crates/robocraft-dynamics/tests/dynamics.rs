@@ -510,6 +510,7 @@ fn run(data: &Path, out: &Path, epochs: usize, resume: bool) -> TrainRun {
         },
         resume,
         init: None,
+        command: None,
     }
 }
 

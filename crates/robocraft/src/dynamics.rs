@@ -138,6 +138,13 @@ pub fn run_train(args: &TrainArgs) -> Result<()> {
         },
         resume: args.resume,
         init: args.init.clone(),
+        // The command as typed, without the binary's own path.
+        command: Some(
+            std::iter::once("robocraft".to_string())
+                .chain(std::env::args().skip(1))
+                .collect::<Vec<_>>()
+                .join(" "),
+        ),
     };
     let bar = ProgressBar::new(0);
     bar.set_style(

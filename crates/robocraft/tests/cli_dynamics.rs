@@ -72,6 +72,21 @@ fn train_then_eval_on_a_tiny_collection() {
     }
     let log = std::fs::read_to_string(model.join("train_log.csv")).unwrap();
     assert_eq!(log.lines().count(), 2, "{log}");
+    // The model records how its data were collected and the command that trained it.
+    let config: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(model.join("config.json")).unwrap()).unwrap();
+    let provenance = &config["provenance"];
+    let collection = &provenance["collections"][0];
+    assert_eq!(collection["policy"]["kind"], "shaping", "{provenance}");
+    assert_eq!(
+        (
+            collection["episodes"].as_u64(),
+            collection["grips_per_episode"].as_u64()
+        ),
+        (Some(3), Some(1))
+    );
+    let command = provenance["command"].as_str().unwrap();
+    assert!(command.starts_with("robocraft train --data"), "{command}");
 
     // A second run into the same folder must say how to continue.
     let out = robocraft(&[
