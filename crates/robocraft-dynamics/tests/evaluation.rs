@@ -1,0 +1,178 @@
+//! Open-loop evaluation: the still baseline, the motion explained, longer model steps.
+
+use burn::prelude::*;
+use robocraft_dynamics::config::Source;
+use robocraft_dynamics::GnnConfig;
+
+mod common;
+use common::*;
+
+#[test]
+fn a_model_that_moves_nothing_scores_the_still_baseline() {
+    let dir = tempfile::tempdir().unwrap();
+    let data_dir = dir.path().join("data");
+    tiny_dataset(&data_dir);
+    let config = GnnConfig::default();
+    let data = robocraft_dynamics::DynamicsData::open(&[data_dir], Source::Gt, &config).unwrap();
+    let device = Device::flex();
+    let still = still_model(config, &device);
+    let mut seen = 0;
+    let report =
+        robocraft_dynamics::evaluate(&still, &data, &[0, 1, 2], &mut |d| seen = d).unwrap();
+    assert_eq!(seen, 3);
+    assert_eq!(report.grips, 3);
+    assert_eq!(report.frames, 120);
+    assert_eq!(report.horizon.len(), 40);
+    for (got, want) in [report.cd, report.emd, report.hd].iter().zip(report.still) {
+        assert!((got - want).abs() < 1e-9, "{got} against {want}");
+    }
+    // The grips move the block: holding it still is wrong by more at the end than at the start.
+    assert!(report.horizon[39].emd > report.horizon[0].emd);
+    // It explains none of any grip's motion.
+    assert_eq!(report.per_grip.len(), 3);
+    for share in [report.motion_explained, report.motion_explained_median] {
+        assert!(share.abs() < 1e-9, "{share}");
+    }
+    for g in &report.per_grip {
+        assert_eq!(g.step, 40);
+        assert!(
+            g.still_emd > 0.0 && g.explained.unwrap().abs() < 1e-9,
+            "{g:?}"
+        );
+    }
+    assert!(
+        report.spacing > 0.006 && report.spacing < 0.0075,
+        "{}",
+        report.spacing
+    );
+}
+
+#[test]
+fn a_predictor_of_the_true_motion_explains_all_of_it() {
+    let dir = tempfile::tempdir().unwrap();
+    let data_dir = dir.path().join("data");
+    tiny_dataset(&data_dir);
+    let config = GnnConfig::default();
+    let data = robocraft_dynamics::DynamicsData::open(&[data_dir], Source::Gt, &config).unwrap();
+    for stride in [1, 4] {
+        let mut truth = |e: usize, s: usize, steps: usize| {
+            let ep = &data.episodes[e];
+            Ok((1..=steps)
+                .map(|k| ep.object_at(s + k * stride).to_vec())
+                .collect())
+        };
+        let report = robocraft_dynamics::evaluate_predictions(
+            &data,
+            &[0, 1, 2],
+            stride,
+            &mut truth,
+            &mut |_| {},
+        )
+        .unwrap();
+        for share in [report.motion_explained, report.motion_explained_median] {
+            assert!((share - 1.0).abs() < 1e-12, "{share}");
+        }
+        assert!(report.cd.abs() < 1e-12 && report.emd.abs() < 1e-12);
+        // Halfway between the first frame and the truth, particle by particle: part of the
+        // motion, neither none nor all of it (the EMD need not halve exactly, since the optimal
+        // matching of the halfway cloud may differ from the tracking).
+        let mut half = |e: usize, s: usize, steps: usize| {
+            let ep = &data.episodes[e];
+            let first = ep.object_at(s);
+            Ok((1..=steps)
+                .map(|k| {
+                    let t = ep.object_at(s + k * stride);
+                    first
+                        .iter()
+                        .zip(t)
+                        .map(|(a, b)| [0, 1, 2].map(|i| 0.5 * (a[i] + b[i])))
+                        .collect()
+                })
+                .collect())
+        };
+        let report = robocraft_dynamics::evaluate_predictions(
+            &data,
+            &[0, 1, 2],
+            stride,
+            &mut half,
+            &mut |_| {},
+        )
+        .unwrap();
+        for share in [report.motion_explained, report.motion_explained_median] {
+            assert!((0.3..0.8).contains(&share), "{share}");
+        }
+        // A predictor that gives the wrong number of frames is refused.
+        let mut short = |_: usize, _: usize, _: usize| Ok(Vec::new());
+        assert!(robocraft_dynamics::evaluate_predictions(
+            &data,
+            &[0],
+            stride,
+            &mut short,
+            &mut |_| {}
+        )
+        .is_err());
+    }
+}
+
+#[test]
+fn a_model_with_a_longer_time_step_steps_over_frames() {
+    let dir = tempfile::tempdir().unwrap();
+    let data_dir = dir.path().join("data");
+    tiny_dataset(&data_dir);
+    let config = GnnConfig {
+        time_step: 4,
+        ..GnnConfig::default()
+    };
+    let data = robocraft_dynamics::DynamicsData::open(&[data_dir], Source::Gt, &config).unwrap();
+    let device = Device::flex();
+
+    // Samples need their steps of 4 frames inside one grip; batches hold frames 4 apart.
+    let ep = &data.episodes[0];
+    let samples = data.samples(&[0], 2, 4);
+    assert_eq!(samples.len(), ep.grip_end[0] + 1 - 8);
+    let (past, tool, target) = data.batch(&[(0, 9)], 4, 2, 4, None, &device);
+    let flat = |t: Tensor<4>| t.into_data().try_to_vec::<f32>().unwrap();
+    let frames = |ts: &[usize], at: &dyn Fn(usize) -> Vec<[f32; 3]>| -> Vec<f32> {
+        ts.iter().flat_map(|&t| at(t)).flatten().collect()
+    };
+    let object = |t: usize| ep.object_at(t).to_vec();
+    let tools = |t: usize| ep.tool_at(t).to_vec();
+    // History 9 − 12, 9 − 8, 9 − 4, 9: the first two clamp to the grip's first frame.
+    assert_eq!(flat(past), frames(&[0, 1, 5, 9], &object));
+    assert_eq!(flat(tool), frames(&[0, 1, 5, 9, 13, 17], &tools));
+    assert_eq!(flat(target), frames(&[13, 17], &object));
+
+    // Statistics are of 4-frame displacements: wider than those of one frame.
+    let one = data.normalization(&[0, 1, 2], 1).unwrap();
+    let four = data.normalization(&[0, 1, 2], 4).unwrap();
+    for k in 0..2 {
+        assert!(
+            four.tool_displacement_std[k] > 3.0 * one.tool_displacement_std[k],
+            "{:?} against {:?}",
+            four.tool_displacement_std,
+            one.tool_displacement_std
+        );
+    }
+
+    // A still model scored every 4th frame: 10 frames a 40-frame grip, the still baseline.
+    let still = still_model(config, &device);
+    let report = robocraft_dynamics::evaluate(&still, &data, &[0, 1, 2], &mut |_| {}).unwrap();
+    assert_eq!(report.frames, 30);
+    let steps: Vec<usize> = report.horizon.iter().map(|r| r.step).collect();
+    assert_eq!(steps, (1..=10).map(|k| 4 * k).collect::<Vec<_>>());
+    for (got, want) in [report.cd, report.emd, report.hd].iter().zip(report.still) {
+        assert!((got - want).abs() < 1e-9, "{got} against {want}");
+    }
+
+    // The planner's keyframes of a 41-frame trajectory.
+    let traj = Tensor::<1>::from_floats(
+        (0..41 * 3).map(|v| v as f32).collect::<Vec<_>>().as_slice(),
+        &device,
+    )
+    .reshape([1, 41, 1, 3]);
+    let kept = robocraft_dynamics::every_time_step(traj, 4);
+    assert_eq!(kept.dims(), [1, 11, 1, 3]);
+    let kept = kept.into_data().try_to_vec::<f32>().unwrap();
+    assert_eq!(kept[3..6], [12.0, 13.0, 14.0]);
+    assert_eq!(kept[30..33], [120.0, 121.0, 122.0]);
+}
