@@ -200,27 +200,6 @@ impl GripPolicy {
             }
         }
     }
-
-    /// The grips of a centred-policy episode, all drawn in advance (the shaping policy needs
-    /// the state each grip starts from: see [`GripPolicy::next_grip`]).
-    pub fn episode_grips(
-        &self,
-        seed: u64,
-        episode: usize,
-        center: [f32; 2],
-        count: usize,
-        scene: &Scene,
-    ) -> Option<Vec<Grip>> {
-        let GripPolicy::Centred(_) = self else {
-            return None;
-        };
-        let mut rng = GripPolicy::episode_rng(seed, episode);
-        Some(
-            (0..count)
-                .map(|_| self.next_grip(&mut rng, center, &[], scene))
-                .collect(),
-        )
-    }
 }
 
 /// A point uniform over the xy points within `margin` of a particle's xy, by rejection from
@@ -305,14 +284,20 @@ mod tests {
     fn centred_grips_depend_on_seed_and_episode_only_and_stay_in_range() {
         let p = GripPolicy::centred();
         let scene = Scene::default();
-        let grips = |seed, ep, n| p.episode_grips(seed, ep, [0.0, 0.0], n, &scene).unwrap();
-        let a = grips(3, 17, 3);
-        assert_eq!(a, grips(3, 17, 3));
-        assert_ne!(a, grips(3, 18, 3));
-        assert_ne!(a, grips(4, 17, 3));
+        // Drawn in advance: the centred policy does not look at the state.
+        let grips = |seed, ep, n, center| -> Vec<Grip> {
+            let mut rng = GripPolicy::episode_rng(seed, ep);
+            (0..n)
+                .map(|_| p.next_grip(&mut rng, center, &[], &scene))
+                .collect()
+        };
+        let a = grips(3, 17, 3, [0.0, 0.0]);
+        assert_eq!(a, grips(3, 17, 3, [0.0, 0.0]));
+        assert_ne!(a, grips(3, 18, 3, [0.0, 0.0]));
+        assert_ne!(a, grips(4, 17, 3, [0.0, 0.0]));
         // The first grips of a longer list are the same grips.
-        assert_eq!(a[..2], grips(3, 17, 2)[..]);
-        let far = p.episode_grips(1, 0, [0.01, -0.01], 500, &scene).unwrap();
+        assert_eq!(a[..2], grips(3, 17, 2, [0.0, 0.0])[..]);
+        let far = grips(1, 0, 500, [0.01, -0.01]);
         for (i, g) in far.iter().enumerate() {
             assert!((g.x - 0.01).abs() <= 0.015 && (g.y + 0.01).abs() <= 0.015);
             assert!((0.0..std::f32::consts::PI).contains(&g.rz));
