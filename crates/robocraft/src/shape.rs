@@ -456,7 +456,10 @@ const IOU_CELL: f32 = 0.01;
 /// result.json, and the line `--json` prints.
 #[derive(Serialize, Clone)]
 pub struct ShapeReport {
-    target: String,
+    /// The target's outcome as the benchmark's tables read it: final and untouched distances,
+    /// the floor, the shares closed, the IoU, grips and planning times.
+    #[serde(flatten)]
+    row: TargetRow,
     planner: String,
     observe: String,
     model: Option<String>,
@@ -471,26 +474,7 @@ pub struct ShapeReport {
     cd: f64,
     emd: f64,
     hd: f64,
-    cd_s: f64,
-    emd_s: f64,
-    hd_s: f64,
-    initial_cd_s: f64,
-    initial_emd_s: f64,
     initial_hd_s: f64,
-    /// The target against a fresh sample of itself (another seed), spacings: what a perfect
-    /// shape scores. Unknown for a target read from a file.
-    floor_cd_s: Option<f64>,
-    floor_emd_s: Option<f64>,
-    /// The share of the gap to the target closed, by CD and by EMD: 0 untouched, 1 at the
-    /// floor, below 0 worse than untouched (DESIGN.md, Metrics).
-    closed_cd: Option<f64>,
-    closed_emd: Option<f64>,
-    /// Voxel IoU at 1 cm of the final true particles and of the untouched ones against the
-    /// target.
-    iou: f64,
-    initial_iou: f64,
-    grips: usize,
-    plan_seconds: Vec<f64>,
     stopped: String,
     #[serde(skip_serializing_if = "Vec::is_empty")]
     per_grip: Vec<serde_json::Value>,
@@ -537,7 +521,22 @@ impl ShapeReport {
             })
             .collect();
         Ok(ShapeReport {
-            target: target.name(),
+            row: TargetRow {
+                target: target.name(),
+                grips: result.steps.len(),
+                cd_s: f.cd / s,
+                emd_s: f.emd / s,
+                hd_s: f.hd / s,
+                initial_cd_s: i.cd,
+                initial_emd_s: i.emd,
+                floor_cd_s: floor.map(|fl| fl.cd / s),
+                floor_emd_s: floor.map(|fl| fl.emd / s),
+                closed_cd: closed(result.initial_scores.cd, f.cd, floor.map(|fl| fl.cd)),
+                closed_emd: closed(result.initial_scores.emd, f.emd, floor.map(|fl| fl.emd)),
+                iou: Some(iou),
+                initial_iou: Some(initial_iou),
+                plan_seconds: result.steps.iter().map(|st| st.plan_seconds).collect(),
+            },
             planner: shaper.planner_name().to_string(),
             observe: match shaper.observe {
                 Observe::Perception => "perception".into(),
@@ -559,20 +558,7 @@ impl ShapeReport {
             cd: f.cd,
             emd: f.emd,
             hd: f.hd,
-            cd_s: f.cd / s,
-            emd_s: f.emd / s,
-            hd_s: f.hd / s,
-            initial_cd_s: i.cd,
-            initial_emd_s: i.emd,
             initial_hd_s: i.hd,
-            floor_cd_s: floor.map(|fl| fl.cd / s),
-            floor_emd_s: floor.map(|fl| fl.emd / s),
-            closed_cd: closed(result.initial_scores.cd, f.cd, floor.map(|fl| fl.cd)),
-            closed_emd: closed(result.initial_scores.emd, f.emd, floor.map(|fl| fl.emd)),
-            iou,
-            initial_iou,
-            grips: result.steps.len(),
-            plan_seconds: result.steps.iter().map(|st| st.plan_seconds).collect(),
             stopped: result.stopped.clone(),
             per_grip,
         })
@@ -581,10 +567,10 @@ impl ShapeReport {
     fn summary(&self) -> serde_json::Value {
         serde_json::json!({
             "cd": self.cd, "emd": self.emd, "hd": self.hd,
-            "cd_s": self.cd_s, "emd_s": self.emd_s, "hd_s": self.hd_s,
-            "grips": self.grips, "plan_seconds": self.plan_seconds,
-            "closed_cd": self.closed_cd, "closed_emd": self.closed_emd,
-            "iou": self.iou, "initial_iou": self.initial_iou,
+            "cd_s": self.row.cd_s, "emd_s": self.row.emd_s, "hd_s": self.row.hd_s,
+            "grips": self.row.grips, "plan_seconds": self.row.plan_seconds,
+            "closed_cd": self.row.closed_cd, "closed_emd": self.row.closed_emd,
+            "iou": self.row.iou, "initial_iou": self.row.initial_iou,
         })
     }
 }
@@ -594,29 +580,30 @@ pub fn run_shape(args: &ShapeArgs) -> Result<()> {
     let shaper = Shaper::new(&args.settings)?;
     let target = shaper.target(&args.target)?;
     let report = shaper.run(&target, &args.out, false)?;
+    let row = &report.row;
     if args.json {
         println!("{}", report.summary());
     } else {
         eprintln!(
             "{}: {} grips with {}; CD {:.2} EMD {:.2} HD {:.2} spacings (from {:.2} {:.2} {:.2}); wrote {}",
-            report.target,
-            report.grips,
+            row.target,
+            row.grips,
             report.planner,
-            report.cd_s,
-            report.emd_s,
-            report.hd_s,
-            report.initial_cd_s,
-            report.initial_emd_s,
+            row.cd_s,
+            row.emd_s,
+            row.hd_s,
+            row.initial_cd_s,
+            row.initial_emd_s,
             report.initial_hd_s,
             args.out.display()
         );
         let share = |v: Option<f64>| v.map_or("unknown (no floor)".into(), |v| format!("{v:.2}"));
         eprintln!(
             "  gap closed: {} by CD, {} by EMD; voxel IoU at 1 cm {:.2} (from {:.2})",
-            share(report.closed_cd),
-            share(report.closed_emd),
-            report.iou,
-            report.initial_iou
+            share(row.closed_cd),
+            share(row.closed_emd),
+            row.iou.unwrap_or(f64::NAN),
+            row.initial_iou.unwrap_or(f64::NAN)
         );
     }
     Ok(())
@@ -690,10 +677,10 @@ pub fn run_benchmark(args: &BenchmarkArgs) -> Result<()> {
             "[{}/{}] {name}: CD {:.2} EMD {:.2} HD {:.2} spacings after {} grips ({:.0} s)",
             k + 1,
             mine.len(),
-            report.cd_s,
-            report.emd_s,
-            report.hd_s,
-            report.grips,
+            report.row.cd_s,
+            report.row.emd_s,
+            report.row.hd_s,
+            report.row.grips,
             t.elapsed().as_secs_f64()
         );
     }
