@@ -19,7 +19,9 @@ use robocraft_planner::{
     grip_of, ActionSpace, Combine, CostWeights, ModelObjective, Mpc, MpcConfig, MpcResult, MpcStep,
     Objective, PlanWith, Planner, PlannerConfig, PlannerKind, PlanningModel,
 };
-use robocraft_shapes::{canonical_name, resolve_target, sampling_floor, target_names, TargetSpec};
+use robocraft_shapes::{
+    canonical_name, resolve_target, sampling_floor, target_names, TargetParams, TargetSpec,
+};
 use robocraft_sim::objects::particle_spacing;
 use robocraft_sim::{FingerShape, GripList, GripperTrajectory, Scene};
 use robocraft_world::{Observe, World};
@@ -125,6 +127,8 @@ struct Shaper {
     observe: Observe,
     spacing: f64,
     model_dirs: Vec<PathBuf>,
+    /// How built-in targets are sized and sampled for the scene's object.
+    target_params: TargetParams,
 }
 
 /// `--planner`: a planner through the learned model, or random shooting through the simulator.
@@ -248,7 +252,9 @@ impl Shaper {
             EnsembleArg::Mean => Combine::Mean,
             EnsembleArg::Worst => Combine::Worst,
         };
+        let target_params = params_for_scene(&scene, PARTICLES, None, 0)?;
         Ok(Shaper {
+            target_params,
             scene,
             models,
             combine,
@@ -270,8 +276,7 @@ impl Shaper {
     }
 
     fn target(&self, spec: &str) -> Result<TargetSpec> {
-        let params = params_for_scene(&self.scene, PARTICLES, None, 0)?;
-        let target = resolve_target(spec, &params)
+        let target = resolve_target(spec, &self.target_params)
             .with_context(|| format!("reading the target `{spec}`"))?;
         if target.points().len() != PARTICLES {
             bail!(
@@ -336,10 +341,9 @@ impl Shaper {
             .write(&out.join("initial_observed.npy"))
             .context("writing initial_observed.npy")?;
         let floor = match target {
-            TargetSpec::Builtin(t) => {
-                let params = params_for_scene(&self.scene, PARTICLES, None, 0)?;
-                Some(sampling_floor(t, &params).context("sampling the target's floor")?)
-            }
+            TargetSpec::Builtin(t) => Some(
+                sampling_floor(t, &self.target_params).context("sampling the target's floor")?,
+            ),
             TargetSpec::Cloud { .. } => None,
         };
         let report = ShapeReport::new(self, target, &result, floor)?;
