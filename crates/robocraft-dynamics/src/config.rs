@@ -133,26 +133,36 @@ pub enum LossKind {
     Mixed,
     /// Hausdorff distance.
     Hd,
+    /// Mean distance of each particle to the same particle observed: uses the correspondence
+    /// that only the simulator's tracked particles (`--on gt`) have.
+    Tracked,
 }
 
 impl LossKind {
-    /// Weights of (EMD, CD, HD).
-    pub fn weights(self) -> (f32, f32, f32) {
+    /// Weights of (EMD, CD, HD, tracked).
+    pub fn weights(self) -> (f32, f32, f32, f32) {
         match self {
-            LossKind::Cd => (0.0, 1.0, 0.0),
-            LossKind::Emd => (1.0, 0.0, 0.0),
-            LossKind::Mixed => (0.9, 0.1, 0.0),
-            LossKind::Hd => (0.0, 0.0, 1.0),
+            LossKind::Cd => (0.0, 1.0, 0.0, 0.0),
+            LossKind::Emd => (1.0, 0.0, 0.0, 0.0),
+            LossKind::Mixed => (0.9, 0.1, 0.0, 0.0),
+            LossKind::Hd => (0.0, 0.0, 1.0, 0.0),
+            LossKind::Tracked => (0.0, 0.0, 0.0, 1.0),
         }
     }
 
-    /// Parses `cd`, `emd`, `mixed` or `hd`.
+    /// Whether the loss pairs each prediction with the same particle observed.
+    pub fn needs_correspondence(self) -> bool {
+        self.weights().3 > 0.0
+    }
+
+    /// Parses `cd`, `emd`, `mixed`, `hd` or `tracked`.
     pub fn parse(s: &str) -> Option<LossKind> {
         match s {
             "cd" | "chamfer" => Some(LossKind::Cd),
             "emd" => Some(LossKind::Emd),
             "mixed" => Some(LossKind::Mixed),
             "hd" | "hausdorff" => Some(LossKind::Hd),
+            "tracked" => Some(LossKind::Tracked),
             _ => None,
         }
     }
@@ -250,6 +260,12 @@ impl TrainConfig {
         }
         if !(0.0..1.0).contains(&(self.valid_fraction + self.test_fraction)) {
             return bad("valid_fraction + test_fraction must be in [0, 1)");
+        }
+        if self.loss.needs_correspondence() && self.source != Source::Gt {
+            return bad(
+                "the tracked loss pairs each particle with itself, which only the simulator's \
+                 particles (source gt) allow; perceived particles have no correspondence",
+            );
         }
         Ok(())
     }

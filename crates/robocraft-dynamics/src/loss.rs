@@ -1,5 +1,6 @@
 //! Losses between predicted and observed particle sets without correspondence: Chamfer, exact
-//! EMD and Hausdorff (DESIGN.md "Metrics").
+//! EMD and Hausdorff (DESIGN.md "Metrics"); and, for tracked particles, the mean distance of
+//! each particle to itself observed.
 //!
 //! Each loss picks its pairs on the detached positions (nearest neighbours, the optimal
 //! assignment, the farthest nearest pair) and differentiates the distances of those pairs, which
@@ -22,15 +23,19 @@ pub struct SetLosses {
     pub emd: Tensor<1>,
     /// Hausdorff distance, m.
     pub hd: Tensor<1>,
+    /// Mean distance of prediction `i` to observed particle `i`, m (zero where the sets differ
+    /// in size).
+    pub tracked: Tensor<1>,
 }
 
 impl SetLosses {
     /// The weighted sum `kind` trains on.
     pub fn combined(&self, kind: LossKind) -> Tensor<1> {
-        let (we, wc, wh) = kind.weights();
+        let (we, wc, wh, wt) = kind.weights();
         self.emd.clone().mul_scalar(we)
             + self.cd.clone().mul_scalar(wc)
             + self.hd.clone().mul_scalar(wh)
+            + self.tracked.clone().mul_scalar(wt)
     }
 }
 
@@ -149,11 +154,21 @@ pub fn set_losses(pred: Tensor<3>, target: Tensor<3>, need_emd: bool) -> Result<
             pred.clone().select(0, worst_target_match),
         )
         .mean();
+    let tracked = if n == nt {
+        distances(pred.clone(), target.clone()).mean()
+    } else {
+        Tensor::<1>::zeros([1], &device)
+    };
     let emd = if need_emd && n == nt {
         let matched = index(global(&|p| &p.assignment, nt));
         distances(pred, target.select(0, matched)).mean()
     } else {
         Tensor::<1>::zeros([1], &device)
     };
-    Ok(SetLosses { cd, emd, hd })
+    Ok(SetLosses {
+        cd,
+        emd,
+        hd,
+        tracked,
+    })
 }

@@ -185,26 +185,26 @@ fn direct_training_loss_and_gradients_match_burn() {
             from_points(&[&moved], &device)
         })
         .collect();
-    let (pred, _) = model.rollout(past.clone(), tool.clone(), steps);
-    let mut loss = Tensor::<1>::zeros([1], &device);
-    for (p, t) in pred.into_iter().zip(&targets) {
-        loss = loss
-            + set_losses(p, t.clone(), true)
-                .unwrap()
-                .combined(LossKind::Mixed);
+    // The paper's loss, and the one that uses the simulator's correspondence.
+    for kind in [LossKind::Mixed, LossKind::Tracked] {
+        let (pred, _) = model.rollout(past.clone(), tool.clone(), steps);
+        let mut loss = Tensor::<1>::zeros([1], &device);
+        for (p, t) in pred.into_iter().zip(&targets) {
+            loss = loss + set_losses(p, t.clone(), true).unwrap().combined(kind);
+        }
+        let burn_value = f64::from(loss.clone().into_scalar::<f32>());
+        let burn_grads = GradientsParams::from_grads(loss.backward(), &model.gnn);
+        let (value, grads) =
+            loss_and_gradients(&model, &past, &tool, &targets, kind, true).unwrap();
+        assert!(
+            (value - burn_value).abs() <= 1e-6 * burn_value,
+            "{kind:?}: loss {value} against burn's {burn_value}"
+        );
+        assert_gradients_close(
+            &burn_params(&model.gnn, Some(&grads)),
+            &burn_params(&model.gnn, Some(&burn_grads)),
+        );
     }
-    let burn_value = f64::from(loss.clone().into_scalar::<f32>());
-    let burn_grads = GradientsParams::from_grads(loss.backward(), &model.gnn);
-    let (value, grads) =
-        loss_and_gradients(&model, &past, &tool, &targets, LossKind::Mixed, true).unwrap();
-    assert!(
-        (value - burn_value).abs() <= 1e-6 * burn_value,
-        "loss {value} against burn's {burn_value}"
-    );
-    assert_gradients_close(
-        &burn_params(&model.gnn, Some(&grads)),
-        &burn_params(&model.gnn, Some(&burn_grads)),
-    );
 }
 
 #[test]

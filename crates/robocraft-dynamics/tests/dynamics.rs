@@ -319,3 +319,75 @@ fn model_folder_errors_name_the_file() {
         "{err}"
     );
 }
+
+#[test]
+fn the_tracked_loss_pairs_each_particle_with_itself() {
+    let device = Device::flex().autodiff();
+    let target = block(5);
+    let n = target.len();
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(3);
+    let offsets: Vec<[f32; 3]> = (0..n)
+        .map(|_| std::array::from_fn(|_| rng.random_range(-0.002f32..0.002)))
+        .collect();
+    let moved: Vec<[f32; 3]> = target
+        .iter()
+        .zip(&offsets)
+        .map(|(p, o)| [p[0] + o[0], p[1] + o[1], p[2] + o[2]])
+        .collect();
+    let expected = offsets
+        .iter()
+        .map(|o| f64::from((o[0] * o[0] + o[1] * o[1] + o[2] * o[2]).sqrt()))
+        .sum::<f64>()
+        / n as f64;
+    let pred = from_points(&[&moved], &device).require_grad();
+    let losses = set_losses(pred.clone(), from_points(&[&target], &device), true).unwrap();
+    let tracked = f64::from(losses.tracked.clone().into_scalar::<f32>());
+    assert!((tracked - expected).abs() < 1e-6, "{tracked} against {expected}");
+    // The optimal assignment can only do better than the identity.
+    let emd = f64::from(losses.emd.clone().into_scalar::<f32>());
+    assert!(emd <= tracked + 1e-7, "EMD {emd} above the tracked {tracked}");
+    let combined = f64::from(losses.combined(LossKind::Tracked).into_scalar::<f32>());
+    assert!((combined - tracked).abs() < 1e-9);
+
+    // Its gradient: each particle's unit offset over N.
+    let grad = pred
+        .grad(&losses.tracked.backward())
+        .expect("the prediction carries gradients");
+    let grad = to_points(&grad);
+    for (g, o) in grad.iter().zip(&offsets) {
+        let len = (o[0] * o[0] + o[1] * o[1] + o[2] * o[2]).sqrt();
+        for a in 0..3 {
+            let want = o[a] / len / n as f32;
+            assert!((g[a] - want).abs() < 1e-4 * want.abs().max(1.0 / n as f32), "{g:?}");
+        }
+    }
+
+    // Shuffling the target leaves CD and EMD as they were and raises the tracked loss.
+    let mut shuffled = target.clone();
+    shuffled.reverse();
+    let again = set_losses(
+        from_points(&[&moved], &device),
+        from_points(&[&shuffled], &device),
+        true,
+    )
+    .unwrap();
+    let shuffled_tracked = f64::from(again.tracked.into_scalar::<f32>());
+    assert!(shuffled_tracked > 2.0 * tracked, "{shuffled_tracked} against {tracked}");
+}
+
+#[test]
+fn the_tracked_loss_is_refused_on_perceived_particles() {
+    let config = TrainConfig {
+        loss: LossKind::Tracked,
+        source: robocraft_dynamics::config::Source::Perceived,
+        ..TrainConfig::default()
+    };
+    let e = config.validate().unwrap_err().to_string();
+    assert!(e.contains("tracked") && e.contains("gt"), "{e}");
+    let gt = TrainConfig {
+        source: robocraft_dynamics::config::Source::Gt,
+        ..config
+    };
+    gt.validate().unwrap();
+    assert_eq!(LossKind::parse("tracked"), Some(LossKind::Tracked));
+}

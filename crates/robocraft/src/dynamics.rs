@@ -17,7 +17,7 @@ use crate::chart::{line_chart, Series};
 use crate::plot::{Lettering, TopSide};
 
 fn parse_loss(s: &str) -> Result<LossKind, String> {
-    LossKind::parse(s).ok_or_else(|| format!("`{s}` is not a loss (cd, emd, mixed, hd)"))
+    LossKind::parse(s).ok_or_else(|| format!("`{s}` is not a loss (cd, emd, mixed, hd, tracked)"))
 }
 
 fn parse_source(s: &str) -> Result<Source, String> {
@@ -37,7 +37,8 @@ pub struct TrainArgs {
     /// Model folder to write (config.json, model.safetensors, checkpoint/, train_log.csv).
     #[arg(long)]
     out: PathBuf,
-    /// Loss: cd, emd, mixed (0.9·EMD + 0.1·CD, the paper's) or hd.
+    /// Loss: cd, emd, mixed (0.9·EMD + 0.1·CD, the paper's), hd, or tracked (each particle
+    /// against itself observed; --on gt only).
     #[arg(long, default_value = "mixed", value_parser = parse_loss)]
     loss: LossKind,
     /// Epochs.
@@ -71,6 +72,10 @@ pub struct TrainArgs {
     /// Message-passing steps [default: 2, or the --init model's or resumed run's].
     #[arg(long)]
     pstep: Option<usize>,
+    /// Width of the network's hidden layers [default: 150, or the --init model's or resumed
+    /// run's].
+    #[arg(long)]
+    hidden: Option<usize>,
     /// Recorded frames per model step (must divide a grip's 40 frames to plan with) [default: 1,
     /// or the --init model's or resumed run's].
     #[arg(long)]
@@ -120,6 +125,7 @@ pub fn run_train(args: &TrainArgs) -> Result<()> {
         out: args.out.clone(),
         gnn: GnnConfig {
             pstep: args.pstep.unwrap_or(base.pstep),
+            hidden: args.hidden.unwrap_or(base.hidden),
             time_step,
             motion_bound,
             ..base
