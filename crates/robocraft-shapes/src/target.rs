@@ -277,6 +277,16 @@ pub enum TargetSpec {
         /// Its points, validated finite and non-empty.
         points: Points,
     },
+    /// A shape something reached (a grip sequence in the simulator), with its own sampling
+    /// floor.
+    Reached {
+        /// Its name.
+        name: String,
+        /// Its points.
+        points: Points,
+        /// The points against another sampling of the same shape: what a perfect result scores.
+        floor: Scores,
+    },
 }
 
 impl TargetSpec {
@@ -284,7 +294,7 @@ impl TargetSpec {
     pub fn points(&self) -> &Points {
         match self {
             TargetSpec::Builtin(t) => &t.points,
-            TargetSpec::Cloud { points, .. } => points,
+            TargetSpec::Cloud { points, .. } | TargetSpec::Reached { points, .. } => points,
         }
     }
 
@@ -292,6 +302,7 @@ impl TargetSpec {
     pub fn name(&self) -> String {
         match self {
             TargetSpec::Builtin(t) => t.name.clone(),
+            TargetSpec::Reached { name, .. } => name.clone(),
             TargetSpec::Cloud { path, .. } => Path::new(path)
                 .file_stem()
                 .map(|s| s.to_string_lossy().into_owned())

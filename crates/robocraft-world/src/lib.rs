@@ -4,6 +4,8 @@
 //! another implementation of that trait.
 #![warn(missing_docs)]
 
+pub mod reachable;
+
 use robocraft_geom::ops::farthest_point_sampling;
 use robocraft_perception::{Method, Perceiver, PerceptionParams};
 use robocraft_planner::{Environment, PlannerError};
@@ -29,6 +31,9 @@ pub enum WorldError {
     /// The observation is not what the loop needs.
     #[error("{0}")]
     Observation(String),
+    /// A committed grip sequence does not parse.
+    #[error("{0}")]
+    Sequence(String),
 }
 
 /// Result with [`WorldError`].

@@ -144,6 +144,22 @@ impl Canvas {
         }
     }
 
+    /// Points as flat disks of `radius` m in one colour (a footprint: overlapping disks merge).
+    pub fn disks(&mut self, panel: &Panel, points: &[[f32; 3]], radius: f32, color: [u8; 3]) {
+        let r = radius * panel.size as f32 / panel.extent;
+        let ri = r.ceil() as i64;
+        for p in points {
+            let (u, v) = panel.pixel_of(p);
+            for dy in -ri..=ri {
+                for dx in -ri..=ri {
+                    if (dx * dx + dy * dy) as f32 <= r * r {
+                        self.blend(u as i64 + dx, v as i64 + dy, color, 1.0);
+                    }
+                }
+            }
+        }
+    }
+
     /// A scale bar of `length` m at the panel's lower left corner.
     pub fn scale_bar(&mut self, panel: &Panel, length: f32) {
         let px = (length * panel.size as f32 / panel.extent).round() as usize;

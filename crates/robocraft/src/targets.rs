@@ -1,4 +1,4 @@
-//! `robocraft targets --out DIR [--particles N] [--scene NAME]`: the benchmark's target clouds.
+//! `robocraft targets --out DIR [--set letters|reachable|all]`: the benchmark's target clouds.
 
 use std::path::PathBuf;
 
@@ -10,10 +10,64 @@ use robocraft_shapes::{
     build_targets, canonical_name, sampling_floor, target_names, Target, TargetParams,
 };
 use robocraft_sim::objects::fill_object;
-use robocraft_sim::Scene;
+use robocraft_sim::{Grip, Scene};
+use robocraft_world::reachable;
 use serde::Serialize;
 
 use crate::plot::{Canvas, Lettering, Panel};
+
+/// Which targets: the 26 letters and 5 shapes, the shapes fixed grip sequences reach, or both.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
+pub enum TargetSet {
+    /// The 26 letters and 5 other shapes.
+    Letters,
+    /// The shapes the committed grip sequences make in the simulator.
+    Reachable,
+    /// Both.
+    All,
+}
+
+impl TargetSet {
+    /// The set's target names, letters first.
+    pub fn names(self) -> Vec<String> {
+        match self {
+            TargetSet::Letters => target_names(),
+            TargetSet::Reachable => reachable::names(),
+            TargetSet::All => target_names()
+                .into_iter()
+                .chain(reachable::names())
+                .collect(),
+        }
+    }
+}
+
+/// The canonical name of any target, letter, shape or reachable, if `name` is one.
+pub fn any_target_name(name: &str) -> Option<String> {
+    canonical_name(name).or_else(|| {
+        reachable::sequence(name).map(|_| {
+            let bare = name.strip_prefix(reachable::PREFIX).unwrap_or(name);
+            format!("{}{bare}", reachable::PREFIX)
+        })
+    })
+}
+
+/// `names` (comma-separated) resolved to canonical target names, or every name of `set` for
+/// `all`.
+pub fn parse_names(spec: &str, set: TargetSet) -> Result<Vec<String>> {
+    if spec == "all" {
+        return Ok(set.names());
+    }
+    spec.split(',')
+        .map(|n| {
+            any_target_name(n.trim()).with_context(|| {
+                format!(
+                    "`{n}` is not a target; valid names: all, {}",
+                    TargetSet::All.names().join(", ")
+                )
+            })
+        })
+        .collect()
+}
 
 /// Arguments of `robocraft targets`.
 #[derive(Args)]
@@ -34,9 +88,13 @@ pub struct TargetsArgs {
     /// Seed of the interior samples.
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
-    /// Only these targets, comma-separated (all 31 otherwise).
-    #[arg(long, value_delimiter = ',')]
-    pub targets: Vec<String>,
+    /// Which set: letters (26 letters and 5 shapes), reachable (the shapes committed grip
+    /// sequences make in the simulator, a minute each to simulate) or all.
+    #[arg(long, value_enum, default_value_t = TargetSet::Letters)]
+    pub set: TargetSet,
+    /// Only these targets, comma-separated (the whole set otherwise).
+    #[arg(long, default_value = "all")]
+    pub targets: String,
     /// Print the index (targets.json) on stdout.
     #[arg(long)]
     pub json: bool,
@@ -61,21 +119,62 @@ struct Index {
 struct Entry {
     name: String,
     file: String,
-    /// Extrusion height, m.
-    height: f64,
-    /// Outline area, m².
-    area: f64,
-    /// Larger side of the outline's bounding box, m.
+    /// Extrusion height, m (letters and shapes).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    height: Option<f64>,
+    /// Outline area, m² (letters and shapes).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    area: Option<f64>,
+    /// Larger side of the bounding box from the top, m.
     span: f64,
     /// The target against a fresh sample of itself (the next seed): CD, EMD and HD, m. What a
     /// perfect shape scores; shaping's `closed` is measured against it.
     floor: Scores,
+    /// The grips that make it (reachable targets).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    grips: Option<Vec<Grip>>,
 }
 
 /// Larger side of a target's outline's bounding box, m.
 fn span(t: &Target) -> f64 {
     let (lo, hi) = t.outline.bounds();
     (hi[0] - lo[0]).max(hi[1] - lo[1])
+}
+
+/// Larger side of the points' bounding box from the top, m.
+fn points_span(points: &[[f32; 3]]) -> f64 {
+    let (mut lo, mut hi) = ([f32::INFINITY; 2], [f32::NEG_INFINITY; 2]);
+    for p in points {
+        for a in 0..2 {
+            lo[a] = lo[a].min(p[a]);
+            hi[a] = hi[a].max(p[a]);
+        }
+    }
+    f64::from((hi[0] - lo[0]).max(hi[1] - lo[1]))
+}
+
+/// The centre of the points' bounding box from the top, m.
+fn points_center(points: &[[f32; 3]]) -> (f32, f32) {
+    let (mut lo, mut hi) = ([f32::INFINITY; 2], [f32::NEG_INFINITY; 2]);
+    for p in points {
+        for a in 0..2 {
+            lo[a] = lo[a].min(p[a]);
+            hi[a] = hi[a].max(p[a]);
+        }
+    }
+    (0.5 * (lo[0] + hi[0]), 0.5 * (lo[1] + hi[1]))
+}
+
+/// One target on a sheet: its name, its points, and its outline where it has one.
+pub struct SheetItem<'a> {
+    /// The panel's title.
+    pub name: String,
+    /// Particles drawn over the panel, coloured by height.
+    pub points: &'a [[f32; 3]],
+    /// A built-in target, whose surface is drawn beneath.
+    pub outline: Option<&'a Target>,
+    /// Particles drawn as light disks beneath (a shaping result's target).
+    pub under: Option<&'a [[f32; 3]]>,
 }
 
 /// The parameters a scene's object implies: its volume (as the simulator fills it), its height
@@ -105,22 +204,10 @@ pub fn run(args: &TargetsArgs) -> Result<()> {
     let scene = Scene::resolve(&args.scene)
         .with_context(|| format!("loading the scene `{}`", args.scene))?;
     let params = params_for_scene(&scene, args.particles, args.height, args.seed)?;
-    let names = if args.targets.is_empty() {
-        target_names()
-    } else {
-        let mut names = Vec::new();
-        for n in &args.targets {
-            match canonical_name(n) {
-                Some(c) => names.push(c),
-                None => bail!(
-                    "`{n}` is not a target; valid names: {}",
-                    target_names().join(", ")
-                ),
-            }
-        }
-        names
-    };
-    let targets = build_targets(&names, &params).context("building the targets")?;
+    let names = parse_names(&args.targets, args.set)?;
+    let (letters, reached): (Vec<String>, Vec<String>) =
+        names.into_iter().partition(|n| canonical_name(n).is_some());
+    let targets = build_targets(&letters, &params).context("building the targets")?;
     std::fs::create_dir_all(&args.out)
         .with_context(|| format!("creating {}", args.out.display()))?;
     let mut entries = Vec::new();
@@ -133,14 +220,46 @@ pub fn run(args: &TargetsArgs) -> Result<()> {
         entries.push(Entry {
             name: t.name.clone(),
             file,
-            height: t.height,
-            area: t.outline.area(),
+            height: Some(t.height),
+            area: Some(t.outline.area()),
             span: span(t),
             floor: sampling_floor(t, &params)
                 .with_context(|| format!("sampling the floor of target {}", t.name))?,
+            grips: None,
         });
     }
-    contact_sheet(&targets)?.write_png(&args.out.join("contact_sheet.png"))?;
+    let reached = reach_all(&reached, &scene, args.particles, args.seed)?;
+    for (r, grips) in &reached {
+        let file = format!("{}.npy", r.name);
+        robocraft_geom::Points::new(r.points.clone())
+            .write(&args.out.join(&file))
+            .with_context(|| format!("writing target {}", r.name))?;
+        entries.push(Entry {
+            name: r.name.clone(),
+            file,
+            height: None,
+            area: None,
+            span: points_span(&r.points),
+            floor: r.floor,
+            grips: Some(grips.clone()),
+        });
+    }
+    let items: Vec<SheetItem> = targets
+        .iter()
+        .map(|t| SheetItem {
+            name: t.name.clone(),
+            points: &t.points,
+            outline: Some(t),
+            under: None,
+        })
+        .chain(reached.iter().map(|(r, _)| SheetItem {
+            name: r.name.clone(),
+            points: &r.points,
+            outline: None,
+            under: None,
+        }))
+        .collect();
+    contact_sheet(&items)?.write_png(&args.out.join("contact_sheet.png"))?;
     let index = Index {
         scene: scene.name.clone(),
         volume: params.volume,
@@ -150,6 +269,9 @@ pub fn run(args: &TargetsArgs) -> Result<()> {
         seed: params.seed,
         targets: entries,
     };
+    if index.targets.is_empty() {
+        bail!("no target selected");
+    }
     let json = serde_json::to_string_pretty(&index)?;
     let path = args.out.join("targets.json");
     write_atomic(&path, json.as_bytes()).with_context(|| format!("writing {}", path.display()))?;
@@ -158,7 +280,7 @@ pub fn run(args: &TargetsArgs) -> Result<()> {
     } else {
         eprintln!(
             "wrote {} targets of {:.1} cm³ ({} particles each) to {}",
-            targets.len(),
+            index.targets.len(),
             params.volume * 1e6,
             params.particles,
             args.out.display()
@@ -167,34 +289,74 @@ pub fn run(args: &TargetsArgs) -> Result<()> {
     Ok(())
 }
 
+/// Simulates each reachable target's grips, one after another (each simulation is parallel).
+fn reach_all(
+    names: &[String],
+    scene: &Scene,
+    particles: usize,
+    seed: u64,
+) -> Result<Vec<(reachable::Reached, Vec<Grip>)>> {
+    if names.is_empty() {
+        return Ok(Vec::new());
+    }
+    let bar = indicatif::ProgressBar::new(names.len() as u64).with_style(
+        indicatif::ProgressStyle::with_template(
+            "reaching targets {bar:30} {pos}/{len} [{elapsed_precise}<{eta_precise}] {msg}",
+        )
+        .expect("a valid template"),
+    );
+    let mut out = Vec::new();
+    for name in names {
+        bar.set_message(name.clone());
+        let sequence = reachable::sequence(name)
+            .with_context(|| format!("`{name}` is not a reachable target"))??;
+        let reached = reachable::reach(&sequence, scene, particles, seed)
+            .with_context(|| format!("simulating the grips of {name}"))?;
+        tracing::info!(target = %name, grips = sequence.grips.len(), "reached");
+        out.push((reached, sequence.grips));
+        bar.inc(1);
+    }
+    bar.finish_and_clear();
+    Ok(out)
+}
+
 /// Panel side, px, and the least world width a panel shows, m.
 const PANEL: usize = 180;
 const PANEL_EXTENT: f32 = 0.09;
 const LABEL: usize = 26;
 
-/// All targets from the top on one sheet: the surface their particles make (light) and the
-/// particles coloured by height (darker is lower), named, all at one scale that shows the
-/// longest whole.
-fn contact_sheet(targets: &[Target]) -> Result<Canvas> {
-    let extent = targets
+/// Targets (or results over their targets) from the top on one sheet, named, all at one scale
+/// that shows the longest whole: a built-in target's surface (light blue), the particles of
+/// `under` (light disks), and the particles coloured by height (darker is lower).
+pub fn contact_sheet(items: &[SheetItem]) -> Result<Canvas> {
+    let extent = items
         .iter()
-        .map(|t| span(t) as f32 + 0.01)
+        .map(|t| {
+            let own = points_span(t.points);
+            let under = t.under.map_or(0.0, points_span);
+            own.max(under) as f32 + 0.01
+        })
         .fold(PANEL_EXTENT, f32::max);
-    let cols = 8.min(targets.len()).max(1);
-    let rows = targets.len().div_ceil(cols);
+    let cols = 8.min(items.len()).max(1);
+    let rows = items.len().div_ceil(cols);
     let mut canvas = Canvas::new(cols * PANEL, rows * (PANEL + LABEL), [250, 250, 248]);
     let letters = Lettering::new()?;
-    for (i, t) in targets.iter().enumerate() {
+    for (i, t) in items.iter().enumerate() {
         let (col, row) = (i % cols, i / cols);
         let origin = (col * PANEL, row * (PANEL + LABEL));
+        let center = match (t.outline, t.under) {
+            (Some(o), _) => {
+                let c = o.outline.centroid();
+                (c[0] as f32, c[1] as f32)
+            }
+            (None, Some(u)) => points_center(u),
+            (None, None) => points_center(t.points),
+        };
         let panel = Panel {
             origin: (origin.0, origin.1 + LABEL),
             size: PANEL,
             axes: (0, 1),
-            center: {
-                let c = t.outline.centroid();
-                (c[0] as f32, c[1] as f32)
-            },
+            center,
             extent,
         };
         canvas.rect(
@@ -204,9 +366,14 @@ fn contact_sheet(targets: &[Target]) -> Result<Canvas> {
             PANEL - 2,
             [214, 214, 210],
         );
-        let grid = t.view_grid(0.0004, 0.01);
-        canvas.top_view(&panel, &t.particle_view(&grid), [120, 160, 235], 0.6);
-        canvas.particles(&panel, &t.points, 2, true);
+        if let Some(o) = t.outline {
+            let grid = o.view_grid(0.0004, 0.01);
+            canvas.top_view(&panel, &o.particle_view(&grid), [120, 160, 235], 0.6);
+        }
+        if let Some(u) = t.under {
+            canvas.disks(&panel, u, 0.003, [175, 200, 240]);
+        }
+        canvas.particles(&panel, t.points, 2, true);
         letters.draw(
             &mut canvas,
             origin.0 as f64 + 8.0,

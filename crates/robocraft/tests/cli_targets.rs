@@ -101,7 +101,10 @@ fn an_unknown_target_lists_the_valid_names() {
     assert_eq!(o.status.code(), Some(1));
     let err = String::from_utf8_lossy(&o.stderr);
     assert!(
-        err.contains("`moon` is not a target") && err.contains("crescent") && err.contains("Z"),
+        err.contains("`moon` is not a target")
+            && err.contains("crescent")
+            && err.contains("Z")
+            && err.contains("reach-pinch"),
         "{err}"
     );
     std::fs::remove_dir_all(dir).ok();
