@@ -342,10 +342,16 @@ fn the_tracked_loss_pairs_each_particle_with_itself() {
     let pred = from_points(&[&moved], &device).require_grad();
     let losses = set_losses(pred.clone(), from_points(&[&target], &device), true).unwrap();
     let tracked = f64::from(losses.tracked.clone().into_scalar::<f32>());
-    assert!((tracked - expected).abs() < 1e-6, "{tracked} against {expected}");
+    assert!(
+        (tracked - expected).abs() < 1e-6,
+        "{tracked} against {expected}"
+    );
     // The optimal assignment can only do better than the identity.
     let emd = f64::from(losses.emd.clone().into_scalar::<f32>());
-    assert!(emd <= tracked + 1e-7, "EMD {emd} above the tracked {tracked}");
+    assert!(
+        emd <= tracked + 1e-7,
+        "EMD {emd} above the tracked {tracked}"
+    );
     let combined = f64::from(losses.combined(LossKind::Tracked).into_scalar::<f32>());
     assert!((combined - tracked).abs() < 1e-9);
 
@@ -358,7 +364,10 @@ fn the_tracked_loss_pairs_each_particle_with_itself() {
         let len = (o[0] * o[0] + o[1] * o[1] + o[2] * o[2]).sqrt();
         for a in 0..3 {
             let want = o[a] / len / n as f32;
-            assert!((g[a] - want).abs() < 1e-4 * want.abs().max(1.0 / n as f32), "{g:?}");
+            assert!(
+                (g[a] - want).abs() < 1e-4 * want.abs().max(1.0 / n as f32),
+                "{g:?}"
+            );
         }
     }
 
@@ -372,7 +381,10 @@ fn the_tracked_loss_pairs_each_particle_with_itself() {
     )
     .unwrap();
     let shuffled_tracked = f64::from(again.tracked.into_scalar::<f32>());
-    assert!(shuffled_tracked > 2.0 * tracked, "{shuffled_tracked} against {tracked}");
+    assert!(
+        shuffled_tracked > 2.0 * tracked,
+        "{shuffled_tracked} against {tracked}"
+    );
 }
 
 #[test]

@@ -18,6 +18,9 @@ pub type Plan = Vec<GripParams>;
 /// Index of `rz` in [`GripParams`]: the one periodic parameter.
 pub const RZ: usize = 3;
 
+/// A [`ActionSpace::center_reach`] that never binds: the simulation domain's side, m.
+pub const UNLIMITED_REACH: f32 = 0.25;
+
 /// Where grips may go. `Default` is the behaviour policy the training data was collected with
 /// (robocraft-data's `GripPolicy`), so plans stay where the model has seen data.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -50,6 +53,18 @@ impl Default for ActionSpace {
 }
 
 impl ActionSpace {
+    /// The space the shaping behaviour policy covers (robocraft-data's `ShapingPolicy`): centres
+    /// anywhere over the footprint and 1 cm past its edge (no reach limit about the centroid),
+    /// gaps from 0.5 cm to 6 cm, the default block's width.
+    pub fn shaping() -> ActionSpace {
+        ActionSpace {
+            center_margin: 0.01,
+            center_reach: UNLIMITED_REACH,
+            z: [0.002, 0.002],
+            d: [0.005, 0.06],
+        }
+    }
+
     /// Refuses ranges no grip fits.
     pub fn validate(&self, opening: f32) -> Result<()> {
         let bad = |s: String| Err(PlannerError::Config(s));

@@ -19,16 +19,14 @@ use robocraft_planner::{
     grip_of, ActionSpace, Combine, CostWeights, ModelObjective, Mpc, MpcConfig, MpcResult, MpcStep,
     Objective, PlanWith, Planner, PlannerConfig, PlannerKind, PlanningModel,
 };
-use robocraft_shapes::{
-    canonical_name, resolve_target, sampling_floor, target_names, TargetParams, TargetSpec,
-};
+use robocraft_shapes::{resolve_target, sampling_floor, TargetParams, TargetSpec};
 use robocraft_sim::objects::particle_spacing;
 use robocraft_sim::{FingerShape, GripList, GripperTrajectory, Scene};
-use robocraft_world::{Observe, World};
+use robocraft_world::{reachable, Observe, World};
 use serde::Serialize;
 
 use crate::plot::TopSide;
-use crate::targets::params_for_scene;
+use crate::targets::{contact_sheet, params_for_scene, parse_names, SheetItem, TargetSet};
 
 /// Where `shape` looks for the shipped model when `--model` is not given: `models/default`
 /// under the working directory, then under the source tree the binary was built from.
@@ -86,10 +84,16 @@ pub struct ShapeSettings {
     /// (0: always grip, as the paper does).
     #[arg(long, default_value_t = MpcConfig::default().min_gain)]
     pub min_gain: f64,
-    /// How far a grip's centre may be from the object's centroid along x and y, m (default
-    /// 0.015, the training grips' reach; beyond it a learned model has seen no grip).
-    #[arg(long, default_value_t = ActionSpace::default().center_reach)]
-    pub center_reach: f32,
+    /// Where grips may go: auto (the policy the model's training data was collected with,
+    /// shaping where there is no model), centred (the paper's: centres within 1.5 cm of the
+    /// centroid, gaps 1.5–4.5 cm) or shaping (centres anywhere over the footprint and 1 cm past
+    /// it, gaps 0.5–6 cm).
+    #[arg(long, value_enum, default_value_t = ActionSpaceArg::Auto)]
+    pub action_space: ActionSpaceArg,
+    /// How far a grip's centre may be from the object's centroid along x and y, m [default:
+    /// the action space's].
+    #[arg(long)]
+    pub center_reach: Option<f32>,
     /// Planner seed.
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
@@ -101,7 +105,8 @@ pub struct ShapeSettings {
 /// Arguments of `robocraft shape`.
 #[derive(Args)]
 pub struct ShapeArgs {
-    /// A built-in target (A–Z, heart, star, cross, crescent, diamond) or a `.npy`/`.ply` cloud.
+    /// A built-in target (A–Z, heart, star, cross, crescent, diamond), a reachable one
+    /// (`reach-pinch`, … : `robocraft targets --set reachable`) or a `.npy`/`.ply` cloud.
     #[arg(long)]
     pub target: String,
     /// Folder for actions.json, result.json, the particles after each grip and the pictures.
@@ -183,6 +188,33 @@ impl ObserveArg {
     }
 }
 
+/// `--action-space`: where grips may go.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
+pub enum ActionSpaceArg {
+    /// The space of the behaviour policy the model's data was collected with.
+    Auto,
+    /// The paper's behaviour policy's: grips near the centroid.
+    Centred,
+    /// The shaping policy's: grips anywhere on the object.
+    Shaping,
+}
+
+/// The action space of the data a model was trained on: the shaping space where every
+/// collection it names used the shaping policy, the centred one otherwise (also for a model that
+/// records no collection: the paper's policy was the only one then).
+fn space_of_model(config: &robocraft_dynamics::ModelConfig) -> ActionSpace {
+    let collections = &config.provenance.collections;
+    let shaping = !collections.is_empty()
+        && collections
+            .iter()
+            .all(|c| matches!(c.policy, robocraft_data::GripPolicy::Shaping(_)));
+    if shaping {
+        ActionSpace::shaping()
+    } else {
+        ActionSpace::default()
+    }
+}
+
 /// `--ensemble`: how several models' costs of a plan combine.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
 pub enum EnsembleArg {
@@ -210,15 +242,29 @@ impl Shaper {
             settings.model.clone()
         };
         let device = Device::flex().autodiff();
+        let mut spaces = Vec::new();
         let models = model_dirs
             .iter()
             .map(|dir| {
                 let (model, config) = load_model(dir, &device)
                     .with_context(|| format!("loading the model {}", dir.display()))?;
+                spaces.push(space_of_model(&config));
                 PlanningModel::new(model, &config, scene.gripper.clone())
                     .with_context(|| format!("planning with the model {}", dir.display()))
             })
             .collect::<Result<Vec<_>>>()?;
+        let mut action_space = match settings.action_space {
+            ActionSpaceArg::Centred => ActionSpace::default(),
+            ActionSpaceArg::Shaping => ActionSpace::shaping(),
+            // An ensemble plans where all its models have data.
+            ActionSpaceArg::Auto if spaces.iter().any(|s| *s == ActionSpace::default()) => {
+                ActionSpace::default()
+            }
+            ActionSpaceArg::Auto => ActionSpace::shaping(),
+        };
+        if let Some(reach) = settings.center_reach {
+            action_space.center_reach = reach;
+        }
         let spacing = particle_spacing(&scene.object, PARTICLES)
             .context("filling the scene's object to measure its volume")?;
         let planner = PlannerConfig {
@@ -239,10 +285,7 @@ impl Shaper {
             max_grips: settings.max_grips,
             stop_cost_spacings: settings.stop,
             min_gain: settings.min_gain,
-            action_space: ActionSpace {
-                center_reach: settings.center_reach,
-                ..ActionSpace::default()
-            },
+            action_space,
             ..MpcConfig::default()
         };
         mpc.action_space
@@ -276,8 +319,21 @@ impl Shaper {
     }
 
     fn target(&self, spec: &str) -> Result<TargetSpec> {
-        let target = resolve_target(spec, &self.target_params)
-            .with_context(|| format!("reading the target `{spec}`"))?;
+        let target = match reachable::sequence(spec) {
+            Some(sequence) => {
+                let sequence = sequence?;
+                tracing::info!(target = %sequence.name, "simulating the target's grips");
+                let r = reachable::reach(&sequence, &self.scene, PARTICLES, 0)
+                    .with_context(|| format!("simulating the grips of `{spec}`"))?;
+                TargetSpec::Reached {
+                    name: r.name,
+                    points: Points::new(r.points),
+                    floor: r.floor,
+                }
+            }
+            None => resolve_target(spec, &self.target_params)
+                .with_context(|| format!("reading the target `{spec}`"))?,
+        };
         if target.points().len() != PARTICLES {
             bail!(
                 "the target `{spec}` has {} points; shaping compares {PARTICLES} particles (EMD needs equal counts)",
@@ -344,6 +400,7 @@ impl Shaper {
             TargetSpec::Builtin(t) => Some(
                 sampling_floor(t, &self.target_params).context("sampling the target's floor")?,
             ),
+            TargetSpec::Reached { floor, .. } => Some(*floor),
             TargetSpec::Cloud { .. } => None,
         };
         let report = ShapeReport::new(self, target, &result, floor)?;
@@ -472,8 +529,8 @@ pub struct ShapeReport {
     ensemble: Option<Combine>,
     budget: f64,
     horizon: usize,
-    /// The action space's reach from the centroid, m.
-    center_reach: f32,
+    /// Where grips could go.
+    action_space: ActionSpace,
     spacing: f64,
     cd: f64,
     emd: f64,
@@ -557,7 +614,7 @@ impl ShapeReport {
             ensemble: (shaper.models.len() > 1).then_some(shaper.combine),
             budget: shaper.planner.budget,
             horizon: shaper.mpc.horizon,
-            center_reach: shaper.mpc.action_space.center_reach,
+            action_space: shaper.mpc.action_space.clone(),
             spacing: s,
             cd: f.cd,
             emd: f.emd,
@@ -619,7 +676,11 @@ pub struct BenchmarkArgs {
     /// Folder for one sub-folder per target, results.json and results.md.
     #[arg(long)]
     pub out: PathBuf,
-    /// `all` or comma-separated target names.
+    /// Which target set: letters (26 letters and 5 shapes), reachable (shapes that committed
+    /// grip sequences make in the simulator) or all.
+    #[arg(long, value_enum, default_value_t = TargetSet::Letters)]
+    pub set: TargetSet,
+    /// `all` (the whole set) or comma-separated target names.
     #[arg(long, default_value = "all")]
     pub targets: String,
     /// The optimiser comparison: these planners (comma-separated, e.g. rs,cem,gd,lbfgs,rs-lbfgs)
@@ -636,25 +697,9 @@ pub struct BenchmarkArgs {
     pub json: bool,
 }
 
-fn parse_targets(spec: &str) -> Result<Vec<String>> {
-    if spec == "all" {
-        return Ok(target_names());
-    }
-    spec.split(',')
-        .map(|n| {
-            canonical_name(n.trim()).with_context(|| {
-                format!(
-                    "`{n}` is not a target; valid names: all, {}",
-                    target_names().join(", ")
-                )
-            })
-        })
-        .collect()
-}
-
 /// Runs `robocraft benchmark`.
 pub fn run_benchmark(args: &BenchmarkArgs) -> Result<()> {
-    let names = parse_targets(&args.targets)?;
+    let names = parse_names(&args.targets, args.set)?;
     std::fs::create_dir_all(&args.out)
         .with_context(|| format!("creating {}", args.out.display()))?;
     let shaper = Shaper::new(&args.settings)?;
@@ -720,6 +765,7 @@ pub fn run_benchmark(args: &BenchmarkArgs) -> Result<()> {
     );
     write_atomic(&args.out.join("results.md"), md.as_bytes())
         .with_context(|| format!("writing {}", args.out.join("results.md").display()))?;
+    results_sheet(&args.out, &tables.targets)?;
     if args.json {
         println!("{results}");
     } else {
@@ -729,6 +775,44 @@ pub fn run_benchmark(args: &BenchmarkArgs) -> Result<()> {
         );
     }
     Ok(())
+}
+
+/// `contact_sheet.png`: every shaped target's final particles over its target, from the top,
+/// at one scale, titled with the share of the CD gap closed.
+fn results_sheet(out: &Path, rows: &[TargetRow]) -> Result<()> {
+    let mut clouds = Vec::new();
+    for row in rows {
+        let dir = out.join(&row.target);
+        let read = |file: &str| -> Result<Vec<[f32; 3]>> {
+            let path = dir.join(file);
+            Ok(Points::read(&path)
+                .with_context(|| format!("reading {}", path.display()))?
+                .into_inner())
+        };
+        let last = if row.grips == 0 {
+            "initial.npy".to_string()
+        } else {
+            format!("grip_{}.npy", row.grips)
+        };
+        let title = match row.closed_cd {
+            Some(c) => format!("{} {:+.2}", row.target, c),
+            None => row.target.clone(),
+        };
+        clouds.push((title, read(&last)?, read("target.npy")?));
+    }
+    if clouds.is_empty() {
+        return Ok(());
+    }
+    let items: Vec<SheetItem> = clouds
+        .iter()
+        .map(|(name, end, target)| SheetItem {
+            name: name.clone(),
+            points: end,
+            outline: None,
+            under: Some(target),
+        })
+        .collect();
+    contact_sheet(&items)?.write_png(&out.join("contact_sheet.png"))
 }
 
 /// The optimiser comparison: every planner plans from the initial object toward each target

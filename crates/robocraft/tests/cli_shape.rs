@@ -95,7 +95,9 @@ fn shape_runs_the_closed_loop_on_the_shipped_model() {
             .unwrap();
     assert_eq!(result["planner"], "rs-lbfgs");
     assert_eq!(result["observe"], "perception");
-    assert!((result["center_reach"].as_f64().unwrap() - 0.004).abs() < 1e-6);
+    let space = &result["action_space"];
+    assert!((space["center_reach"].as_f64().unwrap() - 0.004).abs() < 1e-6);
+    assert!(space["d"][0].as_f64().unwrap() > 0.0, "{space}");
     // The default block stands at the origin; the observed centroid is within a millimetre or
     // two of it.
     let grips: serde_json::Value =
@@ -149,6 +151,19 @@ fn benchmark_tabulates_targets_and_compares_planners() {
     let closed = v["targets"][0]["closed_cd"].as_f64().unwrap();
     assert_eq!(v["all"]["closed_cd"][0].as_f64(), Some(closed), "{v}");
     assert!(dir.join("heart/grip_1.png").is_file());
+    // The contact sheet of every final shape over its target.
+    let sheet = std::fs::read(dir.join("contact_sheet.png")).expect("contact_sheet.png");
+    assert_eq!(&sheet[1..4], b"PNG");
+    // A planner without a model grips anywhere on the object: the shaping policy's space.
+    let heart: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.join("heart/result.json")).unwrap())
+            .unwrap();
+    let space = &heart["action_space"];
+    assert!(
+        (space["center_margin"].as_f64().unwrap() - 0.01).abs() < 1e-6,
+        "{space}"
+    );
+    assert!(space["center_reach"].as_f64().unwrap() >= 0.2, "{space}");
 
     let cmp = dir.join("compare");
     let out = robocraft(&[
@@ -264,6 +279,7 @@ fn shape_explains_bad_targets_models_and_planners() {
         ("--ensemble", "median", "worst"),
         ("--planner", "annealing", "rs-lbfgs"),
         ("--observe", "lidar", "perception"),
+        ("--action-space", "everywhere", "shaping"),
     ] {
         let out = run(&["--target", "C", "--model", &model, flag, value]);
         assert_eq!(out.status.code(), Some(2), "{flag} {value}");
