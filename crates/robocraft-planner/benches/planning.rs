@@ -1,6 +1,7 @@
-//! Planning speed: rollouts of the shipped model through whole grips, forward and with
-//! gradients (by the direct path and by burn's autodiff), and one default plan. Prints JSON.
-//! `cargo bench -p robocraft-planner`.
+//! Planning speed: rollouts of the shipped model (or the model folder in `ROBOCRAFT_MODEL`)
+//! through whole grips, forward and with gradients (by the direct path and by burn's autodiff),
+//! and one default plan. Prints JSON; `forward_rollouts_per_s` is whole one-grip forward rollouts
+//! a second at the largest batch. `cargo bench -p robocraft-planner [-- PART]`.
 
 use std::path::Path;
 use std::time::Instant;
@@ -17,6 +18,12 @@ use robocraft_shapes::{build_target, TargetParams};
 use robocraft_sim::Scene;
 use robocraft_world::{Observe, World};
 
+/// Recorded frames of one grip in the default scene.
+fn scene_frames() -> usize {
+    let g = Scene::default().gripper;
+    g.close_frames + g.open_frames
+}
+
 fn main() {
     // The binary's allocator settings (robocraft's main): freed pages are kept, not returned.
     // SAFETY: mallopt only sets allocator tunables; no other thread exists yet.
@@ -25,9 +32,19 @@ fn main() {
         libc::mallopt(libc::M_TRIM_THRESHOLD, i32::MAX);
         libc::mallopt(libc::M_TOP_PAD, 256 << 20);
     }
-    let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../models/default");
+    let dir = std::env::var_os("ROBOCRAFT_MODEL").map_or_else(
+        || Path::new(env!("CARGO_MANIFEST_DIR")).join("../../models/default"),
+        std::path::PathBuf::from,
+    );
     let device = Device::flex().autodiff();
-    let (model, config) = load_model(&dir, &device).expect("the shipped model");
+    let (model, config) = load_model(&dir, &device).expect("the model folder");
+    eprintln!(
+        "model {}: time step {}, width {}, {} model steps a grip",
+        dir.display(),
+        config.gnn.time_step,
+        config.gnn.hidden,
+        (scene_frames() / config.gnn.time_step.max(1))
+    );
     let scene = Scene::default();
     let planning =
         PlanningModel::new(model, &config, scene.gripper.clone()).expect("a planning model");
@@ -45,7 +62,7 @@ fn main() {
         .find(|a| !a.starts_with("--"))
         .unwrap_or_default();
     for horizon in [1usize, 2] {
-        let plans: Vec<_> = (0..16)
+        let plans: Vec<_> = (0..64)
             .map(|_| bounds.plan_of(&Bounds::sample_unit(horizon, &mut rng)))
             .collect();
         let mut objective = ModelObjective::new(
@@ -57,13 +74,16 @@ fn main() {
         )
         .expect("objective");
         if only.is_empty() || only == "forward" {
-            for batch in [1usize, 4, 16] {
+            for batch in [1usize, 4, 16, 64] {
                 objective.batch = batch;
                 let t = Instant::now();
                 objective.costs(&plans[..batch.max(4)]).expect("costs");
                 let per = t.elapsed().as_secs_f64() / batch.max(4) as f64;
-                eprintln!("horizon {horizon}, forward batch {batch}: {per:.3} s per plan");
+                eprintln!("horizon {horizon}, forward batch {batch}: {per:.4} s per plan");
                 report.insert(format!("forward_h{horizon}_b{batch}_s"), per.into());
+                if horizon == 1 && batch == 64 {
+                    report.insert("forward_rollouts_per_s".into(), (1.0 / per).into());
+                }
             }
         }
         if only.is_empty() || only == "gradient" {
