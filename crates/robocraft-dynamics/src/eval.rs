@@ -5,9 +5,8 @@ use robocraft_geom::metrics::EmdWorkspace;
 use serde::Serialize;
 
 use crate::data::DynamicsData;
-use crate::direct::host_points;
 use crate::error::Result;
-use crate::model::{to_points, DynamicsModel};
+use crate::model::DynamicsModel;
 
 /// Mean metrics at one horizon (frames after the grip's first frame).
 #[derive(Clone, Debug, Serialize)]
@@ -117,22 +116,10 @@ pub fn evaluate(
     let device = model.device();
     let his = model.config.n_his;
     let stride = model.config.time_step.max(1);
-    let direct = crate::direct::supports(&model.config)
-        .then(|| crate::direct::DirectModel::from_model(model));
+    let engine = crate::engine::Engine::for_model(model);
     let mut predict = |e: usize, s: usize, steps: usize| -> Result<Vec<Vec<[f32; 3]>>> {
         let (past, tool, _) = data.batch(&[(e, s)], his, steps, stride, None, &device);
-        Ok(match &direct {
-            Some(d) => {
-                let (past, tool) = (host_points(&past), host_points(&tool));
-                d.predict(1, &past, &tool, steps)
-            }
-            None => model
-                .rollout(past, tool, steps)
-                .0
-                .iter()
-                .map(to_points)
-                .collect(),
-        })
+        Ok(engine.rollout_points(model, &past, &tool, steps))
     };
     evaluate_predictions(data, episodes, stride, &mut predict, hook)
 }

@@ -10,6 +10,7 @@
 //! - [`graph`]: relations by radius.
 //! - [`model`]: the network and [`DynamicsModel::rollout`].
 //! - [`direct`]: the same network's forward and backward on host buffers, for fast training.
+//! - [`engine`]: which of the two runs forward rollouts, chosen once per set of weights.
 //! - [`loss`]: CD, EMD and HD as differentiable losses.
 //! - [`data`], [`train`](mod@train), [`eval`], [`store`]: samples, training, evaluation, model folders.
 #![warn(missing_docs)]
@@ -17,6 +18,7 @@
 pub mod config;
 pub mod data;
 pub mod direct;
+pub mod engine;
 pub mod error;
 pub mod eval;
 pub mod graph;
@@ -28,6 +30,7 @@ pub mod train;
 
 pub use config::{GnnConfig, LossKind, ModelConfig, Normalization, Source, TrainConfig};
 pub use data::DynamicsData;
+pub use engine::Engine;
 pub use error::{DynamicsError, Result};
 pub use eval::{evaluate, evaluate_predictions, EvalReport, GripScore};
 pub use model::{from_points, to_points, DynamicsModel, Gnn};

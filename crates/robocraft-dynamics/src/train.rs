@@ -448,8 +448,7 @@ fn validate(
         return Ok(None);
     }
     let device = model.device();
-    let direct = crate::direct::supports(&model.config)
-        .then(|| crate::direct::DirectModel::from_model(model));
+    let engine = crate::engine::Engine::for_model(model);
     let mut sums = [0.0f64; 4];
     let mut batches = 0usize;
     for chunk in samples.chunks(cfg.batch.max(8)) {
@@ -461,10 +460,7 @@ fn validate(
             None,
             &device,
         );
-        let pred = match &direct {
-            Some(d) => d.rollout_tensors(&past, &tool, cfg.seq_len),
-            None => model.rollout(past, tool, cfg.seq_len).0,
-        };
+        let pred = engine.rollout(model, &past, &tool, cfg.seq_len);
         let mut step = [0.0f64; 4];
         for (k, p) in pred.into_iter().enumerate() {
             let l = set_losses(p, observed_step(&target, k), true)?;

@@ -48,8 +48,7 @@ fn main() {
     let scene = Scene::default();
     let planning =
         PlanningModel::new(model, &config, scene.gripper.clone()).expect("a planning model");
-    let mut through_burn = planning.clone();
-    through_burn.direct = None;
+    let through_burn = planning.clone().through_burn();
     let world = World::new(&scene, Observe::Gt, 300, 0).expect("world");
     let start = world.true_particles().expect("particles");
     let target = build_target("C", &TargetParams::default()).expect("target");
@@ -118,9 +117,9 @@ fn main() {
         // tape (training's) against the planner's, which keeps only ReLU masks of the relation
         // encoder. The second call of each.
         let direct = planning
-            .direct
-            .as_ref()
-            .expect("the shipped model runs on the direct path");
+            .engine()
+            .host()
+            .expect("the model runs on the host path");
         let plans: Vec<f32> = (0..4)
             .flat_map(|_| bounds.plan_of(&Bounds::sample_unit(1, &mut rng))[0])
             .collect();

@@ -8,11 +8,11 @@ use burn::module::Module;
 use burn::prelude::*;
 use rayon::prelude::*;
 use robocraft_dynamics::burn;
-use robocraft_dynamics::direct::{supports, DirectModel, Taping};
+use robocraft_dynamics::direct::{DirectModel, Taping};
 use robocraft_dynamics::loss::set_losses;
 use robocraft_dynamics::{
-    every_time_step, from_points, grip_tool_trajectory, to_points, DynamicsModel, ModelConfig,
-    ToolPoints,
+    every_time_step, from_points, grip_tool_trajectory, to_points, DynamicsModel, Engine,
+    ModelConfig, ToolPoints,
 };
 use robocraft_geom::ops::farthest_point_sampling;
 use robocraft_geom::{chamfer, EmdWorkspace};
@@ -84,9 +84,9 @@ pub struct PlanningModel {
     pub autodiff: DynamicsModel,
     /// The same weights without gradient tracking.
     pub plain: DynamicsModel,
-    /// The same weights on the host, for forward rollouts without gradients where the direct
-    /// path covers the network (it predicts the same states, faster).
-    pub direct: Option<DirectModel>,
+    /// What runs the rollouts without burn's autodiff: the host path where it covers the
+    /// network (forward rollouts and the plan gradients), burn's otherwise.
+    engine: Engine,
     /// The tool particles of the fingers it was trained with.
     pub tools: ToolPoints,
     /// Those fingers.
@@ -115,15 +115,26 @@ impl PlanningModel {
         let mut autodiff = model;
         autodiff.gnn = autodiff.gnn.no_grad();
         let plain = autodiff.valid();
-        let direct = supports(&plain.config).then(|| DirectModel::from_model(&plain));
         Ok(PlanningModel {
-            direct,
+            engine: Engine::for_model(&plain),
             tools: ToolPoints::new(&autodiff.config, &config.fingers),
             fingers: config.fingers.clone(),
             gripper,
             autodiff,
             plain,
         })
+    }
+
+    /// The engine its rollouts run on.
+    pub fn engine(&self) -> &Engine {
+        &self.engine
+    }
+
+    /// The same model with every rollout and gradient through burn (the reference the host
+    /// path is checked and timed against).
+    pub fn through_burn(mut self) -> PlanningModel {
+        self.engine = Engine::Burn;
+        self
     }
 
     /// The tool particles of grip `h` of each plan in `params` `[B, 5·H]`, preceded by the
@@ -162,9 +173,10 @@ impl PlanningModel {
             let tool = self.grip_tool(model, &params, h);
             let steps = tool.dims()[1] - his;
             let past = Tensor::stack::<4>(vec![state.clone(); his], 1);
-            let mut predictions = match &self.direct {
-                Some(direct) if !tracked => direct.rollout_tensors(&past, &tool, steps),
-                _ => model.rollout(past, tool, steps).0,
+            let mut predictions = if tracked {
+                model.rollout(past, tool, steps).0
+            } else {
+                self.engine.rollout(model, &past, &tool, steps)
             };
             state = predictions.pop().expect("a grip has frames");
         }
@@ -356,7 +368,7 @@ impl Objective for ModelObjective<'_> {
         for chunk in plans.chunks(self.gradient_batch.max(1)) {
             let b = chunk.len();
             let params = self.params(chunk, &device)?.require_grad();
-            let g = match &self.model.direct {
+            let g = match self.model.engine.host() {
                 Some(direct) => {
                     let (chunk_costs, g) = self.direct_gradients(direct, &params)?;
                     costs.extend(chunk_costs);

@@ -424,11 +424,10 @@ fn direct_plan_gradients_match_burn_over_two_grips() {
     let start = block_particles(&Simulator::new(&scene).unwrap());
     let direct = fixture_model();
     assert!(
-        direct.direct.is_some(),
+        direct.engine().host().is_some(),
         "the fixture model takes the direct path"
     );
-    let mut through_burn = direct.clone();
-    through_burn.direct = None;
+    let through_burn = direct.clone().through_burn();
     let mut maker =
         ModelObjective::new(&direct, &start, &start, 1, CostWeights::default()).unwrap();
     let target = maker.predict(&vec![KNOWN]).unwrap();
