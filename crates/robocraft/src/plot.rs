@@ -184,6 +184,43 @@ impl Canvas {
     }
 }
 
+/// 3 × 5 bitmaps of the characters numbers need, rows top down, bit 2 the left column.
+const DIGITS: &[(char, [u8; 5])] = &[
+    ('0', [7, 5, 5, 5, 7]),
+    ('1', [2, 6, 2, 2, 7]),
+    ('2', [7, 1, 7, 4, 7]),
+    ('3', [7, 1, 7, 1, 7]),
+    ('4', [5, 5, 7, 1, 1]),
+    ('5', [7, 4, 7, 1, 7]),
+    ('6', [7, 4, 7, 5, 7]),
+    ('7', [7, 1, 1, 1, 1]),
+    ('8', [7, 5, 7, 5, 7]),
+    ('9', [7, 5, 7, 1, 7]),
+    ('.', [0, 0, 0, 0, 2]),
+    ('+', [0, 2, 7, 2, 0]),
+    ('-', [0, 0, 7, 0, 0]),
+];
+
+impl Canvas {
+    /// A number (digits, sign, point) in a blocky 3 × 5 font of `scale` px a cell, its top left
+    /// at pixel (`left`, `top`); other characters leave a space.
+    pub fn number(&mut self, left: usize, top: usize, scale: usize, text: &str, color: [u8; 3]) {
+        let mut x = left;
+        for ch in text.chars() {
+            if let Some((_, rows)) = DIGITS.iter().find(|(c, _)| *c == ch) {
+                for (r, bits) in rows.iter().enumerate() {
+                    for c in 0..3 {
+                        if bits & (4 >> c) != 0 {
+                            self.rect(x + c * scale, top + r * scale, scale, scale, color);
+                        }
+                    }
+                }
+            }
+            x += 4 * scale;
+        }
+    }
+}
+
 /// Text in the capitals of the shipped letter font (other characters leave a space).
 pub struct Lettering {
     /// Per letter: contours in font units, y up.

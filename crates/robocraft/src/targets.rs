@@ -173,8 +173,11 @@ pub struct SheetItem<'a> {
     pub points: &'a [[f32; 3]],
     /// A built-in target, whose surface is drawn beneath.
     pub outline: Option<&'a Target>,
-    /// Particles drawn as light disks beneath (a shaping result's target).
+    /// Particles drawn as light disks beneath (a shaping result's target); `points` are then
+    /// drawn as dark dots over them.
     pub under: Option<&'a [[f32; 3]]>,
+    /// A number shown at the title's right (a result's share of the gap closed).
+    pub score: Option<String>,
 }
 
 /// The parameters a scene's object implies: its volume (as the simulator fills it), its height
@@ -251,12 +254,14 @@ pub fn run(args: &TargetsArgs) -> Result<()> {
             points: &t.points,
             outline: Some(t),
             under: None,
+            score: None,
         })
         .chain(reached.iter().map(|(r, _)| SheetItem {
             name: r.name.clone(),
             points: &r.points,
             outline: None,
             under: None,
+            score: None,
         }))
         .collect();
     contact_sheet(&items)?.write_png(&args.out.join("contact_sheet.png"))?;
@@ -324,10 +329,13 @@ fn reach_all(
 const PANEL: usize = 180;
 const PANEL_EXTENT: f32 = 0.09;
 const LABEL: usize = 26;
+/// The label's height with a score line under the name.
+const SCORED_LABEL: usize = 46;
 
 /// Targets (or results over their targets) from the top on one sheet, named, all at one scale
-/// that shows the longest whole: a built-in target's surface (light blue), the particles of
-/// `under` (light disks), and the particles coloured by height (darker is lower).
+/// that shows the longest whole: a built-in target's surface (light blue) and its particles
+/// coloured by height (darker is lower), or a result's particles (dark dots) over its target's
+/// (light disks).
 pub fn contact_sheet(items: &[SheetItem]) -> Result<Canvas> {
     let extent = items
         .iter()
@@ -339,11 +347,16 @@ pub fn contact_sheet(items: &[SheetItem]) -> Result<Canvas> {
         .fold(PANEL_EXTENT, f32::max);
     let cols = 8.min(items.len()).max(1);
     let rows = items.len().div_ceil(cols);
-    let mut canvas = Canvas::new(cols * PANEL, rows * (PANEL + LABEL), [250, 250, 248]);
+    let label = if items.iter().any(|t| t.score.is_some()) {
+        SCORED_LABEL
+    } else {
+        LABEL
+    };
+    let mut canvas = Canvas::new(cols * PANEL, rows * (PANEL + label), [250, 250, 248]);
     let letters = Lettering::new()?;
     for (i, t) in items.iter().enumerate() {
         let (col, row) = (i % cols, i / cols);
-        let origin = (col * PANEL, row * (PANEL + LABEL));
+        let origin = (col * PANEL, row * (PANEL + label));
         let center = match (t.outline, t.under) {
             (Some(o), _) => {
                 let c = o.outline.centroid();
@@ -353,7 +366,7 @@ pub fn contact_sheet(items: &[SheetItem]) -> Result<Canvas> {
             (None, None) => points_center(t.points),
         };
         let panel = Panel {
-            origin: (origin.0, origin.1 + LABEL),
+            origin: (origin.0, origin.1 + label),
             size: PANEL,
             axes: (0, 1),
             center,
@@ -361,7 +374,7 @@ pub fn contact_sheet(items: &[SheetItem]) -> Result<Canvas> {
         };
         canvas.rect(
             origin.0 + 2,
-            origin.1 + LABEL,
+            origin.1 + label,
             PANEL - 4,
             PANEL - 2,
             [214, 214, 210],
@@ -370,10 +383,16 @@ pub fn contact_sheet(items: &[SheetItem]) -> Result<Canvas> {
             let grid = o.view_grid(0.0004, 0.01);
             canvas.top_view(&panel, &o.particle_view(&grid), [120, 160, 235], 0.6);
         }
-        if let Some(u) = t.under {
-            canvas.disks(&panel, u, 0.003, [175, 200, 240]);
+        match t.under {
+            Some(u) => {
+                canvas.disks(&panel, u, 0.003, [190, 205, 235]);
+                canvas.disks(&panel, t.points, 0.0011, [25, 60, 150]);
+            }
+            None => canvas.particles(&panel, t.points, 2, true),
         }
-        canvas.particles(&panel, t.points, 2, true);
+        if let Some(score) = &t.score {
+            canvas.number(origin.0 + 8, origin.1 + 25, 3, score, [40, 40, 40]);
+        }
         letters.draw(
             &mut canvas,
             origin.0 as f64 + 8.0,
