@@ -71,7 +71,8 @@ pub struct PlannerConfig {
     /// Which planner.
     pub kind: PlannerKind,
     /// Rollouts each plan may spend (a gradient evaluation counts as the objective's
-    /// `gradient_cost`).
+    /// `gradient_cost`). 64: about 10 s a plan with a keyframed model on 2 cores (the paper's
+    /// planner spends 320 × 3 simulations and L-BFGS).
     pub budget: f64,
     /// Seed; a plan is a deterministic function of it and the inputs.
     pub seed: u64,
@@ -102,7 +103,7 @@ impl Default for PlannerConfig {
     fn default() -> Self {
         PlannerConfig {
             kind: PlannerKind::RsLbfgs,
-            budget: 16.0,
+            budget: 64.0,
             seed: 0,
             cem_iterations: 4,
             cem_elite_fraction: 0.125,

@@ -72,7 +72,7 @@ pub struct ShapeSettings {
     /// Grips planned ahead (default 2; 1 for the sim planner).
     #[arg(long)]
     pub horizon: Option<usize>,
-    /// Rollouts each plan may spend (default 16, a gradient counting 4; 8 simulations for the
+    /// Rollouts each plan may spend (default 64, a gradient counting 4; 8 simulations for the
     /// sim planner).
     #[arg(long)]
     pub budget: Option<f64>,
@@ -778,7 +778,7 @@ pub fn run_benchmark(args: &BenchmarkArgs) -> Result<()> {
 }
 
 /// `contact_sheet.png`: every shaped target's final particles over its target, from the top,
-/// at one scale, titled with the share of the CD gap closed.
+/// at one scale, with the share of the CD gap closed beside its name.
 fn results_sheet(out: &Path, rows: &[TargetRow]) -> Result<()> {
     let mut clouds = Vec::new();
     for row in rows {
@@ -794,22 +794,20 @@ fn results_sheet(out: &Path, rows: &[TargetRow]) -> Result<()> {
         } else {
             format!("grip_{}.npy", row.grips)
         };
-        let title = match row.closed_cd {
-            Some(c) => format!("{} {:+.2}", row.target, c),
-            None => row.target.clone(),
-        };
-        clouds.push((title, read(&last)?, read("target.npy")?));
+        let score = row.closed_cd.map(|c| format!("{c:+.2}"));
+        clouds.push((row.target.clone(), score, read(&last)?, read("target.npy")?));
     }
     if clouds.is_empty() {
         return Ok(());
     }
     let items: Vec<SheetItem> = clouds
         .iter()
-        .map(|(name, end, target)| SheetItem {
+        .map(|(name, score, end, target)| SheetItem {
             name: name.clone(),
             points: end,
             outline: None,
             under: Some(target),
+            score: score.clone(),
         })
         .collect();
     contact_sheet(&items)?.write_png(&out.join("contact_sheet.png"))
