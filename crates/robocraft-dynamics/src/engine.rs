@@ -63,9 +63,8 @@ impl Engine {
                 let b = past.dims()[0];
                 d.predict(b, &host_points(past), &host_points(tool), steps)
             }
-            Engine::Burn => model
-                .rollout(past.clone(), tool.clone(), steps)
-                .0
+            Engine::Burn => self
+                .rollout(model, past, tool, steps)
                 .iter()
                 .map(crate::model::to_points)
                 .collect(),

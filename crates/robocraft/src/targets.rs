@@ -143,26 +143,16 @@ fn span(t: &Target) -> f64 {
 
 /// Larger side of the points' bounding box from the top, m.
 fn points_span(points: &[[f32; 3]]) -> f64 {
-    let (mut lo, mut hi) = ([f32::INFINITY; 2], [f32::NEG_INFINITY; 2]);
-    for p in points {
-        for a in 0..2 {
-            lo[a] = lo[a].min(p[a]);
-            hi[a] = hi[a].max(p[a]);
-        }
-    }
-    f64::from((hi[0] - lo[0]).max(hi[1] - lo[1]))
+    robocraft_geom::points::bounds(points).map_or(0.0, |(lo, hi)| {
+        f64::from((hi[0] - lo[0]).max(hi[1] - lo[1]))
+    })
 }
 
 /// The centre of the points' bounding box from the top, m.
 fn points_center(points: &[[f32; 3]]) -> (f32, f32) {
-    let (mut lo, mut hi) = ([f32::INFINITY; 2], [f32::NEG_INFINITY; 2]);
-    for p in points {
-        for a in 0..2 {
-            lo[a] = lo[a].min(p[a]);
-            hi[a] = hi[a].max(p[a]);
-        }
-    }
-    (0.5 * (lo[0] + hi[0]), 0.5 * (lo[1] + hi[1]))
+    robocraft_geom::points::bounds(points).map_or((0.0, 0.0), |(lo, hi)| {
+        (0.5 * (lo[0] + hi[0]), 0.5 * (lo[1] + hi[1]))
+    })
 }
 
 /// One target on a sheet: its name, its points, and its outline where it has one.
