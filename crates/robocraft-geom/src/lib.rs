@@ -6,6 +6,7 @@
 #![warn(missing_docs)]
 
 pub mod camera;
+pub mod collider;
 pub mod cpu;
 pub mod error;
 pub mod io;
@@ -21,6 +22,7 @@ pub mod spatial;
 pub const PARTICLES: usize = 300;
 
 pub use camera::{BackProjection, Camera, Intrinsics, Projection};
+pub use collider::{ColliderShape, FingerShape};
 pub use error::{GeomError, Result};
 pub use metrics::{chamfer, emd, hausdorff, Emd, EmdWorkspace, Scores};
 pub use points::Points;

@@ -4,7 +4,7 @@
 use robocraft_data::{frame_dir, Episode};
 use robocraft_geom::metrics::{chamfer, emd};
 use robocraft_perception::{CarvingParams, Method, Perceiver, PerceptionParams, SurfaceMethod};
-use robocraft_render::FrameSet;
+use robocraft_rgbd::FrameSet;
 
 type Tweak = fn(&mut PerceptionParams);
 

@@ -21,7 +21,7 @@ pub enum PerceptionError {
     },
     /// Reading the frame set.
     #[error(transparent)]
-    Render(#[from] robocraft_render::RenderError),
+    Frames(#[from] robocraft_rgbd::RgbdError),
     /// From the geometry core.
     #[error(transparent)]
     Geom(#[from] robocraft_geom::GeomError),

@@ -15,9 +15,9 @@ pub mod pipeline;
 pub mod poisson;
 pub mod tracking;
 
+use robocraft_geom::ColliderShape;
 use robocraft_geom::Points;
-use robocraft_render::{FrameSet, RgbdImage};
-use robocraft_sim::ColliderShape;
+use robocraft_rgbd::{FrameSet, RgbdImage};
 
 pub use error::{PerceptionError, Result};
 pub use params::{

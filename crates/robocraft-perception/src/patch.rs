@@ -3,8 +3,8 @@
 
 use rand::{Rng, SeedableRng};
 use robocraft_geom::ops::ConvexHull;
+use robocraft_geom::ColliderShape;
 use robocraft_geom::Points;
-use robocraft_sim::ColliderShape;
 
 use crate::error::{PerceptionError, Result};
 use crate::params::SamplingParams;

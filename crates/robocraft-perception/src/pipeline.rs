@@ -7,9 +7,9 @@ use robocraft_geom::ops::{
     crop_box, farthest_point_sampling, segment_plane, statistical_outlier_removal,
     voxel_downsample, OutlierParams, RansacParams,
 };
+use robocraft_geom::ColliderShape;
 use robocraft_geom::{Camera, KdTree, Points};
-use robocraft_render::RgbdImage;
-use robocraft_sim::ColliderShape;
+use robocraft_rgbd::RgbdImage;
 
 use crate::error::{PerceptionError, Result};
 use crate::params::{CarvingParams, ColorParams, PriorParams, SamplingParams, Workspace};

@@ -12,9 +12,8 @@ use robocraft_geom::metrics::{chamfer, emd};
 use robocraft_geom::ops::farthest_point_sampling;
 use robocraft_geom::{Points, Pose};
 use robocraft_perception::{Method, Perceiver, PerceptionParams};
-use robocraft_render::{
-    default_rig, FrameSet, RenderParams, Renderer, RgbdImage, RigParams, SceneState, ToolState,
-};
+use robocraft_render::{default_rig, RenderParams, Renderer, RigParams, SceneState};
+use robocraft_rgbd::{FrameSet, RgbdImage, ToolState};
 use robocraft_sim::objects::fill_object;
 use robocraft_sim::scene::{FingerShape, ObjectShape};
 
@@ -144,7 +143,7 @@ fn a_grooved_block_with_the_fingers_in_the_groove_beats_the_patch_baseline() {
 fn a_missing_or_empty_camera_is_left_out_with_a_warning() {
     let solid = block();
     let mut set = frame_set(&solid, &[finger(0.05, 0.05, 0.002)]);
-    set.images[1] = Err(robocraft_render::RenderError::File {
+    set.images[1] = Err(robocraft_rgbd::RgbdError::File {
         path: "frames/0007/cam1_color.png".into(),
         reason: "truncated or corrupt PNG".into(),
     });

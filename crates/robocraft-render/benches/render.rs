@@ -6,10 +6,8 @@ use std::time::Instant;
 
 use nalgebra::Vector3;
 use robocraft_geom::Pose;
-use robocraft_render::frame::{encode_color, encode_depth};
-use robocraft_render::{
-    default_rig, write_frame_set, RenderParams, Renderer, RigParams, SceneState, ToolState,
-};
+use robocraft_render::{default_rig, RenderParams, Renderer, RigParams, SceneState};
+use robocraft_rgbd::{encode_color, encode_depth, write_frame_set, ToolState};
 use robocraft_sim::objects::fill_object;
 use robocraft_sim::Scene;
 
@@ -27,7 +25,7 @@ fn main() {
                 0.0,
                 Vector3::new(side * (0.02 + spec.radius), 0.0, 0.002 + spec.length / 2.0),
             );
-            ToolState::finger(i, &pose, spec)
+            ToolState::finger(i, &pose, spec.shape, spec.radius, spec.length)
         })
         .collect();
     let fingers: Vec<_> = tools.iter().map(|t| t.shape().unwrap()).collect();

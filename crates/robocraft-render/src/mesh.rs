@@ -1,7 +1,7 @@
 //! Triangle meshes with vertex normals: the object's surface and the fingers.
 
 use nalgebra::Vector3;
-use robocraft_sim::ColliderShape;
+use robocraft_geom::ColliderShape;
 
 /// An indexed triangle mesh, world frame, m, with unit vertex normals for shading.
 #[derive(Clone, Debug, Default)]

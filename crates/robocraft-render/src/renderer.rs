@@ -4,25 +4,13 @@
 use nalgebra::{Matrix3, Vector3};
 use rayon::prelude::*;
 use robocraft_geom::Camera;
-use robocraft_sim::ColliderShape;
+use robocraft_geom::ColliderShape;
+use robocraft_rgbd::RgbdImage;
 
 use crate::error::{RenderError, Result};
 use crate::mesh::{append_finger, Mesh};
 use crate::noise::{mix, normal, uniform, NoiseParams};
 use crate::surface::{SurfaceBuilder, SurfaceParams};
-
-/// One camera's RGBD image.
-#[derive(Clone, Debug, Default, PartialEq)]
-pub struct RgbdImage {
-    /// Columns.
-    pub width: usize,
-    /// Rows.
-    pub height: usize,
-    /// Row-major depth in the camera's `depth_scale` units (millimetres), 0 = no reading.
-    pub depth: Vec<u16>,
-    /// Row-major 8-bit RGB.
-    pub color: Vec<[u8; 3]>,
-}
 
 /// Colours and light.
 #[derive(Clone, Debug, PartialEq)]

@@ -4,10 +4,8 @@
 use nalgebra::Vector3;
 use robocraft_geom::sdf::{Cuboid, Sdf};
 use robocraft_geom::{Camera, Pose};
-use robocraft_render::{
-    default_rig, write_frame_set, FrameSet, NoiseParams, RenderParams, Renderer, RgbdImage,
-    RigParams, SceneState, ToolState,
-};
+use robocraft_render::{default_rig, NoiseParams, RenderParams, Renderer, RigParams, SceneState};
+use robocraft_rgbd::{RgbdImage, ToolState};
 use robocraft_sim::objects::fill_object;
 use robocraft_sim::scene::{FingerShape, ObjectShape};
 
@@ -304,78 +302,4 @@ fn rendering_does_not_depend_on_the_thread_count() {
             })
     };
     assert_eq!(run(1), run(3));
-}
-
-fn temp_dir(tag: &str) -> std::path::PathBuf {
-    let d = std::env::temp_dir().join(format!("robocraft-render-{}-{tag}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&d);
-    std::fs::create_dir_all(&d).unwrap();
-    d
-}
-
-#[test]
-fn frame_sets_round_trip_and_bad_files_are_named() {
-    let (particles, volume) = box_particles();
-    let cameras = default_rig(&RigParams::default()).unwrap();
-    let finger = occluding_finger(&cameras[0]);
-    let (cameras, images) = render(
-        RenderParams::default(),
-        &particles,
-        volume,
-        std::slice::from_ref(&finger),
-        1,
-    );
-    let dir = temp_dir("roundtrip");
-    let refs: Vec<&RgbdImage> = images.iter().collect();
-    write_frame_set(&dir, &cameras, &refs, std::slice::from_ref(&finger)).unwrap();
-    let set = FrameSet::read(&dir).unwrap();
-    for (r, w) in set.cameras.iter().zip(&cameras) {
-        assert_eq!(
-            (&r.name, r.intrinsics, r.depth_scale),
-            (&w.name, w.intrinsics, w.depth_scale)
-        );
-        let (a, b) = (
-            r.world_from_camera.to_matrix_row_major(),
-            w.world_from_camera.to_matrix_row_major(),
-        );
-        assert!(
-            a.iter().zip(&b).all(|(x, y)| (x - y).abs() < 1e-6),
-            "{a:?} vs {b:?}"
-        );
-    }
-    assert_eq!(set.tools, vec![finger]);
-    for (read, wrote) in set.images.iter().zip(&images) {
-        assert_eq!(read.as_ref().unwrap(), wrote);
-    }
-
-    // A truncated colour image: that camera fails naming the file, the others still read.
-    let color1 = dir.join("cam1_color.png");
-    let bytes = std::fs::read(&color1).unwrap();
-    std::fs::write(&color1, &bytes[..bytes.len() / 3]).unwrap();
-    // A missing depth image.
-    std::fs::remove_file(dir.join("cam2_depth.png")).unwrap();
-    let set = FrameSet::read(&dir).unwrap();
-    let e1 = set.images[1].as_ref().unwrap_err().to_string();
-    assert!(e1.contains("cam1_color.png"), "{e1}");
-    let e2 = set.images[2].as_ref().unwrap_err().to_string();
-    assert!(e2.contains("cam2_depth.png"), "{e2}");
-    assert!(set.images[0].is_ok() && set.images[3].is_ok());
-
-    // A depth image of the wrong size, as from a misconfigured export.
-    std::fs::copy(dir.join("cam0_color.png"), dir.join("cam3_depth.png")).unwrap();
-    let set = FrameSet::read(&dir).unwrap();
-    let e3 = set.images[3].as_ref().unwrap_err().to_string();
-    assert!(
-        e3.contains("cam3_depth.png") && e3.contains("16-bit"),
-        "{e3}"
-    );
-
-    // No cameras.json: not a frame set.
-    std::fs::remove_file(dir.join("cameras.json")).unwrap();
-    let e = FrameSet::read(&dir).unwrap_err().to_string();
-    assert!(
-        e.contains("cameras.json") && e.contains("not an RGBD frame set"),
-        "{e}"
-    );
-    std::fs::remove_dir_all(dir).ok();
 }

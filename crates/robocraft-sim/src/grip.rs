@@ -3,12 +3,12 @@
 use std::path::Path;
 
 use nalgebra::{UnitQuaternion, Vector3};
-use robocraft_geom::{Capsule, Cylinder, Pose};
+use robocraft_geom::collider::finger_axis;
+use robocraft_geom::{ColliderShape, Pose};
 use serde::{Deserialize, Serialize};
 
 use crate::error::{Result, SimError};
-use crate::scene::{FingerShape, FingerSpec, GripperSpec, Scene};
-use crate::solver::ColliderShape;
+use crate::scene::{FingerSpec, GripperSpec, Scene};
 
 /// One grip (DESIGN.md): the fingers close about a centre to a minimum gap, then open.
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
@@ -159,32 +159,12 @@ impl Grip {
 
 /// The two ends of a finger's axis, world, m: the tip first.
 fn finger_ends(world_from_finger: &Pose, spec: &FingerSpec) -> [Vector3<f32>; 2] {
-    let half = 0.5 * spec.length;
-    [
-        world_from_finger.transform_point(&Vector3::new(0.0, 0.0, -half)),
-        world_from_finger.transform_point(&Vector3::new(0.0, 0.0, half)),
-    ]
+    finger_axis(world_from_finger, spec.length)
 }
 
 /// The collision shape of a finger at a pose.
 pub fn finger_shape(world_from_finger: &Pose, spec: &FingerSpec) -> ColliderShape {
-    let [a, b] = finger_ends(world_from_finger, spec);
-    match spec.shape {
-        FingerShape::Cylinder => ColliderShape::Cylinder(Cylinder {
-            a,
-            b,
-            radius: spec.radius,
-        }),
-        // A capsule's tip is its cap: lift the segment so the lowest point is the fingertip.
-        FingerShape::Capsule => {
-            let up = (b - a).normalize() * spec.radius;
-            ColliderShape::Capsule(Capsule {
-                a: a + up,
-                b: b + up,
-                radius: spec.radius,
-            })
-        }
-    }
+    ColliderShape::finger(world_from_finger, spec.shape, spec.radius, spec.length)
 }
 
 /// What part of a grip a frame shows.

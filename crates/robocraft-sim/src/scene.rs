@@ -2,6 +2,7 @@
 
 use std::path::{Path, PathBuf};
 
+pub use robocraft_geom::FingerShape;
 use serde::{Deserialize, Serialize};
 
 use crate::error::{Result, SimError};
@@ -120,16 +121,6 @@ pub struct ObjectSpec {
     pub fixed: bool,
     /// Coulomb friction coefficient between a movable object and the table.
     pub table_friction: f32,
-}
-
-/// The geometry of a finger's tip.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
-#[serde(rename_all = "snake_case")]
-pub enum FingerShape {
-    /// Flat-ended cylinder (a parallel gripper's finger pad).
-    Cylinder,
-    /// Round-ended capsule (PlasticineLab's primitive); `length` is its axis segment.
-    Capsule,
 }
 
 /// One finger.

@@ -11,7 +11,7 @@
 //! are cleared and updated.
 
 use rayon::prelude::*;
-use robocraft_geom::{Capsule, Cylinder, Sdf};
+pub use robocraft_geom::ColliderShape;
 
 use crate::lanes::{self, L, LANES};
 use crate::params::MpmParams;
@@ -67,58 +67,16 @@ pub enum TableContact {
     Friction(f32),
 }
 
-/// The shape of a collider.
-#[derive(Clone, Copy, Debug)]
-pub enum ColliderShape {
-    /// Round-ended finger.
-    Capsule(Capsule),
-    /// Flat-ended finger.
-    Cylinder(Cylinder),
-}
-
-impl ColliderShape {
-    #[inline(always)]
-    fn distance_and_gradient(&self, p: &nalgebra::Vector3<f32>) -> (f32, nalgebra::Vector3<f32>) {
-        match self {
-            ColliderShape::Capsule(c) => c.distance_and_gradient(p),
-            ColliderShape::Cylinder(c) => c.distance_and_gradient(p),
-        }
-    }
-
-    /// A box, m, outside which [`collide`] leaves a node's velocity alone: the shape's bounds
-    /// grown by the distance where the soft layer's weight `exp(−softness·s)` falls to 0.1, and
-    /// a margin for rounding.
-    fn reach(&self, softness: f32) -> ([f32; 3], [f32; 3]) {
-        let layer = if softness > 0.0 {
-            std::f32::consts::LN_10 / softness
-        } else {
-            0.0
-        };
-        self.bounds(layer * 1.01 + 1e-5)
-    }
-
-    /// The shape's axis-aligned bounds grown by `grow`, m.
-    fn bounds(&self, grow: f32) -> ([f32; 3], [f32; 3]) {
-        // A cylinder lies inside the capsule of its axis and radius.
-        let (a, b, r) = match self {
-            ColliderShape::Capsule(c) => (c.a, c.b, c.radius),
-            ColliderShape::Cylinder(c) => (c.a, c.b, c.radius),
-        };
-        let grow = r + grow;
-        (
-            [0, 1, 2].map(|i| a[i].min(b[i]) - grow),
-            [0, 1, 2].map(|i| a[i].max(b[i]) + grow),
-        )
-    }
-
-    /// Signed distance, m.
-    pub fn distance(&self, p: &[f32; 3]) -> f32 {
-        let p = nalgebra::Vector3::from(*p);
-        match self {
-            ColliderShape::Capsule(c) => c.distance(&p),
-            ColliderShape::Cylinder(c) => c.distance(&p),
-        }
-    }
+/// A box, m, outside which [`collide`] leaves a node's velocity alone: the shape's bounds grown
+/// by the distance where the soft layer's weight `exp(−softness·s)` falls to 0.1, and a margin
+/// for rounding.
+fn reach(shape: &ColliderShape, softness: f32) -> ([f32; 3], [f32; 3]) {
+    let layer = if softness > 0.0 {
+        std::f32::consts::LN_10 / softness
+    } else {
+        0.0
+    };
+    shape.bounds(layer * 1.01 + 1e-5)
 }
 
 /// A rigid tool acting on grid nodes during one substep.
@@ -479,7 +437,7 @@ impl Mpm {
         let bound = spec.boundary;
         let reach: Vec<([f32; 3], [f32; 3])> = colliders
             .iter()
-            .map(|c| c.shape.reach(k.softness))
+            .map(|c| reach(&c.shape, k.softness))
             .collect();
         self.grid[b.lo[0] * plane..b.hi[0] * plane]
             .par_chunks_mut(plane)
@@ -914,6 +872,7 @@ fn collide(c: &Collider, x: &[f32; 3], v: [f32; 3], softness: f32) -> [f32; 3] {
 mod tests {
     use super::*;
     use rand::{Rng, SeedableRng};
+    use robocraft_geom::{Capsule, Cylinder};
 
     /// A 2 cm block of 4,096 particles with random velocities and affine fields, squeezed by a
     /// capsule and a cylinder moving into it.
@@ -1018,7 +977,7 @@ mod tests {
         for softness in [2664.0f32, 500.0, 0.0] {
             let mut inside_layer = 0;
             for c in &colliders {
-                let (lo, hi) = c.shape.reach(softness);
+                let (lo, hi) = reach(&c.shape, softness);
                 for _ in 0..200_000 {
                     let x = [0, 1, 2].map(|a| rng.random_range(lo[a] - 0.004..hi[a] + 0.004));
                     let v = [0.1, -0.2, 0.3];

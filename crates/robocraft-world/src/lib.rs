@@ -9,7 +9,8 @@ pub mod reachable;
 use robocraft_geom::ops::farthest_point_sampling;
 use robocraft_perception::{Method, Perceiver, PerceptionParams};
 use robocraft_planner::{Environment, PlannerError};
-use robocraft_render::{default_rig, FrameSet, RenderParams, Renderer, RigParams, SceneState};
+use robocraft_render::{default_rig, RenderParams, Renderer, RigParams, SceneState};
+use robocraft_rgbd::FrameSet;
 use robocraft_sim::{Grip, Scene, Simulator};
 use serde::{Deserialize, Serialize};
 

@@ -14,9 +14,8 @@ use robocraft_data::{
     Shard,
 };
 use robocraft_render::noise::mix;
-use robocraft_render::{
-    default_rig, write_frame_set, RenderParams, Renderer, RigParams, SceneState, ToolState,
-};
+use robocraft_render::{default_rig, RenderParams, Renderer, RigParams, SceneState};
+use robocraft_rgbd::{write_frame_set, ToolState};
 use robocraft_sim::Scene;
 
 /// Arguments of `robocraft collect`.
@@ -168,7 +167,9 @@ fn on_event(
                     .iter()
                     .zip(&scene.fingers)
                     .enumerate()
-                    .map(|(k, (pose, spec))| ToolState::finger(k, pose, spec))
+                    .map(|(k, (pose, spec))| {
+                        ToolState::finger(k, pose, spec.shape, spec.radius, spec.length)
+                    })
                     .collect();
                 // Each frame's noise from (seed, episode, frame): shards render alike.
                 let noise_seed = mix(mix(args.seed ^ mix(episode as u64)) ^ info.index as u64);

@@ -15,7 +15,7 @@ use robocraft_perception::evaluation::{
     mean_scores, step_chamfers, HorizonScores, MeanScores, MotionFloor, STEP_LAGS,
 };
 use robocraft_perception::{Method, Perceiver, PerceptionParams, SurfaceMethod, TrackingParams};
-use robocraft_render::FrameSet;
+use robocraft_rgbd::FrameSet;
 
 use robocraft_geom::metrics::mean_std;
 

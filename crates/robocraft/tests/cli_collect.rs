@@ -5,7 +5,7 @@ use std::path::Path;
 use std::process::{Command, Output, Stdio};
 use std::time::{Duration, Instant};
 
-use robocraft_render::FrameSet;
+use robocraft_rgbd::FrameSet;
 
 mod common;
 use common::{robocraft, temp_dir};

@@ -7,14 +7,23 @@ use std::path::Path;
 
 use rayon::prelude::*;
 use robocraft_geom::io::write_atomic;
-use robocraft_geom::{Camera, Pose};
-use robocraft_sim::grip::finger_shape;
-use robocraft_sim::scene::{FingerShape, FingerSpec};
-use robocraft_sim::ColliderShape;
+use robocraft_geom::{Camera, ColliderShape, FingerShape, Pose};
 use serde::{Deserialize, Serialize};
 
-use crate::error::{RenderError, Result};
-use crate::renderer::RgbdImage;
+use crate::error::{Result, RgbdError};
+
+/// One camera's RGBD image.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct RgbdImage {
+    /// Columns.
+    pub width: usize,
+    /// Rows.
+    pub height: usize,
+    /// Row-major depth in the camera's `depth_scale` units (millimetres), 0 = no reading.
+    pub depth: Vec<u16>,
+    /// Row-major 8-bit RGB.
+    pub color: Vec<[u8; 3]>,
+}
 
 /// A tool's state at one instant, as a robot's joint readings give it.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -33,13 +42,20 @@ pub struct ToolState {
 }
 
 impl ToolState {
-    /// Finger `index` of a gripper (`finger_<index>`) at `world_from_finger`.
-    pub fn finger(index: usize, world_from_finger: &Pose, spec: &FingerSpec) -> ToolState {
+    /// Finger `index` of a gripper (`finger_<index>`) of `shape`, `radius` and `length` (m)
+    /// at `world_from_finger`.
+    pub fn finger(
+        index: usize,
+        world_from_finger: &Pose,
+        shape: FingerShape,
+        radius: f32,
+        length: f32,
+    ) -> ToolState {
         ToolState {
             name: format!("finger_{index}"),
-            shape: spec.shape,
-            radius: spec.radius,
-            length: spec.length,
+            shape,
+            radius,
+            length,
             pose: world_from_finger.to_array7(),
         }
     }
@@ -47,14 +63,11 @@ impl ToolState {
     /// The finger's collision shape.
     pub fn shape(&self) -> Result<ColliderShape> {
         let pose = Pose::from_array7(&self.pose)?;
-        Ok(finger_shape(
+        Ok(ColliderShape::finger(
             &pose,
-            &FingerSpec {
-                shape: self.shape,
-                radius: self.radius,
-                length: self.length,
-                friction: 0.0,
-            },
+            self.shape,
+            self.radius,
+            self.length,
         ))
     }
 }
@@ -96,7 +109,7 @@ pub fn encode_depth(image: &RgbdImage) -> Result<Vec<u8>> {
         png::BitDepth::Sixteen,
         &data,
     )
-    .map_err(|e| RenderError::InvalidParameter {
+    .map_err(|e| RgbdError::Invalid {
         name: "depth",
         reason: e.to_string(),
     })
@@ -112,7 +125,7 @@ pub fn encode_color(image: &RgbdImage) -> Result<Vec<u8>> {
         png::BitDepth::Eight,
         data,
     )
-    .map_err(|e| RenderError::InvalidParameter {
+    .map_err(|e| RgbdError::Invalid {
         name: "color",
         reason: e.to_string(),
     })
@@ -128,12 +141,12 @@ pub fn write_frame_set(
     tools: &[ToolState],
 ) -> Result<()> {
     if cameras.len() != images.len() {
-        return Err(RenderError::InvalidParameter {
+        return Err(RgbdError::Invalid {
             name: "images",
             reason: format!("{} cameras but {} images", cameras.len(), images.len()),
         });
     }
-    std::fs::create_dir_all(dir).map_err(|e| RenderError::file(dir, e.to_string()))?;
+    std::fs::create_dir_all(dir).map_err(|e| RgbdError::file(dir, e.to_string()))?;
     let jobs: Vec<(usize, bool)> = (0..cameras.len())
         .flat_map(|i| [(i, true), (i, false)])
         .collect();
@@ -151,7 +164,7 @@ pub fn write_frame_set(
                 )
             };
             let path = dir.join(name);
-            write_atomic(&path, &bytes).map_err(RenderError::from)
+            write_atomic(&path, &bytes).map_err(RgbdError::from)
         })?;
     let tools_json = serde_json::to_string_pretty(&ToolsJson {
         tools: tools.to_vec(),
@@ -169,7 +182,7 @@ pub struct FrameSet {
     /// The cameras, from `cameras.json`.
     pub cameras: Vec<Camera>,
     /// Each camera's images, or why they could not be read.
-    pub images: Vec<std::result::Result<RgbdImage, RenderError>>,
+    pub images: Vec<std::result::Result<RgbdImage, RgbdError>>,
     /// The tools, from `tools.json`.
     pub tools: Vec<ToolState>,
 }
@@ -180,20 +193,20 @@ impl FrameSet {
     pub fn read(dir: &Path) -> Result<FrameSet> {
         let rig = dir.join("cameras.json");
         if !rig.is_file() {
-            return Err(RenderError::file(&rig, "missing: not an RGBD frame set"));
+            return Err(RgbdError::file(&rig, "missing: not an RGBD frame set"));
         }
         let cameras = Camera::read_rig(&rig)?;
         if cameras.is_empty() {
-            return Err(RenderError::file(&rig, "lists no cameras"));
+            return Err(RgbdError::file(&rig, "lists no cameras"));
         }
         let tools_path = dir.join("tools.json");
         let text = std::fs::read_to_string(&tools_path)
-            .map_err(|e| RenderError::file(&tools_path, e.to_string()))?;
-        let tools: ToolsJson = serde_json::from_str(&text)
-            .map_err(|e| RenderError::file(&tools_path, e.to_string()))?;
+            .map_err(|e| RgbdError::file(&tools_path, e.to_string()))?;
+        let tools: ToolsJson =
+            serde_json::from_str(&text).map_err(|e| RgbdError::file(&tools_path, e.to_string()))?;
         for t in &tools.tools {
             t.shape()
-                .map_err(|e| RenderError::file(&tools_path, format!("tool {}: {e}", t.name)))?;
+                .map_err(|e| RgbdError::file(&tools_path, format!("tool {}: {e}", t.name)))?;
         }
         let images = cameras.par_iter().map(|c| read_images(dir, c)).collect();
         Ok(FrameSet {
@@ -212,7 +225,7 @@ fn read_images(dir: &Path, camera: &Camera) -> Result<RgbdImage> {
     let depth_path = dir.join(format!("{}_depth.png", camera.name));
     let (info, bytes) = decode_camera_png(&depth_path, camera)?;
     if info.color_type != png::ColorType::Grayscale || info.bit_depth != png::BitDepth::Sixteen {
-        return Err(RenderError::file(
+        return Err(RgbdError::file(
             &depth_path,
             format!(
                 "must be 16-bit greyscale, found {:?} {:?}",
@@ -230,7 +243,7 @@ fn read_images(dir: &Path, camera: &Camera) -> Result<RgbdImage> {
         (png::ColorType::Rgb, png::BitDepth::Eight) => 3,
         (png::ColorType::Rgba, png::BitDepth::Eight) => 4,
         (c, d) => {
-            return Err(RenderError::file(
+            return Err(RgbdError::file(
                 &color_path,
                 format!("must be 8-bit RGB, found {c:?} {d:?}"),
             ))
@@ -253,7 +266,7 @@ fn decode_camera_png(path: &Path, camera: &Camera) -> Result<(png::OutputInfo, V
     let (w, h) = (camera.intrinsics.width, camera.intrinsics.height);
     let (info, bytes) = decode_png(path)?;
     if (info.width, info.height) != (w, h) {
-        return Err(RenderError::file(
+        return Err(RgbdError::file(
             path,
             format!(
                 "is {}x{} but camera {} is {w}x{h}",
@@ -265,18 +278,18 @@ fn decode_camera_png(path: &Path, camera: &Camera) -> Result<(png::OutputInfo, V
 }
 
 fn decode_png(path: &Path) -> Result<(png::OutputInfo, Vec<u8>)> {
-    let file = std::fs::File::open(path).map_err(|e| RenderError::file(path, e.to_string()))?;
+    let file = std::fs::File::open(path).map_err(|e| RgbdError::file(path, e.to_string()))?;
     let decoder = png::Decoder::new(BufReader::new(file));
     let mut reader = decoder
         .read_info()
-        .map_err(|e| RenderError::file(path, format!("not a readable PNG: {e}")))?;
+        .map_err(|e| RgbdError::file(path, format!("not a readable PNG: {e}")))?;
     let size = reader
         .output_buffer_size()
-        .ok_or_else(|| RenderError::file(path, "image too large"))?;
+        .ok_or_else(|| RgbdError::file(path, "image too large"))?;
     let mut buf = vec![0; size];
     let info = reader
         .next_frame(&mut buf)
-        .map_err(|e| RenderError::file(path, format!("truncated or corrupt PNG: {e}")))?;
+        .map_err(|e| RgbdError::file(path, format!("truncated or corrupt PNG: {e}")))?;
     buf.truncate(info.buffer_size());
     Ok((info, buf))
 }
