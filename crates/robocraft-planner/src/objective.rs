@@ -200,6 +200,17 @@ pub struct ModelObjective<'a> {
     spent: f64,
 }
 
+/// What a rollout with gradients costs, in forward rollouts of the same plan, by engine
+/// (`cargo bench -p robocraft-planner --bench planning`, gradient batch 4 against forward
+/// batches 4–16, one and two grips): 2.0–2.6 on the host path, 4.0–4.7 through burn.
+fn gradient_rollouts(model: &PlanningModel) -> f64 {
+    if model.engine().host().is_some() {
+        2.5
+    } else {
+        4.0
+    }
+}
+
 impl<'a> ModelObjective<'a> {
     /// Plans of `horizon` grips from `start` toward `target` (equal particle counts).
     pub fn new(
@@ -229,11 +240,7 @@ impl<'a> ModelObjective<'a> {
             weights,
             batch: 16,
             gradient_batch: 4,
-            // Measured when both ran through burn: a rollout with gradients took 4.0–4.7 times
-            // a forward one. Both now take the direct path where the model allows (forward
-            // about twice as fast, gradients 1.1–1.4 times); the count stays 4 so that budgets
-            // mean what they meant before.
-            gradient_rollouts: 4.0,
+            gradient_rollouts: gradient_rollouts(model),
             spent: 0.0,
         })
     }

@@ -444,7 +444,10 @@ fn direct_plan_gradients_match_burn_over_two_grips() {
     let mut theirs =
         ModelObjective::new(&through_burn, &start, &target, 2, CostWeights::default()).unwrap();
     let (burn_costs, burn_grads) = theirs.costs_and_gradients(&plans).unwrap().unwrap();
-    assert_eq!(ours.spent(), theirs.spent());
+    // Each engine counts a gradient at what it costs against its own forward rollout.
+    assert_eq!(ours.spent(), 2.0 * ours.gradient_cost());
+    assert_eq!(theirs.spent(), 2.0 * theirs.gradient_cost());
+    assert!(ours.gradient_cost() < theirs.gradient_cost());
     for (p, plan) in plans.iter().enumerate() {
         assert!(
             (costs[p] - burn_costs[p]).abs() <= 1e-5 * burn_costs[p],

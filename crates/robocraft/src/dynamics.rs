@@ -365,7 +365,7 @@ pub fn run_eval(args: &EvalArgs) -> Result<()> {
     // grip's first frame carried along the true motion scores (`eval-perception`).
     let floor = if source == Source::Perceived {
         let dirs: Vec<&Path> = episodes.iter().map(|&e| data.dirs[e].as_path()).collect();
-        match crate::perceive::motion_floor(&dirs, config.gnn.time_step.max(1)) {
+        match crate::episodes::motion_floor(&dirs, config.gnn.time_step.max(1)) {
             Ok(f) => Some(f),
             Err(e) => {
                 tracing::warn!("no motion floor beside the model's scores: {e:#}");
@@ -375,11 +375,7 @@ pub fn run_eval(args: &EvalArgs) -> Result<()> {
     } else {
         None
     };
-    let floor_hd: Vec<(f64, f64)> = floor
-        .iter()
-        .flat_map(|f| f["horizon"].as_array().cloned().unwrap_or_default())
-        .filter_map(|r| Some((r["step"].as_f64()?, r["hd_s"].as_f64()?)))
-        .collect();
+    let floor_hd: Vec<(f64, f64)> = floor.iter().flat_map(|f| f.hd_by_step()).collect();
     let curve = |f: &dyn Fn(&robocraft_dynamics::eval::HorizonRow) -> f64| -> Vec<(f64, f64)> {
         report
             .horizon
@@ -446,7 +442,7 @@ pub fn run_eval(args: &EvalArgs) -> Result<()> {
         },
         "spacing": s, "frames": report.frames, "episodes": report.episodes, "grips": report.grips,
         "split": args.split, "on": source,
-        "motion_floor": floor,
+        "motion_floor": floor.as_ref().map(|f| f.json()),
         "motion_explained": report.motion_explained,
         "motion_explained_median": report.motion_explained_median,
         "per_grip": report.per_grip,
@@ -504,15 +500,15 @@ pub fn run_eval(args: &EvalArgs) -> Result<()> {
             last(|g| g.still_emd)
         );
         if let Some(f) = &floor {
-            let g = |k: &str| f[k].as_f64().unwrap_or(f64::NAN);
-            let part = |k: &str| f["hd_parts_s"][k].as_f64().unwrap_or(f64::NAN);
+            let m = f.mean();
+            let s = f.spacing;
             eprintln!(
                 "  motion floor of these frames (each grip's first carried along the true motion): CD {:.3}, EMD {:.3}, HD {:.3} ({:.3} + {:.3}) spacings",
-                g("cd_s"),
-                g("emd_s"),
-                g("hd_s"),
-                part("predicted"),
-                part("observed")
+                m.cd / s,
+                m.emd / s,
+                m.hd / s,
+                m.hd_from_first / s,
+                m.hd_from_second / s
             );
         }
         eprintln!(

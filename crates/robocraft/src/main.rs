@@ -4,6 +4,7 @@
 mod chart;
 mod collect;
 mod dynamics;
+mod episodes;
 mod metrics;
 mod perceive;
 mod plot;

@@ -8,17 +8,16 @@ use anyhow::{bail, Context, Result};
 use clap::{Args, ValueEnum};
 use indicatif::{ProgressBar, ProgressStyle};
 use robocraft_data::{frame_dir, Dataset, Episode};
-use robocraft_geom::io::{read_npy, write_npy};
+use robocraft_geom::io::write_npy;
 use robocraft_geom::metrics::EmdWorkspace;
 use robocraft_geom::Points;
-use robocraft_perception::evaluation::{
-    mean_scores, step_chamfers, HorizonScores, MeanScores, MotionFloor, STEP_LAGS,
-};
+use robocraft_perception::evaluation::{step_chamfers, MotionFloor, STEP_LAGS};
 use robocraft_perception::{Method, Perceiver, PerceptionParams, SurfaceMethod, TrackingParams};
 use robocraft_rgbd::FrameSet;
 
 use robocraft_geom::metrics::mean_std;
 
+use crate::episodes::{frames_of, object_spacing, read_perceived, series_json, PERCEIVED};
 use crate::plot::TopSide;
 
 /// Which particles to make.
@@ -41,7 +40,7 @@ impl MethodArg {
     /// The per-episode output file of this method.
     fn file(self) -> &'static str {
         match self {
-            MethodArg::Crop => "perceived.npy",
+            MethodArg::Crop => PERCEIVED,
             MethodArg::Patch => "perceived_patch.npy",
         }
     }
@@ -317,43 +316,6 @@ struct Acc {
     floor: MotionFloor,
 }
 
-/// `{cd, emd, hd, hd_parts}` means in metres and spacings, and the frame count.
-fn scores_json(m: &MeanScores, spacing: f64) -> serde_json::Value {
-    serde_json::json!({
-        "cd": m.cd, "emd": m.emd, "hd": m.hd,
-        "cd_s": m.cd / spacing, "emd_s": m.emd / spacing, "hd_s": m.hd / spacing,
-        "hd_parts": {"predicted": m.hd_from_first, "observed": m.hd_from_second},
-        "hd_parts_s": {
-            "predicted": m.hd_from_first / spacing,
-            "observed": m.hd_from_second / spacing,
-        },
-        "frames": m.frames,
-    })
-}
-
-/// [`scores_json`] of a series' mean, with `horizon` (`[{step, cd_s, …}]`) when asked.
-fn series_json(series: &[HorizonScores], spacing: f64, horizon: bool) -> serde_json::Value {
-    let mut v = scores_json(&mean_scores(series.iter().map(|h| &h.scores)), spacing);
-    if horizon {
-        let rows = MotionFloor::by_horizon(series)
-            .into_iter()
-            .map(|(step, m)| {
-                let mut row = scores_json(&m, spacing);
-                row["step"] = serde_json::json!(step);
-                row
-            });
-        v["horizon"] = serde_json::Value::Array(rows.collect());
-    }
-    v
-}
-
-/// `flat` (frames × `n` × 3) as one point list per frame.
-fn frames_of(flat: &[f32], n: usize) -> Vec<Vec<[f32; 3]>> {
-    flat.chunks(n * 3)
-        .map(|f| f.chunks(3).map(|c| [c[0], c[1], c[2]]).collect())
-        .collect()
-}
-
 /// CD between each pair of frames `STEP_LAGS` apart, appended to `step_cd`.
 fn push_step_cds(frames: &[Vec<[f32; 3]>], step_cd: &mut [Vec<f64>; 2]) -> Result<()> {
     for (out, cds) in step_cd.iter_mut().zip(step_chamfers(frames)?) {
@@ -373,50 +335,6 @@ fn insert_step_cds(r: &mut serde_json::Value, step_cd: &[Vec<f64>; 2], spacing: 
         r[format!("step{lag}_cd")] = serde_json::json!(m);
         r[format!("step{lag}_cd_s")] = serde_json::json!(m / spacing);
     }
-}
-
-/// The frames of a perceived-particle file (`perceived.npy`, `perceived_patch.npy`) of `ep`,
-/// refused naming the file when its shape is not (frames, N, 3).
-fn read_perceived(path: &Path, ep: &Episode) -> Result<Vec<Vec<[f32; 3]>>> {
-    let p = read_npy(path)?;
-    if p.shape.len() != 3 || p.shape[0] != ep.frames() || p.shape[2] != 3 {
-        bail!(
-            "{}: shape {:?}, expected ({}, N, 3)",
-            path.display(),
-            p.shape,
-            ep.frames()
-        );
-    }
-    Ok(frames_of(&p.data, p.shape[1]))
-}
-
-/// The particle spacing `(V / N)^(1/3)` of `ep`'s object and tracked particles, m.
-fn object_spacing(ep: &Episode) -> Result<f64> {
-    Ok(robocraft_sim::objects::particle_spacing(
-        &ep.meta.scene.object,
-        ep.tracked(),
-    )?)
-}
-
-/// The motion floor of the perceived frames (`perceived.npy`) of the episodes in `dirs`, every
-/// `step` frames of each grip: `eval-perception`'s `motion_floor` (with `horizon`), for `eval`
-/// to print beside a model scored against the same frames.
-pub(crate) fn motion_floor(dirs: &[&Path], step: usize) -> Result<serde_json::Value> {
-    let (mut floor, mut work, mut spacing) = (MotionFloor::default(), EmdWorkspace::new(), None);
-    for dir in dirs {
-        let ep = Episode::read(dir).with_context(|| format!("reading {}", dir.display()))?;
-        let path = dir.join(MethodArg::Crop.file());
-        let perceived = read_perceived(&path, &ep)?;
-        let truth = frames_of(&ep.gt, ep.tracked());
-        if spacing.is_none() {
-            spacing = Some(object_spacing(&ep)?);
-        }
-        floor
-            .add_episode(&perceived, &truth, &ep.grip_frames(), step, &mut work)
-            .with_context(|| format!("{}: the motion floor", path.display()))?;
-    }
-    let s = spacing.context("no episode to score the motion floor on")?;
-    Ok(series_json(&floor.floor, s, true))
 }
 
 /// Runs `eval-perception`: CD, EMD and HD between perceived and true particles, both methods,

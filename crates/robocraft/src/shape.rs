@@ -72,8 +72,8 @@ pub struct ShapeSettings {
     /// Grips planned ahead (default 2; 1 for the sim planner).
     #[arg(long)]
     pub horizon: Option<usize>,
-    /// Rollouts each plan may spend (default 64, a gradient counting 4; 8 simulations for the
-    /// sim planner).
+    /// Rollouts each plan may spend (default 64, a gradient counting 2.5 by the host path and 4
+    /// through burn; 8 simulations for the sim planner).
     #[arg(long)]
     pub budget: Option<f64>,
     /// Stop once the observed cost is under this many particle spacings (two samplings of one
