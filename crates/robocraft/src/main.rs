@@ -1,6 +1,7 @@
 //! `robocraft`: the command-line program. Thin: it parses arguments, calls the stage crates and
 //! reports. The data flow, stage by stage, reads from here down (DESIGN.md).
 
+mod benchmark;
 mod chart;
 mod collect;
 mod dynamics;
@@ -45,7 +46,7 @@ enum Command {
     /// Plan and execute grips in closed loop toward a target shape.
     Shape(shape::ShapeArgs),
     /// Shape every benchmark target (or compare planners) and tabulate the results.
-    Benchmark(shape::BenchmarkArgs),
+    Benchmark(benchmark::BenchmarkArgs),
 }
 
 /// Keeps glibc from handing freed memory back to the system: the dynamics model's tensors are
@@ -83,7 +84,7 @@ fn main() -> ExitCode {
         Command::Train(args) => dynamics::run_train(&args),
         Command::Eval(args) => dynamics::run_eval(&args),
         Command::Shape(args) => shape::run_shape(&args),
-        Command::Benchmark(args) => shape::run_benchmark(&args),
+        Command::Benchmark(args) => benchmark::run_benchmark(&args),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

@@ -1,0 +1,243 @@
+//! `robocraft benchmark`: every target of a set shaped, tabulated and drawn on one sheet, or the
+//! optimiser comparison.
+
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+use anyhow::{bail, Context, Result};
+use clap::Args;
+use robocraft_geom::io::write_atomic;
+use robocraft_geom::Points;
+use robocraft_geom::PARTICLES;
+use robocraft_planner::benchmark::{
+    compare, comparison_markdown, BenchmarkTables, ComparisonRun, TargetRow, COMPARISON_SEEDS,
+};
+use robocraft_planner::{
+    CostWeights, ModelObjective, Objective, Planner, PlannerConfig, PlannerKind,
+};
+use robocraft_world::{Observe, World};
+
+use crate::shape::{write_json, PlannerArg, ShapeSettings, Shaper};
+use crate::targets::{contact_sheet, parse_names, SheetItem, TargetSet};
+
+/// Arguments of `robocraft benchmark`.
+#[derive(Args)]
+pub struct BenchmarkArgs {
+    /// Folder for one sub-folder per target, results.json and results.md.
+    #[arg(long)]
+    pub out: PathBuf,
+    /// Which target set: letters (26 letters and 5 shapes), reachable (shapes that committed
+    /// grip sequences make in the simulator) or all.
+    #[arg(long, value_enum, default_value_t = TargetSet::Letters)]
+    pub set: TargetSet,
+    /// `all` (the whole set) or comma-separated target names.
+    #[arg(long, default_value = "all")]
+    pub targets: String,
+    /// The optimiser comparison: these planners (comma-separated, e.g. rs,cem,gd,lbfgs,rs-lbfgs)
+    /// each plan from the initial object toward every target at the same budget, three seeds.
+    #[arg(long, value_enum, value_delimiter = ',')]
+    pub planners: Vec<PlannerArg>,
+    /// Only targets i with i % N = I (I/N), so shards on many machines fill one folder.
+    #[arg(long, default_value = "0/1")]
+    pub shard: robocraft_data::collect::Shard,
+    #[command(flatten)]
+    pub settings: ShapeSettings,
+    /// Print results.json on stdout.
+    #[arg(long)]
+    pub json: bool,
+}
+
+/// Runs `robocraft benchmark`.
+pub fn run_benchmark(args: &BenchmarkArgs) -> Result<()> {
+    let names = parse_names(&args.targets, args.set)?;
+    std::fs::create_dir_all(&args.out)
+        .with_context(|| format!("creating {}", args.out.display()))?;
+    let shaper = Shaper::new(&args.settings)?;
+    if !args.planners.is_empty() {
+        return compare_planners(args, &shaper, &names);
+    }
+    let mine: Vec<&String> = names
+        .iter()
+        .enumerate()
+        .filter(|(i, _)| args.shard.contains(*i))
+        .map(|(_, n)| n)
+        .collect();
+    let total = Instant::now();
+    for (k, name) in mine.iter().enumerate() {
+        let dir = args.out.join(name.as_str());
+        if dir.join("result.json").is_file() {
+            tracing::info!(target = %name, "already shaped; skipped");
+            continue;
+        }
+        let target = shaper.target(name)?;
+        let t = Instant::now();
+        let report = shaper.run(&target, &dir, true)?;
+        eprintln!(
+            "[{}/{}] {name}: CD {:.2} EMD {:.2} HD {:.2} spacings after {} grips ({:.0} s)",
+            k + 1,
+            mine.len(),
+            report.row.cd_s,
+            report.row.emd_s,
+            report.row.hd_s,
+            report.row.grips,
+            t.elapsed().as_secs_f64()
+        );
+    }
+    // The tables cover every target shaped in this folder, whichever shard shaped it.
+    let mut rows: Vec<TargetRow> = Vec::new();
+    for name in &names {
+        let path = args.out.join(name).join("result.json");
+        if let Ok(text) = std::fs::read_to_string(&path) {
+            let row: TargetRow = serde_json::from_str(&text)
+                .with_context(|| format!("reading {}", path.display()))?;
+            rows.push(row);
+        }
+    }
+    let tables = BenchmarkTables::new(rows);
+    let results = serde_json::json!({
+        "planner": shaper.planner_name(),
+        "observe": args.settings.observe.name(),
+        "budget": shaper.planner.budget,
+        "seconds": total.elapsed().as_secs_f64(),
+        "all": tables.all,
+        "paper_five": tables.paper_five,
+        "targets": tables.targets,
+    });
+    write_json(&args.out.join("results.json"), &results)?;
+    let md = tables.markdown(
+        &format!(
+            "Shaping benchmark: planner {}, observe {}, budget {} rollouts",
+            shaper.planner_name(),
+            args.settings.observe.name(),
+            shaper.planner.budget
+        ),
+        shaper.spacing,
+    );
+    write_atomic(&args.out.join("results.md"), md.as_bytes())
+        .with_context(|| format!("writing {}", args.out.join("results.md").display()))?;
+    results_sheet(&args.out, &tables.targets)?;
+    if args.json {
+        println!("{results}");
+    } else {
+        eprintln!(
+            "wrote {} and results.md",
+            args.out.join("results.json").display()
+        );
+    }
+    Ok(())
+}
+
+/// `contact_sheet.png`: every shaped target's final particles over its target, from the top,
+/// at one scale, with the share of the CD gap closed beside its name.
+fn results_sheet(out: &Path, rows: &[TargetRow]) -> Result<()> {
+    let mut clouds = Vec::new();
+    for row in rows {
+        let dir = out.join(&row.target);
+        let read = |file: &str| -> Result<Vec<[f32; 3]>> {
+            let path = dir.join(file);
+            Ok(Points::read(&path)
+                .with_context(|| format!("reading {}", path.display()))?
+                .into_inner())
+        };
+        let last = if row.grips == 0 {
+            "initial.npy".to_string()
+        } else {
+            format!("grip_{}.npy", row.grips)
+        };
+        let score = row.closed_cd.map(|c| format!("{c:+.2}"));
+        clouds.push((row.target.clone(), score, read(&last)?, read("target.npy")?));
+    }
+    if clouds.is_empty() {
+        return Ok(());
+    }
+    let items: Vec<SheetItem> = clouds
+        .iter()
+        .map(|(name, score, end, target)| SheetItem {
+            name: name.clone(),
+            points: end,
+            outline: None,
+            under: Some(target),
+            score: score.clone(),
+        })
+        .collect();
+    contact_sheet(&items)?.write_png(&out.join("contact_sheet.png"))
+}
+
+/// The optimiser comparison: every planner plans from the initial object toward each target
+/// with the same budget; the model's cost of the best plan, and what executing it gives.
+fn compare_planners(args: &BenchmarkArgs, shaper: &Shaper, names: &[String]) -> Result<()> {
+    let kinds: Vec<PlannerKind> = args
+        .planners
+        .iter()
+        .map(|p| match p.kind() {
+            (_, true) => bail!("--planners compares planners through the learned model, not sim"),
+            (k, false) => Ok(k),
+        })
+        .collect::<Result<_>>()?;
+    let model = match shaper.models.as_slice() {
+        [] => {
+            bail!("the optimiser comparison plans through the learned model; give a model planner")
+        }
+        [m] => m,
+        _ => bail!("the optimiser comparison plans through one model; give one --model"),
+    };
+    let world = World::new(&shaper.scene, Observe::Gt, PARTICLES, 0)?;
+    let start = world.true_particles()?;
+    let bounds = shaper.mpc.action_space.bounds(&start)?;
+    let mut rows: Vec<ComparisonRun> = Vec::new();
+    for name in names {
+        let target = shaper.target(name)?;
+        for &kind in &kinds {
+            for &seed in &COMPARISON_SEEDS {
+                let config = PlannerConfig {
+                    kind,
+                    seed,
+                    ..shaper.planner.clone()
+                };
+                let mut objective = ModelObjective::new(
+                    model,
+                    &start,
+                    target.points(),
+                    shaper.mpc.horizon,
+                    CostWeights::default(),
+                )?;
+                let outcome = config.plan(&mut objective, &bounds)?;
+                let cost = if outcome.cost.is_finite() {
+                    outcome.cost
+                } else {
+                    objective.costs(std::slice::from_ref(&outcome.plan))?[0]
+                };
+                eprintln!(
+                    "{name} {} seed {seed}: model cost {:.3} spacings, {:.0} rollouts, {:.1} s",
+                    kind.name(),
+                    cost / shaper.spacing,
+                    outcome.spent,
+                    outcome.seconds
+                );
+                rows.push(ComparisonRun {
+                    target: name.clone(),
+                    planner: kind.name().to_string(),
+                    seed,
+                    cost,
+                    cost_s: cost / shaper.spacing,
+                    rollouts: outcome.spent,
+                    seconds: outcome.seconds,
+                    trace: outcome.trace,
+                });
+            }
+        }
+    }
+    let names: Vec<&str> = kinds.iter().map(|k| k.name()).collect();
+    let summary = compare(&rows, &names);
+    let md = comparison_markdown(&summary, shaper.mpc.horizon, shaper.planner.budget);
+    let results = serde_json::json!({"budget": shaper.planner.budget, "horizon": shaper.mpc.horizon, "summary": summary, "runs": rows});
+    write_json(&args.out.join("comparison.json"), &results)?;
+    write_atomic(&args.out.join("comparison.md"), md.as_bytes())
+        .with_context(|| format!("writing {}", args.out.join("comparison.md").display()))?;
+    if args.json {
+        println!("{results}");
+    } else {
+        eprint!("{md}");
+    }
+    Ok(())
+}
