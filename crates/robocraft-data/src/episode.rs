@@ -73,6 +73,10 @@ pub struct EpisodeMeta {
     /// Whether `frames/<t>/` holds an RGBD frame set for every frame.
     #[serde(default)]
     pub frame_sets: bool,
+    /// The recording an episode was imported from (`robocraft import`), if it was: such an
+    /// episode has no simulated particles (`particles` 0, no `gt.npy` or `gt_full.npy`).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub recording: Option<String>,
     /// The executed grips.
     pub grips: Vec<Grip>,
     /// Particles simulated (rows of `gt_full.npy`).
@@ -107,6 +111,11 @@ impl Episode {
     /// Frames.
     pub fn frames(&self) -> usize {
         self.meta.frames.len()
+    }
+
+    /// Whether the episode has the simulator's particles (`gt.npy`); a recorded one has not.
+    pub fn has_ground_truth(&self) -> bool {
+        !self.meta.tracked.is_empty()
     }
 
     /// Tracked particles per frame.
@@ -148,8 +157,13 @@ impl Episode {
             })
         };
         let (t, n, f) = (self.frames(), self.tracked(), self.fingers());
-        if t == 0 || n == 0 {
-            return bad("the episode has no frames or no tracked particles".into());
+        if t == 0 {
+            return bad("the episode has no frames".into());
+        }
+        if n == 0 && (self.meta.particles != 0 || self.meta.recording.is_none()) {
+            return bad(
+                "the episode tracks no particles but is not a recording (`recording` unset)".into(),
+            );
         }
         if self.gt.len() != t * n * 3 {
             return bad(format!(
@@ -213,13 +227,15 @@ impl Episode {
             })?;
         }
         let (t, n, f) = (self.frames(), self.tracked(), self.fingers());
-        write_npy(&dir.join("gt.npy"), &[t, n, 3], &self.gt)?;
         write_npy(&dir.join("tools.npy"), &[t, f, 7], &self.tools)?;
-        write_npy(
-            &dir.join("gt_full.npy"),
-            &[self.meta.grips.len(), self.meta.particles, 3],
-            &self.gt_full,
-        )?;
+        if self.has_ground_truth() {
+            write_npy(&dir.join("gt.npy"), &[t, n, 3], &self.gt)?;
+            write_npy(
+                &dir.join("gt_full.npy"),
+                &[self.meta.grips.len(), self.meta.particles, 3],
+                &self.gt_full,
+            )?;
+        }
         let json = serde_json::to_string_pretty(&self.meta).expect("episode metadata serialises");
         write_atomic(&meta_path, json.as_bytes())?;
         Ok(())
@@ -269,9 +285,16 @@ impl Episode {
             }
             Ok((a.shape, a.data))
         };
-        let (gt_shape, gt) = load("gt.npy", 3)?;
         let (tools_shape, tools) = load("tools.npy", 3)?;
-        let (_, gt_full) = load("gt_full.npy", 3)?;
+        // A recorded episode has no simulated particles.
+        let ((gt_shape, gt), (_, gt_full)) = if meta.tracked.is_empty() {
+            (
+                (vec![meta.frames.len()], Vec::new()),
+                (Vec::new(), Vec::new()),
+            )
+        } else {
+            (load("gt.npy", 3)?, load("gt_full.npy", 3)?)
+        };
         if gt_shape[0] != meta.frames.len() || tools_shape[0] != meta.frames.len() {
             return Err(DataError::Inconsistent {
                 dir: dir.to_path_buf(),
@@ -319,6 +342,7 @@ mod tests {
                 seed: Some(7),
                 episode: None,
                 frame_sets: false,
+                recording: None,
                 grips: vec![grip],
                 particles: 5,
                 tracked: vec![0, 3],
@@ -368,5 +392,27 @@ mod tests {
         std::fs::write(dir.path().join("episode.json"), json).unwrap();
         let msg = Episode::read(dir.path()).unwrap_err().to_string();
         assert!(msg.contains("lists 2 frames but gt.npy has 3"), "{msg}");
+    }
+
+    #[test]
+    fn a_recorded_episode_has_no_simulated_particles_and_round_trips() {
+        let dir = tempfile::tempdir().unwrap();
+        let mut ep = sample();
+        ep.meta.particles = 0;
+        ep.meta.tracked.clear();
+        ep.gt.clear();
+        ep.gt_full.clear();
+        // Without naming its recording, an episode without particles is refused.
+        let msg = ep.write(dir.path()).unwrap_err().to_string();
+        assert!(msg.contains("not a recording"), "{msg}");
+        ep.meta.recording = Some("session.mcap".into());
+        ep.write(dir.path()).unwrap();
+        assert!(!dir.path().join("gt.npy").exists());
+        let back = Episode::read(dir.path()).unwrap();
+        assert!(!back.has_ground_truth());
+        assert_eq!(back.meta, ep.meta);
+        assert_eq!(back.tools, ep.tools);
+        assert!(back.gt.is_empty() && back.gt_full.is_empty());
+        assert_eq!(back.grip_frames(), vec![(0, 2)]);
     }
 }

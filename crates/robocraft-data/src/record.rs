@@ -174,6 +174,7 @@ pub fn record_episode(
         seed: spec.seed,
         episode: spec.episode,
         frame_sets: false,
+        recording: None,
         grips,
         particles: n_all,
         tracked,

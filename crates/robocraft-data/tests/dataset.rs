@@ -47,6 +47,7 @@ fn synthetic(offset: f32) -> Episode {
             seed: Some(0),
             episode: None,
             frame_sets: false,
+            recording: None,
             grips: vec![Grip::new(0.0, 0.0, 0.002, 0.0, 0.02); 2],
             particles: n,
             tracked: (0..n).collect(),

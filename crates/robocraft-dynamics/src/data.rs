@@ -60,6 +60,14 @@ impl EpisodeArrays {
     ) -> Result<EpisodeArrays> {
         let frames = episode.frames();
         let (object, n) = match source {
+            Source::Gt if !episode.has_ground_truth() => {
+                return Err(DynamicsError::File {
+                    path: dir.to_path_buf(),
+                    reason: "a recorded episode has no simulated particles (gt.npy): use --on \
+                             perceived"
+                        .into(),
+                })
+            }
             Source::Gt => (episode.gt.clone(), episode.tracked()),
             Source::Perceived => {
                 let path = dir.join(source.file());

@@ -217,6 +217,23 @@ fn rendered_episodes(data: &Path) -> Result<(Dataset, Vec<usize>)> {
     Ok((ds, rendered))
 }
 
+/// The rendered episodes of `data` that also have the simulator's particles to score against.
+fn scored_episodes(data: &Path) -> Result<(Dataset, Vec<usize>)> {
+    let (ds, rendered) = rendered_episodes(data)?;
+    let scored: Vec<usize> = rendered
+        .into_iter()
+        .filter(|&i| ds.episodes[i].has_ground_truth())
+        .collect();
+    if scored.is_empty() {
+        bail!(
+            "{}: no episode has the simulator's particles to score perception against (recorded \
+             episodes have none)",
+            data.display()
+        );
+    }
+    Ok((ds, scored))
+}
+
 fn all(args: &PerceiveArgs, perceiver: &Perceiver, data: &Path) -> Result<()> {
     let (ds, rendered) = rendered_episodes(data)?;
     let file = args.method.file();
@@ -344,7 +361,7 @@ pub fn eval(args: &EvalPerceptionArgs) -> Result<()> {
     if args.time_step == 0 {
         bail!("--time-step must be at least 1 frame");
     }
-    let (ds, rendered) = rendered_episodes(&args.data)?;
+    let (ds, rendered) = scored_episodes(&args.data)?;
     let mut results = serde_json::Map::new();
     let mut spacing = None;
     let mut true_step_cd: [Vec<f64>; 2] = Default::default();
