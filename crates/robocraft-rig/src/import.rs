@@ -1,0 +1,727 @@
+//! `robocraft import`: a ROS 2 recording (MCAP, CDR messages) to an episode folder like
+//! `collect --render`'s. Two passes over the memory-mapped file: the first reads every stamp,
+//! the camera calibrations, the gripper's poses and openings, matches them into frame sets and
+//! finds the grips; the second decodes only the images of the frames kept and writes each
+//! frame set as soon as its images are in, so memory holds a few frame sets, not the recording.
+
+use std::collections::HashMap;
+use std::path::Path;
+use std::time::Instant;
+
+use mcap::read::Options;
+use mcap::MessageStream;
+use nalgebra::Isometry3;
+use robocraft_data::{frame_dir, Episode, EpisodeMeta, FrameMeta, EPISODE_FORMAT};
+use robocraft_geom::{Camera, Intrinsics};
+use robocraft_rgbd::{write_frame_set, RgbdImage, ToolState};
+use robocraft_sim::{FingerSpec, Grip, GripPhase, Scene};
+use serde::Serialize;
+
+use crate::config::{isometry, to_pose, Rig};
+use crate::error::{Result, RigError};
+use crate::msgs::{
+    header_stamp, CameraInfo, Float64, Image, JointState, Nanos, PoseStamped, TfMessage,
+};
+
+/// What an import did, for the report and `import.json`.
+#[derive(Clone, Debug, Default, PartialEq, Serialize)]
+pub struct ImportReport {
+    /// Messages read.
+    pub messages: usize,
+    /// Frame sets matched (every rig stream within the tolerance of the first camera's depth).
+    pub matched: usize,
+    /// Frame sets written (those inside a grip).
+    pub frame_sets: usize,
+    /// Grips recovered from the gripper's opening.
+    pub grips: usize,
+    /// Reference frames dropped because a stream had no message within the tolerance, by
+    /// the topic that lacked one.
+    pub dropped: Vec<(String, usize)>,
+    /// Matched frames outside every grip (the arm travelling with the gripper open), not kept.
+    pub outside_grips: usize,
+    /// Where and why reading stopped early, if the file is cut or damaged.
+    pub truncated: Option<String>,
+    /// Things a user should know (distortion ignored, …).
+    pub warnings: Vec<String>,
+    /// Wall-clock time, s.
+    pub seconds: f64,
+}
+
+/// Progress of an import.
+#[derive(Clone, Copy, Debug)]
+pub enum ImportProgress {
+    /// The first pass has read this many messages.
+    Scanned(usize),
+    /// The second pass has written `done` of `total` frame sets.
+    Written {
+        /// Frame sets written.
+        done: usize,
+        /// Frame sets to write.
+        total: usize,
+    },
+}
+
+#[derive(Clone, Copy, Debug, PartialEq)]
+enum Role {
+    Depth(usize),
+    Color(usize),
+    Info(usize),
+    Pose,
+    Opening,
+}
+
+/// One matched frame set.
+#[derive(Clone, Debug)]
+struct Matched {
+    stamp: Nanos,
+    /// Message ordinals of each camera's depth and colour image.
+    images: Vec<[usize; 2]>,
+    table_from_grip: Isometry3<f64>,
+    gap: f64,
+}
+
+/// What the first pass collects.
+#[derive(Default)]
+struct Scan {
+    stamps: HashMap<usize, Vec<(Nanos, usize)>>,
+    info: HashMap<usize, CameraInfo>,
+    poses: Vec<(Nanos, Isometry3<f64>)>,
+    openings: Vec<(Nanos, f64)>,
+    messages: usize,
+    truncated: Option<String>,
+}
+
+fn expected_types(role: Role, rig: &Rig) -> &'static [&'static str] {
+    match role {
+        Role::Depth(_) | Role::Color(_) => &[Image::TYPE],
+        Role::Info(_) => &[CameraInfo::TYPE],
+        Role::Pose => {
+            if rig.config.gripper.tf_child_frame.is_some() {
+                &[TfMessage::TYPE]
+            } else {
+                &[PoseStamped::TYPE]
+            }
+        }
+        Role::Opening => &[JointState::TYPE, Float64::TYPE],
+    }
+}
+
+/// The ROS 1-style `pkg/Type` names some writers use, read as ROS 2's `pkg/msg/Type`.
+fn normalise_type(name: &str) -> String {
+    match name.split('/').collect::<Vec<_>>()[..] {
+        [pkg, ty] => format!("{pkg}/msg/{ty}"),
+        _ => name.to_string(),
+    }
+}
+
+fn roles(rig: &Rig) -> Result<HashMap<String, Role>> {
+    let mut map = HashMap::new();
+    let mut add = |topic: &str, role: Role| -> Result<()> {
+        if map.insert(topic.to_string(), role).is_some() {
+            return Err(RigError::topic(topic, "is named twice in the rig"));
+        }
+        Ok(())
+    };
+    for (c, cam) in rig.config.cameras.iter().enumerate() {
+        add(&cam.depth_topic, Role::Depth(c))?;
+        add(&cam.color_topic, Role::Color(c))?;
+        add(&cam.info_topic, Role::Info(c))?;
+    }
+    add(&rig.config.gripper.pose_topic, Role::Pose)?;
+    add(&rig.config.gripper.opening_topic, Role::Opening)?;
+    Ok(map)
+}
+
+fn stream_key(role: Role) -> Option<usize> {
+    match role {
+        Role::Depth(c) => Some(2 * c),
+        Role::Color(c) => Some(2 * c + 1),
+        _ => None,
+    }
+}
+
+fn message_error(topic: &str, stamp: Nanos, reason: impl Into<String>) -> RigError {
+    RigError::Message {
+        topic: topic.into(),
+        stamp_s: stamp as f64 * 1e-9,
+        reason: reason.into(),
+    }
+}
+
+fn open_stream<'a>(map: &'a [u8], path: &Path) -> Result<MessageStream<'a>> {
+    if !map.starts_with(mcap::MAGIC) {
+        return Err(RigError::file(
+            path,
+            "not an MCAP recording (no MCAP magic at its start)",
+        ));
+    }
+    MessageStream::new_with_options(map, Options::IgnoreEndMagic.into())
+        .map_err(|e| RigError::file(path, format!("not an MCAP recording: {e}")))
+}
+
+fn scan(
+    path: &Path,
+    map: &[u8],
+    rig: &Rig,
+    roles: &HashMap<String, Role>,
+    progress: &mut dyn FnMut(ImportProgress),
+) -> Result<Scan> {
+    let mut scan = Scan::default();
+    let mut checked: HashMap<String, bool> = HashMap::new();
+    let g = &rig.config.gripper;
+    for (ordinal, message) in open_stream(map, path)?.enumerate() {
+        let message = match message {
+            Ok(m) => m,
+            Err(e) => {
+                scan.truncated = Some(format!(
+                    "reading stopped after {} messages: {e}",
+                    scan.messages
+                ));
+                break;
+            }
+        };
+        scan.messages += 1;
+        if scan.messages % 256 == 0 {
+            progress(ImportProgress::Scanned(scan.messages));
+        }
+        let topic = message.channel.topic.as_str();
+        let Some(&role) = roles.get(topic) else {
+            continue;
+        };
+        if !checked.contains_key(topic) {
+            let found = message
+                .channel
+                .schema
+                .as_ref()
+                .map(|s| normalise_type(&s.name))
+                .unwrap_or_else(|| "no schema".into());
+            let expected = expected_types(role, rig);
+            if !expected.contains(&found.as_str()) {
+                return Err(RigError::topic(
+                    topic,
+                    format!("carries {found}, the rig needs {}", expected.join(" or ")),
+                ));
+            }
+            if message.channel.message_encoding != "cdr" {
+                return Err(RigError::topic(
+                    topic,
+                    format!(
+                        "is encoded as `{}`, not ROS 2's `cdr`",
+                        message.channel.message_encoding
+                    ),
+                ));
+            }
+            checked.insert(topic.to_string(), true);
+        }
+        let data = &message.data[..];
+        let fail = |e: crate::cdr::CdrError| message_error(topic, message.log_time as i64, e.0);
+        match role {
+            Role::Depth(_) | Role::Color(_) => {
+                let stamp = header_stamp(data).map_err(fail)?;
+                let key = stream_key(role).expect("an image role");
+                scan.stamps.entry(key).or_default().push((stamp, ordinal));
+            }
+            Role::Info(c) => {
+                if let std::collections::hash_map::Entry::Vacant(v) = scan.info.entry(c) {
+                    v.insert(CameraInfo::decode(data).map_err(fail)?);
+                }
+            }
+            Role::Pose => {
+                if let Some(child) = &g.tf_child_frame {
+                    for t in TfMessage::decode(data).map_err(fail)?.transforms {
+                        if &t.child_frame_id == child {
+                            let p = isometry(topic, &t.transform)
+                                .map_err(|e| message_error(topic, t.header.stamp, e.to_string()))?;
+                            scan.poses.push((t.header.stamp, p));
+                        }
+                    }
+                } else {
+                    let m = PoseStamped::decode(data).map_err(fail)?;
+                    let p = isometry(topic, &m.pose)
+                        .map_err(|e| message_error(topic, m.header.stamp, e.to_string()))?;
+                    scan.poses.push((m.header.stamp, p));
+                }
+            }
+            Role::Opening => {
+                let ty = message
+                    .channel
+                    .schema
+                    .as_ref()
+                    .map(|s| normalise_type(&s.name));
+                if ty.as_deref() == Some(Float64::TYPE) {
+                    let v = Float64::decode(data).map_err(fail)?;
+                    scan.openings.push((message.log_time as i64, v));
+                } else {
+                    let m = JointState::decode(data).map_err(fail)?;
+                    let gap = if g.opening_joints.is_empty() {
+                        m.position.iter().sum()
+                    } else {
+                        let mut sum = 0.0;
+                        for j in &g.opening_joints {
+                            let i = m.name.iter().position(|n| n == j).ok_or_else(|| {
+                                message_error(
+                                    topic,
+                                    m.header.stamp,
+                                    format!("has no joint `{j}` (it has {:?})", m.name),
+                                )
+                            })?;
+                            sum += m.position.get(i).copied().ok_or_else(|| {
+                                message_error(topic, m.header.stamp, "fewer positions than names")
+                            })?;
+                        }
+                        sum
+                    };
+                    scan.openings.push((m.header.stamp, gap));
+                }
+            }
+        }
+    }
+    // Every stream of the rig must be in the recording.
+    for (topic, &role) in roles {
+        let present = match role {
+            Role::Info(c) => scan.info.contains_key(&c),
+            Role::Pose => !scan.poses.is_empty(),
+            Role::Opening => !scan.openings.is_empty(),
+            r => scan
+                .stamps
+                .contains_key(&stream_key(r).expect("an image role")),
+        };
+        if !present {
+            let cut = scan
+                .truncated
+                .as_ref()
+                .map_or(String::new(), |t| format!(" ({t})"));
+            return Err(RigError::topic(
+                topic,
+                format!("has no messages in the recording{cut}"),
+            ));
+        }
+    }
+    for v in scan.stamps.values_mut() {
+        v.sort_unstable();
+    }
+    scan.poses.sort_by_key(|p| p.0);
+    scan.openings.sort_by_key(|o| o.0);
+    Ok(scan)
+}
+
+/// The index of the element of `sorted` nearest `stamp`, if within `tolerance`.
+fn nearest<T>(sorted: &[(Nanos, T)], stamp: Nanos, tolerance: Nanos) -> Option<usize> {
+    let i = sorted.partition_point(|e| e.0 < stamp);
+    [i.checked_sub(1), (i < sorted.len()).then_some(i)]
+        .into_iter()
+        .flatten()
+        .min_by_key(|&j| (sorted[j].0 - stamp).abs())
+        .filter(|&j| (sorted[j].0 - stamp).abs() <= tolerance)
+}
+
+/// Matches every stream to the first camera's depth stamps.
+fn match_frames(scan: &Scan, rig: &Rig, report: &mut ImportReport) -> Vec<Matched> {
+    let tolerance = (rig.config.tolerance_s * 1e9).round() as Nanos;
+    let cams = rig.config.cameras.len();
+    let mut dropped: HashMap<String, usize> = HashMap::new();
+    let mut out = Vec::new();
+    for &(stamp, ordinal) in &scan.stamps[&0] {
+        let mut images = vec![[ordinal, 0]; cams];
+        let mut missing = Vec::new();
+        for (c, cam) in rig.config.cameras.iter().enumerate() {
+            for (k, topic) in [(0, &cam.depth_topic), (1, &cam.color_topic)] {
+                if c == 0 && k == 0 {
+                    continue;
+                }
+                match nearest(&scan.stamps[&(2 * c + k)], stamp, tolerance) {
+                    Some(j) => images[c][k] = scan.stamps[&(2 * c + k)][j].1,
+                    None => missing.push(topic.clone()),
+                }
+            }
+        }
+        let pose = nearest(&scan.poses, stamp, tolerance);
+        let gap = nearest(&scan.openings, stamp, tolerance);
+        if pose.is_none() {
+            missing.push(rig.config.gripper.pose_topic.clone());
+        }
+        if gap.is_none() {
+            missing.push(rig.config.gripper.opening_topic.clone());
+        }
+        if !missing.is_empty() {
+            for t in missing {
+                *dropped.entry(t).or_default() += 1;
+            }
+            continue;
+        }
+        let base_from_ee = scan.poses[pose.expect("matched")].1;
+        out.push(Matched {
+            stamp,
+            images,
+            table_from_grip: rig.table_from_base * base_from_ee * rig.ee_from_grip,
+            gap: scan.openings[gap.expect("matched")].1,
+        });
+    }
+    let mut dropped: Vec<(String, usize)> = dropped.into_iter().collect();
+    dropped.sort();
+    report.dropped = dropped;
+    report.matched = out.len();
+    out
+}
+
+/// A grip found in the opening: its frames (among the matched) and the frame of least gap.
+struct FoundGrip {
+    start: Option<usize>,
+    first: usize,
+    closed: usize,
+    last: usize,
+}
+
+/// The grips: maximal runs of frames whose gap is below the open gap by more than the rig's
+/// threshold, each with the open frame before it as its start.
+fn find_grips(frames: &[Matched], rig: &Rig) -> Vec<FoundGrip> {
+    let closing = |f: &Matched| f.gap < (rig.config.opening - rig.config.grip_threshold) as f64;
+    let mut grips = Vec::new();
+    let mut t = 0;
+    while t < frames.len() {
+        if !closing(&frames[t]) {
+            t += 1;
+            continue;
+        }
+        let first = t;
+        while t + 1 < frames.len() && closing(&frames[t + 1]) {
+            t += 1;
+        }
+        let last = t;
+        let closed = (first..=last)
+            .min_by(|&a, &b| frames[a].gap.total_cmp(&frames[b].gap))
+            .expect("a non-empty run");
+        grips.push(FoundGrip {
+            start: first.checked_sub(1),
+            first,
+            closed,
+            last,
+        });
+        t += 1;
+    }
+    grips
+}
+
+/// The grip a pose of the grip frame and a gap stand for (`rz`, `ry`, `rx` as the simulator
+/// composes them: `Rz · Ry · Rx`).
+pub fn grip_of_pose(table_from_grip: &Isometry3<f64>, gap: f64) -> Grip {
+    let (rx, ry, rz) = table_from_grip.rotation.euler_angles();
+    let t = table_from_grip.translation.vector;
+    Grip {
+        x: t.x as f32,
+        y: t.y as f32,
+        z: t.z as f32,
+        rz: rz as f32,
+        d: gap as f32,
+        rx: rx as f32,
+        ry: ry as f32,
+    }
+}
+
+fn depth_pixels(im: &Image, scale: f32) -> std::result::Result<Vec<u16>, String> {
+    let (w, h, step) = (im.width as usize, im.height as usize, im.step as usize);
+    let bpp = match im.encoding.as_str() {
+        "16UC1" | "mono16" => 2,
+        "32FC1" => 4,
+        e => {
+            return Err(format!(
+                "depth encoding `{e}` is not 16UC1, mono16 or 32FC1"
+            ))
+        }
+    };
+    if step < w * bpp || im.data.len() < step * h {
+        return Err(format!(
+            "{} bytes for {w}x{h} pixels at {step} bytes a row",
+            im.data.len()
+        ));
+    }
+    let mut out = Vec::with_capacity(w * h);
+    for row in im.data.chunks(step).take(h) {
+        for px in row[..w * bpp].chunks_exact(bpp) {
+            out.push(if bpp == 2 {
+                let b = [px[0], px[1]];
+                if im.is_bigendian {
+                    u16::from_be_bytes(b)
+                } else {
+                    u16::from_le_bytes(b)
+                }
+            } else {
+                let b = [px[0], px[1], px[2], px[3]];
+                let m = if im.is_bigendian {
+                    f32::from_be_bytes(b)
+                } else {
+                    f32::from_le_bytes(b)
+                };
+                // Metres to the camera's units; no reading where the sensor had none.
+                if m.is_finite() && m > 0.0 {
+                    (m * scale).round().min(u16::MAX as f32) as u16
+                } else {
+                    0
+                }
+            });
+        }
+    }
+    Ok(out)
+}
+
+fn color_pixels(im: &Image) -> std::result::Result<Vec<[u8; 3]>, String> {
+    let (w, h, step) = (im.width as usize, im.height as usize, im.step as usize);
+    let (bpp, bgr) = match im.encoding.as_str() {
+        "rgb8" => (3, false),
+        "bgr8" => (3, true),
+        "rgba8" => (4, false),
+        "bgra8" => (4, true),
+        e => {
+            return Err(format!(
+                "colour encoding `{e}` is not rgb8, bgr8, rgba8 or bgra8"
+            ))
+        }
+    };
+    if step < w * bpp || im.data.len() < step * h {
+        return Err(format!(
+            "{} bytes for {w}x{h} pixels at {step} bytes a row",
+            im.data.len()
+        ));
+    }
+    let mut out = Vec::with_capacity(w * h);
+    for row in im.data.chunks(step).take(h) {
+        for px in row[..w * bpp].chunks_exact(bpp) {
+            out.push(if bgr {
+                [px[2], px[1], px[0]]
+            } else {
+                [px[0], px[1], px[2]]
+            });
+        }
+    }
+    Ok(out)
+}
+
+/// Each camera of the rig with the intrinsics its `CameraInfo` gives.
+fn cameras(rig: &Rig, scan: &Scan, report: &mut ImportReport) -> Result<Vec<Camera>> {
+    rig.config
+        .cameras
+        .iter()
+        .enumerate()
+        .map(|(c, cam)| {
+            let info = &scan.info[&c];
+            if info.d.iter().any(|&v| v != 0.0) {
+                report.warnings.push(format!(
+                    "{}: distortion {:?} ignored; perception takes the images as rectified",
+                    cam.info_topic, info.d
+                ));
+            }
+            let camera = Camera {
+                name: cam.name.clone(),
+                intrinsics: Intrinsics {
+                    width: info.width,
+                    height: info.height,
+                    fx: info.k[0] as f32,
+                    fy: info.k[4] as f32,
+                    cx: info.k[2] as f32,
+                    cy: info.k[5] as f32,
+                },
+                world_from_camera: to_pose(&rig.table_from_camera[c]),
+                depth_scale: cam.depth_scale,
+            };
+            camera
+                .validate()
+                .map_err(|e| message_error(&cam.info_topic, info.header.stamp, e.to_string()))?;
+            Ok(camera)
+        })
+        .collect()
+}
+
+/// Imports `recording` into the episode folder `out` (created; an episode already there is
+/// replaced).
+pub fn import(
+    recording: &Path,
+    rig: &Rig,
+    out: &Path,
+    progress: &mut dyn FnMut(ImportProgress),
+) -> Result<ImportReport> {
+    let start = Instant::now();
+    let file =
+        std::fs::File::open(recording).map_err(|e| RigError::file(recording, e.to_string()))?;
+    // SAFETY: the file is only read; a recording changed by another process while it is
+    // imported gives garbage messages, which decoding reports, not undefined behaviour in safe
+    // code that only sees the bytes.
+    let map = unsafe { memmap2::Mmap::map(&file) }
+        .map_err(|e| RigError::file(recording, format!("cannot map: {e}")))?;
+    let roles = roles(rig)?;
+    let scan = scan(recording, &map, rig, &roles, progress)?;
+    let mut report = ImportReport {
+        messages: scan.messages,
+        truncated: scan.truncated.clone(),
+        ..ImportReport::default()
+    };
+    if let Some(t) = &report.truncated {
+        tracing::warn!("{}: {t}; importing what was read", recording.display());
+    }
+    let frames = match_frames(&scan, rig, &mut report);
+    let found = find_grips(&frames, rig);
+    if found.is_empty() {
+        return Err(RigError::Empty(format!(
+            "{}: no grip in the gripper's opening ({} matched frame sets; a grip is the gap \
+             below {} m)",
+            recording.display(),
+            frames.len(),
+            rig.config.opening - rig.config.grip_threshold
+        )));
+    }
+    let cameras = cameras(rig, &scan, &mut report)?;
+
+    // The frames kept, in order, with their grip and phase.
+    let mut kept: Vec<(usize, usize, GripPhase)> = Vec::new();
+    let mut grips = Vec::with_capacity(found.len());
+    for (k, g) in found.iter().enumerate() {
+        if let Some(s) = g.start {
+            kept.push((s, k, GripPhase::Start));
+        }
+        for t in g.first..=g.last {
+            let phase = if t <= g.closed {
+                GripPhase::Close
+            } else {
+                GripPhase::Open
+            };
+            kept.push((t, k, phase));
+        }
+        let c = &frames[g.closed];
+        grips.push(grip_of_pose(&c.table_from_grip, c.gap));
+    }
+    report.outside_grips = frames.len() - kept.len();
+    report.grips = grips.len();
+    let t0 = frames[kept[0].0].stamp;
+    let spec = &rig.config.fingers;
+    let tools: Vec<Vec<ToolState>> = kept
+        .iter()
+        .map(|&(t, _, _)| {
+            rig.finger_poses(&frames[t].table_from_grip, frames[t].gap)
+                .iter()
+                .enumerate()
+                .map(|(i, p)| {
+                    ToolState::finger(i, &to_pose(p), spec.shape, spec.radius, spec.length)
+                })
+                .collect()
+        })
+        .collect();
+
+    // Second pass: the images of the kept frames, each set written once complete.
+    let cams = cameras.len();
+    let mut wanted: HashMap<usize, (usize, usize, usize)> = HashMap::new();
+    for (k, &(t, _, _)) in kept.iter().enumerate() {
+        for (c, pair) in frames[t].images.iter().enumerate() {
+            for (i, &ordinal) in pair.iter().enumerate() {
+                wanted.insert(ordinal, (k, c, i));
+            }
+        }
+    }
+    let mut pending: HashMap<usize, (Vec<RgbdImage>, usize)> = HashMap::new();
+    let mut written = 0;
+    for (ordinal, message) in open_stream(&map, recording)?.enumerate() {
+        if written == kept.len() {
+            break;
+        }
+        let Ok(message) = message else { break };
+        let Some(&(k, c, i)) = wanted.get(&ordinal) else {
+            continue;
+        };
+        let topic = message.channel.topic.as_str();
+        let im = Image::decode(&message.data)
+            .map_err(|e| message_error(topic, message.log_time as i64, e.0))?;
+        let size = (cameras[c].intrinsics.width, cameras[c].intrinsics.height);
+        if (im.width, im.height) != size {
+            return Err(message_error(
+                topic,
+                im.header.stamp,
+                format!(
+                    "is {}x{} but its camera info says {}x{} (depth must be aligned to colour)",
+                    im.width, im.height, size.0, size.1
+                ),
+            ));
+        }
+        let entry = pending
+            .entry(k)
+            .or_insert_with(|| (vec![RgbdImage::default(); cams], 0));
+        let slot = &mut entry.0[c];
+        slot.width = im.width as usize;
+        slot.height = im.height as usize;
+        if i == 0 {
+            slot.depth = depth_pixels(&im, cameras[c].depth_scale)
+                .map_err(|e| message_error(topic, im.header.stamp, e))?;
+        } else {
+            slot.color = color_pixels(&im).map_err(|e| message_error(topic, im.header.stamp, e))?;
+        }
+        entry.1 += 1;
+        if entry.1 == 2 * cams {
+            let (images, _) = pending.remove(&k).expect("pending");
+            let refs: Vec<&RgbdImage> = images.iter().collect();
+            write_frame_set(&frame_dir(out, k), &cameras, &refs, &tools[k])?;
+            written += 1;
+            progress(ImportProgress::Written {
+                done: written,
+                total: kept.len(),
+            });
+        }
+    }
+    if written < kept.len() {
+        return Err(RigError::file(
+            recording,
+            format!(
+                "only {written} of {} frame sets could be read back (the file changed or is cut \
+                 inside a chunk)",
+                kept.len()
+            ),
+        ));
+    }
+    report.frame_sets = written;
+
+    let mut scene = Scene::default();
+    let finger = FingerSpec {
+        shape: spec.shape,
+        radius: spec.radius,
+        length: spec.length,
+        ..FingerSpec::default()
+    };
+    scene.fingers = [finger.clone(), finger];
+    scene.gripper.opening = rig.config.opening;
+    let frames_meta: Vec<FrameMeta> = kept
+        .iter()
+        .zip(&tools)
+        .map(|(&(t, grip, phase), tools)| FrameMeta {
+            time: (frames[t].stamp - t0) as f64 * 1e-9,
+            grip,
+            phase,
+            tools: tools.iter().map(|s| s.pose).collect(),
+        })
+        .collect();
+    let tools_flat: Vec<f32> = frames_meta
+        .iter()
+        .flat_map(|f| f.tools.iter().flatten().copied())
+        .collect();
+    report.seconds = start.elapsed().as_secs_f64();
+    let episode = Episode {
+        meta: EpisodeMeta {
+            format: EPISODE_FORMAT,
+            scene,
+            seed: None,
+            episode: None,
+            frame_sets: true,
+            recording: Some(recording.file_name().map_or_else(
+                || recording.display().to_string(),
+                |n| n.to_string_lossy().into(),
+            )),
+            grips,
+            particles: 0,
+            tracked: Vec::new(),
+            frames: frames_meta,
+            substeps: 0,
+            sim_seconds: 0.0,
+            wall_seconds: report.seconds,
+        },
+        gt: Vec::new(),
+        tools: tools_flat,
+        gt_full: Vec::new(),
+    };
+    episode.write(out)?;
+    Ok(report)
+}
