@@ -9,8 +9,8 @@ use serde::{Deserialize, Serialize};
 
 use crate::error::{Result, RigError};
 
-/// A rig (`RIG.json`). Poses are `[x, y, z, qw, qx, qy, qz]`, m; the table frame is the world
-/// frame of DESIGN.md (z up, the table top at z = 0).
+/// A rig (`RIG.json`). Poses are `[x, y, z, qw, qx, qy, qz]` or a row-major 4 × 4 matrix, m;
+/// the table frame is the world frame of DESIGN.md (z up, the table top at z = 0).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct RigConfig {
@@ -19,10 +19,10 @@ pub struct RigConfig {
     /// Where the gripper's pose and opening are published.
     pub gripper: GripperTopics,
     /// The robot base in the table frame (the lab's calibration).
-    pub table_from_base: [f64; 7],
+    pub table_from_base: PoseSpec,
     /// The grip frame (the fingertips' midpoint; x the closing axis, z up along the fingers)
     /// in the end-effector frame whose poses are recorded and commanded.
-    pub ee_from_grip: [f64; 7],
+    pub ee_from_grip: PoseSpec,
     /// The fingers.
     pub fingers: FingerGeometry,
     /// The surface gap of the open gripper, m.
@@ -75,7 +75,7 @@ pub struct RigCamera {
     /// `sensor_msgs/CameraInfo` of the aligned images.
     pub info_topic: String,
     /// The camera's optical frame (x right, y down, z forward) in the table frame.
-    pub table_from_camera: [f64; 7],
+    pub table_from_camera: PoseSpec,
     /// Depth units per metre (1000: millimetres, as RealSense publishes).
     #[serde(default = "default_depth_scale")]
     pub depth_scale: f32,
@@ -132,6 +132,50 @@ impl Workspace {
     }
 }
 
+/// A pose as a calibration gives it.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(untagged)]
+pub enum PoseSpec {
+    /// `[x, y, z, qw, qx, qy, qz]`.
+    Quaternion([f64; 7]),
+    /// A row-major homogeneous 4 × 4 matrix whose rotation block is a rotation within 1e-3.
+    Matrix([f64; 16]),
+}
+
+impl PoseSpec {
+    /// As the geometry core's `f32` pose, refused naming `field` when it is not a rigid
+    /// transform.
+    pub fn pose(&self, field: &str) -> Result<Pose> {
+        match self {
+            PoseSpec::Quaternion(a) => {
+                isometry(field, a)?;
+                let a = a.map(|v| v as f32);
+                let q = Quaternion::new(a[3], a[4], a[5], a[6]);
+                // A quaternion already unit to f32 precision is taken as it is, so that a pose
+                // written from a `Pose` reads back as that pose bit for bit.
+                Ok(if (q.norm() - 1.0).abs() <= 1e-6 {
+                    Pose::new(
+                        UnitQuaternion::new_unchecked(q),
+                        Vector3::new(a[0], a[1], a[2]),
+                    )
+                } else {
+                    Pose::from_array7(&a)?
+                })
+            }
+            PoseSpec::Matrix(m) => Pose::from_matrix_row_major(&m.map(|v| v as f32))
+                .map_err(|e| RigError::config(field, format!("not a rotation: {e}"))),
+        }
+    }
+
+    /// As an isometry.
+    pub fn isometry(&self, field: &str) -> Result<Isometry3<f64>> {
+        match self {
+            PoseSpec::Quaternion(a) => isometry(field, a),
+            PoseSpec::Matrix(_) => Ok(from_pose(&self.pose(field)?)),
+        }
+    }
+}
+
 /// A pose `[x, y, z, qw, qx, qy, qz]` as an isometry, refused naming `field` when the
 /// quaternion is not a rotation (its norm more than 1e-3 from 1) or a value is not finite.
 pub fn isometry(field: &str, a: &[f64; 7]) -> Result<Isometry3<f64>> {
@@ -182,7 +226,7 @@ pub struct Rig {
     /// The configuration as read.
     pub config: RigConfig,
     /// Each camera's optical frame in the table frame.
-    pub table_from_camera: Vec<Isometry3<f64>>,
+    pub table_from_camera: Vec<Pose>,
     /// The robot base in the table frame.
     pub table_from_base: Isometry3<f64>,
     /// The grip frame in the end-effector frame.
@@ -247,15 +291,13 @@ impl Rig {
             .iter()
             .enumerate()
             .map(|(i, c)| {
-                isometry(
-                    &format!("cameras[{i}].table_from_camera"),
-                    &c.table_from_camera,
-                )
+                c.table_from_camera
+                    .pose(&format!("cameras[{i}].table_from_camera"))
             })
             .collect::<Result<_>>()?;
         Ok(Rig {
-            table_from_base: isometry("table_from_base", &config.table_from_base)?,
-            ee_from_grip: isometry("ee_from_grip", &config.ee_from_grip)?,
+            table_from_base: config.table_from_base.isometry("table_from_base")?,
+            ee_from_grip: config.ee_from_grip.isometry("ee_from_grip")?,
             table_from_camera,
             config,
         })

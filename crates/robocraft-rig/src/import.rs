@@ -520,7 +520,7 @@ fn cameras(rig: &Rig, scan: &Scan, report: &mut ImportReport) -> Result<Vec<Came
                     cx: info.k[2] as f32,
                     cy: info.k[5] as f32,
                 },
-                world_from_camera: to_pose(&rig.table_from_camera[c]),
+                world_from_camera: rig.table_from_camera[c],
                 depth_scale: cam.depth_scale,
             };
             camera

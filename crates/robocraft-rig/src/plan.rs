@@ -9,7 +9,7 @@ use robocraft_geom::io::write_atomic;
 use robocraft_sim::Grip;
 use serde::{Deserialize, Serialize};
 
-use crate::config::{isometry, Rig};
+use crate::config::{isometry, pose_array, Rig};
 use crate::error::{Result, RigError};
 use crate::import::grip_of_pose;
 use crate::msgs::{Header, JointState, PoseStamped};
@@ -47,9 +47,9 @@ pub struct PlannedGrip {
 pub struct RobotPlan {
     /// The frame every waypoint is in.
     pub frame: String,
-    /// The robot base in the table frame the plan was made with.
+    /// The robot base in the table frame the plan was made with, `[x, y, z, qw, qx, qy, qz]`.
     pub table_from_base: [f64; 7],
-    /// The grip frame in the end-effector frame.
+    /// The grip frame in the end-effector frame, `[x, y, z, qw, qx, qy, qz]`.
     pub ee_from_grip: [f64; 7],
     /// The grips in execution order.
     pub grips: Vec<PlannedGrip>,
@@ -127,8 +127,8 @@ impl RobotPlan {
         }
         Ok(RobotPlan {
             frame: "robot base".into(),
-            table_from_base: c.table_from_base,
-            ee_from_grip: c.ee_from_grip,
+            table_from_base: pose_array(&rig.table_from_base),
+            ee_from_grip: pose_array(&rig.ee_from_grip),
             grips: out,
         })
     }

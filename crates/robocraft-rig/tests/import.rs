@@ -8,7 +8,7 @@ use nalgebra::Vector3;
 use robocraft_data::{frame_dir, Episode, EpisodeMeta, FrameMeta, EPISODE_FORMAT};
 use robocraft_geom::{Camera, FingerShape, Intrinsics, Pose};
 use robocraft_rgbd::{write_frame_set, FrameSet, RgbdImage, ToolState};
-use robocraft_rig::config::{FingerGeometry, GripperTopics, RigCamera, Workspace};
+use robocraft_rig::config::{FingerGeometry, GripperTopics, PoseSpec, RigCamera, Workspace};
 use robocraft_rig::{import, write_recording, RecordingClock, Rig, RigConfig, RobotPlan};
 use robocraft_sim::{Grip, GripperTrajectory, Scene};
 
@@ -43,7 +43,9 @@ fn rig_config(cameras: &[Camera]) -> RigConfig {
                 depth_topic: format!("/{}/aligned_depth_to_color/image_raw", c.name),
                 color_topic: format!("/{}/color/image_raw", c.name),
                 info_topic: format!("/{}/color/camera_info", c.name),
-                table_from_camera: c.world_from_camera.to_array7().map(|v| v as f64),
+                table_from_camera: PoseSpec::Quaternion(
+                    c.world_from_camera.to_array7().map(|v| v as f64),
+                ),
                 depth_scale: 1000.0,
             })
             .collect(),
@@ -54,9 +56,9 @@ fn rig_config(cameras: &[Camera]) -> RigConfig {
             opening_joints: vec!["panda_finger_joint1".into(), "panda_finger_joint2".into()],
         },
         // The base 40 cm behind the table's origin, turned a quarter about z.
-        table_from_base: [-0.4, 0.05, 0.0, H, 0.0, 0.0, H],
+        table_from_base: PoseSpec::Quaternion([-0.4, 0.05, 0.0, H, 0.0, 0.0, H]),
         // A Franka TCP: z points down the fingers, y is the closing axis.
-        ee_from_grip: [0.0, 0.0, 0.0, 0.0, H, H, 0.0],
+        ee_from_grip: PoseSpec::Quaternion([0.0, 0.0, 0.0, 0.0, H, H, 0.0]),
         fingers: FingerGeometry {
             shape: FingerShape::Cylinder,
             radius: 0.01,
@@ -320,7 +322,9 @@ fn wrong_types_missing_cameras_and_bad_rotations_are_refused_naming_them() {
 
     // A camera pose that is not a rotation.
     let mut config = f.rig.config.clone();
-    config.cameras[1].table_from_camera[3] = 0.3;
+    if let PoseSpec::Quaternion(q) = &mut config.cameras[1].table_from_camera {
+        q[3] = 0.3;
+    }
     let e = Rig::new(config).unwrap_err().to_string();
     assert!(
         e.contains("cameras[1].table_from_camera") && e.contains("not a rotation"),

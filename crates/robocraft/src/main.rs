@@ -6,6 +6,7 @@ mod chart;
 mod collect;
 mod dynamics;
 mod episodes;
+mod import;
 mod metrics;
 mod perceive;
 mod plot;
@@ -33,6 +34,8 @@ enum Command {
     Simulate(simulate::SimulateArgs),
     /// Data collection: episodes of random grips (the shaping policy, or the paper's centred one), optionally rendered.
     Collect(collect::CollectArgs),
+    /// A rig's ROS 2 recording (MCAP) as an episode of frame sets and the grips it shows.
+    Import(import::ImportArgs),
     /// RGBD frame sets to 300 particles: one frame set, or every frame of a data root.
     Perceive(perceive::PerceiveArgs),
     /// Perceived against true particles, both methods (the paper's Table I).
@@ -79,6 +82,7 @@ fn main() -> ExitCode {
         Command::Simulate(args) => simulate::run(&args),
         Command::Targets(args) => targets::run(&args),
         Command::Collect(args) => collect::run(&args),
+        Command::Import(args) => import::run(&args),
         Command::Perceive(args) => perceive::run(&args),
         Command::EvalPerception(args) => perceive::eval(&args),
         Command::Train(args) => dynamics::run_train(&args),

@@ -113,6 +113,11 @@ pub struct ShapeArgs {
     pub out: PathBuf,
     #[command(flatten)]
     pub settings: ShapeSettings,
+    /// A real rig (`RIG.json`, as `import` takes): also write the executed grips as the robot's
+    /// end-effector waypoints in its base frame, `robot_plan.json` and `robot_plan.mcap`
+    /// (refused, naming the waypoint, when one leaves the rig's workspace).
+    #[arg(long)]
+    pub rig: Option<PathBuf>,
     /// Print the final metrics as JSON on stdout.
     #[arg(long)]
     pub json: bool,
@@ -419,9 +424,22 @@ pub(crate) fn write_json<T: Serialize>(path: &Path, value: &T) -> Result<()> {
 
 /// Runs `robocraft shape`.
 pub fn run_shape(args: &ShapeArgs) -> Result<()> {
+    let rig = args
+        .rig
+        .as_deref()
+        .map(robocraft_rig::Rig::read)
+        .transpose()?;
     let shaper = Shaper::new(&args.settings)?;
     let target = shaper.target(&args.target)?;
     let report = shaper.run(&target, &args.out, false)?;
+    if let Some(rig) = &rig {
+        let actions = args.out.join("actions.json");
+        let grips = GripList::load(&actions)?.grips;
+        let plan = robocraft_rig::RobotPlan::new(&grips, rig)
+            .context("the executed grips as the robot's waypoints")?;
+        plan.write_json(&args.out.join("robot_plan.json"))?;
+        plan.write_mcap(&args.out.join("robot_plan.mcap"), rig)?;
+    }
     let row = &report.row;
     if args.json {
         println!("{}", report.summary());
