@@ -13,6 +13,28 @@ fn stderr(out: &std::process::Output) -> String {
 fn shape_runs_the_closed_loop_on_the_shipped_model() {
     let dir = temp_dir("shape");
     let out_dir = dir.join("C");
+    // A rig whose robot base stands 45 cm behind the table's origin, its tool z down the
+    // fingers: the executed grips also come out as its waypoints.
+    let h = std::f64::consts::FRAC_1_SQRT_2;
+    let rig = dir.join("RIG.json");
+    let camera = serde_json::json!({
+        "name": "cam0", "depth_topic": "/d", "color_topic": "/c", "info_topic": "/i",
+        "table_from_camera": [0.0, -0.3, 0.3, 1.0, 0.0, 0.0, 0.0],
+    });
+    std::fs::write(
+        &rig,
+        serde_json::json!({
+            "cameras": [camera],
+            "gripper": {"pose_topic": "/ee_pose", "opening_topic": "/gripper_width"},
+            "table_from_base": [-0.45, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0],
+            "ee_from_grip": [0.0, 0.0, 0.0, 0.0, h, h, 0.0],
+            "fingers": {"shape": "cylinder", "radius": 0.01, "length": 0.08},
+            "opening": 0.08,
+            "workspace": {"min": [0.2, -0.4, -0.05], "max": [0.8, 0.4, 0.6]},
+        })
+        .to_string(),
+    )
+    .unwrap();
     // From the repository root, as the README runs it: the shipped model is found there.
     let out = std::process::Command::new(env!("CARGO_BIN_EXE_robocraft"))
         .current_dir(repo(""))
@@ -34,6 +56,8 @@ fn shape_runs_the_closed_loop_on_the_shipped_model() {
             // Grips within 4 mm of the observed centroid (the default allows 1.5 cm).
             "--center-reach",
             "0.004",
+            "--rig",
+            rig.to_str().unwrap(),
             "--json",
         ])
         .output()
@@ -110,6 +134,26 @@ fn shape_runs_the_closed_loop_on_the_shipped_model() {
         );
     }
     assert!(result["per_grip"][0]["planned_cost"].as_f64().unwrap() > 0.0);
+    // The robot plan replays to the executed grip (to 0.1 mm and 0.1°), in the base frame.
+    let plan: robocraft_rig::RobotPlan =
+        serde_json::from_str(&std::fs::read_to_string(out_dir.join("robot_plan.json")).unwrap())
+            .unwrap();
+    let executed = robocraft_sim::GripList::load(&actions).unwrap().grips;
+    let replayed = plan.replay().unwrap();
+    assert_eq!(replayed.len(), executed.len());
+    for (a, b) in replayed.iter().zip(&executed) {
+        assert!(
+            (a.x - b.x).abs() < 1e-4 && (a.y - b.y).abs() < 1e-4 && (a.z - b.z).abs() < 1e-4,
+            "{a:?} vs {b:?}"
+        );
+        assert!((a.d - b.d).abs() < 1e-4 && (a.rz - b.rz).abs().to_degrees() < 0.1);
+    }
+    let close = &plan.grips[0].waypoints[2];
+    assert!(
+        (close.position[0] - (executed[0].x as f64 + 0.45)).abs() < 1e-6,
+        "{close:?}"
+    );
+    assert!(out_dir.join("robot_plan.mcap").is_file());
     for f in [
         "target.npy",
         "initial.npy",
