@@ -4,13 +4,15 @@
 //!
 //! [`Rig`] (`RIG.json`) names the topics and places each camera and the robot base in the
 //! table frame; [`import()`] matches the streams in time and recovers the grips from the
-//! gripper's opening; [`RobotPlan`] turns planned grips into waypoints a controller follows.
+//! gripper's opening; [`RobotPlan`] turns planned grips into waypoints a controller follows;
+//! [`LiveRig`] is the closed loop's environment on the rig, exchanging plans and frame sets.
 #![warn(missing_docs)]
 
 pub mod cdr;
 pub mod config;
 pub mod error;
 pub mod import;
+pub mod live;
 pub mod msgs;
 pub mod plan;
 pub mod recording;
@@ -18,5 +20,6 @@ pub mod recording;
 pub use config::{Rig, RigConfig};
 pub use error::{Result, RigError};
 pub use import::{import, ImportProgress, ImportReport};
+pub use live::LiveRig;
 pub use plan::RobotPlan;
 pub use recording::{write_recording, RecordingClock};

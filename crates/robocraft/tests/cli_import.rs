@@ -191,3 +191,108 @@ fn a_bad_rig_or_recording_is_refused_naming_it() {
     assert!(String::from_utf8_lossy(&out.stderr).contains("missing.json"));
     std::fs::remove_dir_all(root).ok();
 }
+
+fn copy_dir(from: &Path, to: &Path) {
+    std::fs::create_dir_all(to).unwrap();
+    // cameras.json last, as a rig's writer would: the loop reads a set once it is there.
+    let mut names: Vec<_> = std::fs::read_dir(from)
+        .unwrap()
+        .map(|e| e.unwrap().file_name())
+        .collect();
+    names.sort_by_key(|n| n == "cameras.json");
+    for n in names {
+        std::fs::copy(from.join(&n), to.join(&n)).unwrap();
+    }
+}
+
+#[test]
+fn shape_runs_against_a_live_rig_one_grip_at_a_time() {
+    let root = temp_dir("live");
+    let data = root.join("data");
+    ok(&robocraft(&[
+        "collect",
+        "--out",
+        data.to_str().unwrap(),
+        "--episodes",
+        "1",
+        "--grips-per-episode",
+        "1",
+        "--render",
+    ]));
+    let cameras = default_rig(&RigParams::default()).unwrap();
+    let rig = root.join("RIG.json");
+    std::fs::write(&rig, rig_json(&cameras).to_string()).unwrap();
+    let frames = root.join("exchange");
+    let out = root.join("Z");
+    let shape = |timeout: &str| {
+        std::process::Command::new(env!("CARGO_BIN_EXE_robocraft"))
+            .current_dir(common::repo(""))
+            .args([
+                "shape",
+                "--target",
+                "Z",
+                "--out",
+                out.to_str().unwrap(),
+                "--rig",
+                rig.to_str().unwrap(),
+                "--frames",
+                frames.to_str().unwrap(),
+                "--frame-timeout",
+                timeout,
+                "--max-grips",
+                "1",
+                "--horizon",
+                "1",
+                "--budget",
+                "2",
+                "--min-gain",
+                "0",
+                "--json",
+            ])
+            .stdout(std::process::Stdio::piped())
+            .stderr(std::process::Stdio::piped())
+            .spawn()
+            .unwrap()
+    };
+    // No rig answers: the wait ends, naming the folder it waited on.
+    let e = shape("1").wait_with_output().unwrap();
+    assert_eq!(e.status.code(), Some(1));
+    let err = String::from_utf8_lossy(&e.stderr);
+    assert!(
+        err.contains("initial") && err.contains("no frame set"),
+        "{err}"
+    );
+
+    // The rig: the untouched block first, then, once the plan of grip 1 is there, what its
+    // cameras see after it (here the rendered episode's last frame).
+    let child = shape("120");
+    copy_dir(
+        &data.join("episode_0000/frames/0000"),
+        &frames.join("initial/frames"),
+    );
+    let plan = frames.join("grip_1/robot_plan.json");
+    let start = std::time::Instant::now();
+    while !plan.is_file() {
+        assert!(start.elapsed().as_secs() < 300, "no plan for grip 1");
+        std::thread::sleep(std::time::Duration::from_millis(100));
+    }
+    copy_dir(
+        &data.join("episode_0000/frames/0040"),
+        &frames.join("grip_1/frames"),
+    );
+    let report: serde_json::Value =
+        serde_json::from_str(&ok(&child.wait_with_output().unwrap())).unwrap();
+    assert_eq!(report["grips"], 1, "{report}");
+    // The waypoints the rig was sent are the grip the loop records as executed.
+    let sent: robocraft_rig::RobotPlan =
+        serde_json::from_str(&std::fs::read_to_string(&plan).unwrap()).unwrap();
+    let executed = robocraft_sim::GripList::load(&out.join("actions.json"))
+        .unwrap()
+        .grips;
+    let replayed = sent.replay().unwrap();
+    assert_eq!(replayed.len(), 1);
+    let (a, b) = (replayed[0], executed[0]);
+    assert!((a.x - b.x).abs() < 1e-4 && (a.y - b.y).abs() < 1e-4 && (a.d - b.d).abs() < 1e-4);
+    assert!(frames.join("grip_1/robot_plan.mcap").is_file());
+    std::fs::remove_dir_all(root).ok();
+}

@@ -11,8 +11,8 @@ use robocraft_geom::io::write_atomic;
 use robocraft_geom::Points;
 use robocraft_geom::PARTICLES;
 use robocraft_planner::{
-    grip_of, ActionSpace, Combine, Mpc, MpcConfig, PlanWith, PlannerConfig, PlannerKind,
-    PlanningModel,
+    grip_of, ActionSpace, Combine, Environment, Mpc, MpcConfig, PlanWith, PlannerConfig,
+    PlannerKind, PlanningModel,
 };
 use robocraft_shapes::{resolve_target, sampling_floor, TargetParams, TargetSpec};
 use robocraft_sim::objects::particle_spacing;
@@ -118,6 +118,15 @@ pub struct ShapeArgs {
     /// (refused, naming the waypoint, when one leaves the rig's workspace).
     #[arg(long)]
     pub rig: Option<PathBuf>,
+    /// With `--rig`, shape a real object instead of simulating: before each grip write
+    /// `DIR/grip_<k>/robot_plan.json`, then wait for the rig's frame set after it in
+    /// `DIR/grip_<k>/frames/` (the object before the first grip: `DIR/initial/frames/`) and
+    /// perceive it.
+    #[arg(long, requires = "rig")]
+    pub frames: Option<PathBuf>,
+    /// How long to wait for each of the rig's frame sets, s.
+    #[arg(long, default_value_t = 600.0)]
+    pub frame_timeout: f64,
     /// Print the final metrics as JSON on stdout.
     #[arg(long)]
     pub json: bool,
@@ -349,9 +358,20 @@ impl Shaper {
 
     /// Shapes toward `target`, writing everything into `out`.
     pub(crate) fn run(&self, target: &TargetSpec, out: &Path, quiet: bool) -> Result<ShapeReport> {
-        std::fs::create_dir_all(out).with_context(|| format!("creating {}", out.display()))?;
         let mut world = World::new(&self.scene, self.observe, PARTICLES, self.planner.seed)
             .context("starting the simulated world")?;
+        self.run_in(&mut world, target, out, quiet)
+    }
+
+    /// Shapes toward `target` in `world` (the simulation, or a live rig).
+    pub(crate) fn run_in(
+        &self,
+        world: &mut dyn Environment,
+        target: &TargetSpec,
+        out: &Path,
+        quiet: bool,
+    ) -> Result<ShapeReport> {
+        std::fs::create_dir_all(out).with_context(|| format!("creating {}", out.display()))?;
         let mpc = Mpc {
             config: self.mpc.clone(),
             planner: self.planner.clone(),
@@ -382,7 +402,7 @@ impl Shaper {
         let mut failure: Option<anyhow::Error> = None;
         let mut index = 0usize;
         let result = mpc
-            .run(&mut world, points, &mut |s| {
+            .run(world, points, &mut |s| {
                 index += 1;
                 if let Err(e) = write_step(out, index, s, &picture, &self.scene) {
                     failure.get_or_insert(e);
@@ -431,7 +451,25 @@ pub fn run_shape(args: &ShapeArgs) -> Result<()> {
         .transpose()?;
     let shaper = Shaper::new(&args.settings)?;
     let target = shaper.target(&args.target)?;
-    let report = shaper.run(&target, &args.out, false)?;
+    let report = match (&args.frames, &rig) {
+        (Some(frames), Some(rig)) => {
+            if !(args.frame_timeout.is_finite() && args.frame_timeout > 0.0) {
+                bail!(
+                    "--frame-timeout {} must be a positive number of seconds",
+                    args.frame_timeout
+                );
+            }
+            let mut live = robocraft_rig::LiveRig::new(
+                rig.clone(),
+                frames,
+                shaper.scene.clone(),
+                robocraft_perception::Perceiver::default(),
+                std::time::Duration::from_secs_f64(args.frame_timeout),
+            );
+            shaper.run_in(&mut live, &target, &args.out, false)?
+        }
+        _ => shaper.run(&target, &args.out, false)?,
+    };
     if let Some(rig) = &rig {
         let actions = args.out.join("actions.json");
         let grips = GripList::load(&actions)?.grips;
