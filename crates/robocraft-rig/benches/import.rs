@@ -9,7 +9,7 @@ use robocraft_data::{frame_dir, Episode, EpisodeMeta, FrameMeta, EPISODE_FORMAT}
 use robocraft_geom::{Camera, FingerShape, Intrinsics, Pose};
 use robocraft_rgbd::{write_frame_set, RgbdImage, ToolState};
 use robocraft_rig::config::{FingerGeometry, GripperTopics, PoseSpec, RigCamera, Workspace};
-use robocraft_rig::{import, write_recording, RecordingClock, Rig, RigConfig};
+use robocraft_rig::{import, write_recording, RecordingOptions, Rig, RigConfig};
 use robocraft_sim::{Grip, GripperTrajectory, Scene};
 
 const FRAMES: usize = 40;
@@ -153,7 +153,7 @@ fn main() {
     })
     .unwrap();
     let mcap = dir.path().join("session.mcap");
-    write_recording(&source, &rig, &RecordingClock::default(), &mcap).unwrap();
+    write_recording(&source, &rig, &RecordingOptions::default(), &mcap).unwrap();
     let bytes = std::fs::metadata(&mcap).unwrap().len();
     let mut best = f64::INFINITY;
     for run in 0..2 {

@@ -22,4 +22,4 @@ pub use error::{Result, RigError};
 pub use import::{import, ImportProgress, ImportReport};
 pub use live::LiveRig;
 pub use plan::RobotPlan;
-pub use recording::{write_recording, RecordingClock};
+pub use recording::{write_recording, RecordingOptions};

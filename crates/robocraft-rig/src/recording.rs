@@ -15,7 +15,9 @@ use robocraft_rgbd::FrameSet;
 
 use crate::config::{from_pose, pose_array, Rig};
 use crate::error::{Result, RigError};
-use crate::msgs::{CameraInfo, Header, Image, JointState, Nanos, PoseStamped};
+use crate::msgs::{
+    CameraInfo, Float64, Header, Image, JointState, Nanos, PoseStamped, TfMessage, TransformStamped,
+};
 
 /// An MCAP being written to memory, then to its file atomically.
 pub struct McapOut {
@@ -84,9 +86,9 @@ impl McapOut {
     }
 }
 
-/// How a rendered episode is stamped as a recording.
+/// How a rendered episode is stamped and encoded as a recording.
 #[derive(Clone, Debug, PartialEq)]
-pub struct RecordingClock {
+pub struct RecordingOptions {
     /// The first frame's stamp, s since the clock's epoch.
     pub epoch_s: f64,
     /// Time between frames, s.
@@ -97,16 +99,23 @@ pub struct RecordingClock {
     pub jitter_s: f64,
     /// Frames (index) whose given camera's colour image is not written, as a dropped frame.
     pub dropped: Vec<(usize, usize)>,
+    /// Publish the end effector as a `tf2_msgs/TFMessage` from `base` to this frame instead of
+    /// a `PoseStamped`.
+    pub tf_child_frame: Option<String>,
+    /// Publish the opening as a `std_msgs/Float64` gap instead of a `JointState`.
+    pub opening_as_float: bool,
 }
 
-impl Default for RecordingClock {
+impl Default for RecordingOptions {
     fn default() -> Self {
-        RecordingClock {
+        RecordingOptions {
             epoch_s: 1_765_000_000.0,
             frame_interval_s: 1.0 / 10.0,
             camera_offsets_s: vec![0.0, 0.004, -0.003, 0.006],
             jitter_s: 0.002,
             dropped: Vec::new(),
+            tf_child_frame: None,
+            opening_as_float: false,
         }
     }
 }
@@ -153,7 +162,7 @@ pub fn grip_frame_of_fingers(
 pub fn write_recording(
     episode_dir: &Path,
     rig: &Rig,
-    clock: &RecordingClock,
+    clock: &RecordingOptions,
     out: &Path,
 ) -> Result<()> {
     let episode = Episode::read(episode_dir)?;
@@ -278,19 +287,53 @@ pub fn write_recording(
             grip_frame_of_fingers(&frame.tools, fingers.radius, fingers.length)?;
         let base_from_ee = base_from_table * table_from_grip * grip_from_ee;
         let stamp = ns(base + jitter(t, 1000, clock.jitter_s));
-        let pose = PoseStamped {
-            header: Header {
-                stamp,
-                frame_id: "base".into(),
-            },
-            pose: pose_array(&base_from_ee),
-        };
-        mcap.write(
-            &rig.config.gripper.pose_topic,
-            PoseStamped::TYPE,
+        let header = Header {
             stamp,
-            &pose.encode(),
-        )?;
+            frame_id: "base".into(),
+        };
+        if let Some(child) = &clock.tf_child_frame {
+            // A TF message carries other transforms too; the import picks the named one.
+            let tf = TfMessage {
+                transforms: vec![
+                    TransformStamped {
+                        header: header.clone(),
+                        child_frame_id: "camera_mount".into(),
+                        transform: [0.0, 0.0, 1.0, 1.0, 0.0, 0.0, 0.0],
+                    },
+                    TransformStamped {
+                        header,
+                        child_frame_id: child.clone(),
+                        transform: pose_array(&base_from_ee),
+                    },
+                ],
+            };
+            mcap.write(
+                &rig.config.gripper.pose_topic,
+                TfMessage::TYPE,
+                stamp,
+                &tf.encode(),
+            )?;
+        } else {
+            let pose = PoseStamped {
+                header,
+                pose: pose_array(&base_from_ee),
+            };
+            mcap.write(
+                &rig.config.gripper.pose_topic,
+                PoseStamped::TYPE,
+                stamp,
+                &pose.encode(),
+            )?;
+        }
+        if clock.opening_as_float {
+            mcap.write(
+                &rig.config.gripper.opening_topic,
+                Float64::TYPE,
+                stamp,
+                &Float64::encode(gap),
+            )?;
+            continue;
+        }
         let n = joints.len() as f64;
         let state = JointState {
             header: Header {

@@ -9,7 +9,7 @@ use robocraft_data::{frame_dir, Episode, EpisodeMeta, FrameMeta, EPISODE_FORMAT}
 use robocraft_geom::{Camera, FingerShape, Intrinsics, Pose};
 use robocraft_rgbd::{write_frame_set, FrameSet, RgbdImage, ToolState};
 use robocraft_rig::config::{FingerGeometry, GripperTopics, PoseSpec, RigCamera, Workspace};
-use robocraft_rig::{import, write_recording, RecordingClock, Rig, RigConfig, RobotPlan};
+use robocraft_rig::{import, write_recording, RecordingOptions, Rig, RigConfig, RobotPlan};
 use robocraft_sim::{Grip, GripperTrajectory, Scene};
 
 fn camera(name: &str, x: f32) -> Camera {
@@ -194,7 +194,7 @@ fn assert_grips_close(got: &[Grip], want: &[Grip], mm: f32, deg: f32) {
 fn an_imported_recording_is_the_episode_it_was_made_from() {
     let f = fixture();
     let mcap = f.root.join("session.mcap");
-    write_recording(&f.episode, &f.rig, &RecordingClock::default(), &mcap).unwrap();
+    write_recording(&f.episode, &f.rig, &RecordingOptions::default(), &mcap).unwrap();
     let out = f.root.join("imported");
     let report = import(&mcap, &f.rig, &out, &mut |_| {}).unwrap();
     let source = Episode::read(&f.episode).unwrap();
@@ -241,9 +241,9 @@ fn an_imported_recording_is_the_episode_it_was_made_from() {
 fn a_dropped_frame_is_counted_and_left_out_not_filled() {
     let f = fixture();
     let mcap = f.root.join("dropped.mcap");
-    let clock = RecordingClock {
+    let clock = RecordingOptions {
         dropped: vec![(4, 1)],
-        ..RecordingClock::default()
+        ..RecordingOptions::default()
     };
     write_recording(&f.episode, &f.rig, &clock, &mcap).unwrap();
     let out = f.root.join("imported");
@@ -272,9 +272,9 @@ fn jitter_beyond_the_tolerance_drops_frames_and_within_it_does_not() {
     let f = fixture();
     let mcap = f.root.join("late.mcap");
     // Camera 1 runs 30 ms late: beyond the 20 ms tolerance every frame lacks its images.
-    let clock = RecordingClock {
+    let clock = RecordingOptions {
         camera_offsets_s: vec![0.0, 0.03],
-        ..RecordingClock::default()
+        ..RecordingOptions::default()
     };
     write_recording(&f.episode, &f.rig, &clock, &mcap).unwrap();
     let e = import(&mcap, &f.rig, &f.root.join("late"), &mut |_| {})
@@ -292,7 +292,7 @@ fn jitter_beyond_the_tolerance_drops_frames_and_within_it_does_not() {
 fn wrong_types_missing_cameras_and_bad_rotations_are_refused_naming_them() {
     let f = fixture();
     let mcap = f.root.join("session.mcap");
-    write_recording(&f.episode, &f.rig, &RecordingClock::default(), &mcap).unwrap();
+    write_recording(&f.episode, &f.rig, &RecordingOptions::default(), &mcap).unwrap();
     let out = f.root.join("imported");
 
     // The pose topic read as a camera's colour: the wrong type, named.
@@ -337,7 +337,7 @@ fn wrong_types_missing_cameras_and_bad_rotations_are_refused_naming_them() {
 fn a_truncated_recording_is_read_as_far_as_it_goes() {
     let f = fixture();
     let mcap = f.root.join("session.mcap");
-    write_recording(&f.episode, &f.rig, &RecordingClock::default(), &mcap).unwrap();
+    write_recording(&f.episode, &f.rig, &RecordingOptions::default(), &mcap).unwrap();
     let bytes = std::fs::read(&mcap).unwrap();
     let cut = f.root.join("cut.mcap");
     std::fs::write(&cut, &bytes[..bytes.len() * 3 / 4]).unwrap();
@@ -401,5 +401,37 @@ fn robot_plans_replay_to_their_grips_and_leave_no_waypoint_outside_the_workspace
     assert!(
         e.contains("grip 0") && e.contains("approach") && e.contains("workspace"),
         "{e}"
+    );
+}
+
+#[test]
+fn a_tf_pose_and_a_float_opening_import_as_the_pose_and_joint_topics_do() {
+    let f = fixture();
+    let mcap = f.root.join("tf.mcap");
+    let options = RecordingOptions {
+        tf_child_frame: Some("panda_hand_tcp".into()),
+        opening_as_float: true,
+        ..RecordingOptions::default()
+    };
+    write_recording(&f.episode, &f.rig, &options, &mcap).unwrap();
+    // Read as the rig describes it: the pose topic carries TF, not PoseStamped.
+    let e = import(&mcap, &f.rig, &f.root.join("x"), &mut |_| {})
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("/ee_pose") && e.contains("TFMessage"), "{e}");
+    let mut config = f.rig.config.clone();
+    config.gripper.tf_child_frame = Some("panda_hand_tcp".into());
+    let rig = Rig::new(config).unwrap();
+    let out = f.root.join("imported");
+    let report = import(&mcap, &rig, &out, &mut |_| {}).unwrap();
+    assert_eq!(
+        report.frame_sets,
+        Episode::read(&f.episode).unwrap().frames()
+    );
+    assert_grips_close(
+        &Episode::read(&out).unwrap().meta.grips,
+        &grips(),
+        0.01,
+        0.01,
     );
 }

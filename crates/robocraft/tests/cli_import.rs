@@ -7,7 +7,7 @@ use std::path::Path;
 use robocraft_geom::io::read_npy;
 use robocraft_geom::Camera;
 use robocraft_render::{default_rig, RigParams};
-use robocraft_rig::{write_recording, RecordingClock, Rig};
+use robocraft_rig::{write_recording, RecordingOptions, Rig};
 
 mod common;
 use common::{robocraft, temp_dir};
@@ -76,7 +76,7 @@ fn an_imported_recording_perceives_and_trains_as_the_frames_it_was_made_from() {
     for i in 0..3 {
         let episode = data.join(format!("episode_{i:04}"));
         let mcap = root.join(format!("session_{i}.mcap"));
-        write_recording(&episode, &rig, &RecordingClock::default(), &mcap).unwrap();
+        write_recording(&episode, &rig, &RecordingOptions::default(), &mcap).unwrap();
         let out = imported.join(format!("episode_{i:04}"));
         let report: serde_json::Value = serde_json::from_str(&ok(&robocraft(&[
             "import",
