@@ -14,11 +14,13 @@ use nalgebra::Isometry3;
 use robocraft_data::{frame_dir, Episode, EpisodeMeta, FrameMeta, EPISODE_FORMAT};
 use robocraft_geom::{Camera, Intrinsics};
 use robocraft_rgbd::{write_frame_set, RgbdImage, ToolState};
-use robocraft_sim::{FingerSpec, Grip, GripPhase, Scene};
+use robocraft_sim::{FingerSpec, GripPhase, Scene};
 use serde::Serialize;
 
 use crate::config::{isometry, to_pose, Rig};
 use crate::error::{Result, RigError};
+use crate::grips::find_grips;
+pub use crate::grips::grip_of_pose;
 use crate::msgs::{
     header_stamp, CameraInfo, Float64, Image, JointState, Nanos, PoseStamped, TfMessage,
 };
@@ -364,138 +366,6 @@ fn match_frames(scan: &Scan, rig: &Rig, report: &mut ImportReport) -> Vec<Matche
     out
 }
 
-/// A grip found in the opening: its frames (among the matched) and the frame of least gap.
-struct FoundGrip {
-    start: Option<usize>,
-    first: usize,
-    closed: usize,
-    last: usize,
-}
-
-/// The grips: maximal runs of frames whose gap is below the open gap by more than the rig's
-/// threshold, each with the open frame before it as its start.
-fn find_grips(frames: &[Matched], rig: &Rig) -> Vec<FoundGrip> {
-    let closing = |f: &Matched| f.gap < (rig.config.opening - rig.config.grip_threshold) as f64;
-    let mut grips = Vec::new();
-    let mut t = 0;
-    while t < frames.len() {
-        if !closing(&frames[t]) {
-            t += 1;
-            continue;
-        }
-        let first = t;
-        while t + 1 < frames.len() && closing(&frames[t + 1]) {
-            t += 1;
-        }
-        let last = t;
-        let closed = (first..=last)
-            .min_by(|&a, &b| frames[a].gap.total_cmp(&frames[b].gap))
-            .expect("a non-empty run");
-        grips.push(FoundGrip {
-            start: first.checked_sub(1),
-            first,
-            closed,
-            last,
-        });
-        t += 1;
-    }
-    grips
-}
-
-/// The grip a pose of the grip frame and a gap stand for (`rz`, `ry`, `rx` as the simulator
-/// composes them: `Rz · Ry · Rx`).
-pub fn grip_of_pose(table_from_grip: &Isometry3<f64>, gap: f64) -> Grip {
-    let (rx, ry, rz) = table_from_grip.rotation.euler_angles();
-    let t = table_from_grip.translation.vector;
-    Grip {
-        x: t.x as f32,
-        y: t.y as f32,
-        z: t.z as f32,
-        rz: rz as f32,
-        d: gap as f32,
-        rx: rx as f32,
-        ry: ry as f32,
-    }
-}
-
-fn depth_pixels(im: &Image, scale: f32) -> std::result::Result<Vec<u16>, String> {
-    let (w, h, step) = (im.width as usize, im.height as usize, im.step as usize);
-    let bpp = match im.encoding.as_str() {
-        "16UC1" | "mono16" => 2,
-        "32FC1" => 4,
-        e => {
-            return Err(format!(
-                "depth encoding `{e}` is not 16UC1, mono16 or 32FC1"
-            ))
-        }
-    };
-    if step < w * bpp || im.data.len() < step * h {
-        return Err(format!(
-            "{} bytes for {w}x{h} pixels at {step} bytes a row",
-            im.data.len()
-        ));
-    }
-    let mut out = Vec::with_capacity(w * h);
-    for row in im.data.chunks(step).take(h) {
-        for px in row[..w * bpp].chunks_exact(bpp) {
-            out.push(if bpp == 2 {
-                let b = [px[0], px[1]];
-                if im.is_bigendian {
-                    u16::from_be_bytes(b)
-                } else {
-                    u16::from_le_bytes(b)
-                }
-            } else {
-                let b = [px[0], px[1], px[2], px[3]];
-                let m = if im.is_bigendian {
-                    f32::from_be_bytes(b)
-                } else {
-                    f32::from_le_bytes(b)
-                };
-                // Metres to the camera's units; no reading where the sensor had none.
-                if m.is_finite() && m > 0.0 {
-                    (m * scale).round().min(u16::MAX as f32) as u16
-                } else {
-                    0
-                }
-            });
-        }
-    }
-    Ok(out)
-}
-
-fn color_pixels(im: &Image) -> std::result::Result<Vec<[u8; 3]>, String> {
-    let (w, h, step) = (im.width as usize, im.height as usize, im.step as usize);
-    let (bpp, bgr) = match im.encoding.as_str() {
-        "rgb8" => (3, false),
-        "bgr8" => (3, true),
-        "rgba8" => (4, false),
-        "bgra8" => (4, true),
-        e => {
-            return Err(format!(
-                "colour encoding `{e}` is not rgb8, bgr8, rgba8 or bgra8"
-            ))
-        }
-    };
-    if step < w * bpp || im.data.len() < step * h {
-        return Err(format!(
-            "{} bytes for {w}x{h} pixels at {step} bytes a row",
-            im.data.len()
-        ));
-    }
-    let mut out = Vec::with_capacity(w * h);
-    for row in im.data.chunks(step).take(h) {
-        for px in row[..w * bpp].chunks_exact(bpp) {
-            out.push(if bgr {
-                [px[2], px[1], px[0]]
-            } else {
-                [px[0], px[1], px[2]]
-            });
-        }
-    }
-    Ok(out)
-}
-
 /// Each camera of the rig with the intrinsics its `CameraInfo` gives.
 fn cameras(rig: &Rig, scan: &Scan, report: &mut ImportReport) -> Result<Vec<Camera>> {
     rig.config
@@ -558,7 +428,8 @@ pub fn import(
         tracing::warn!("{}: {t}; importing what was read", recording.display());
     }
     let frames = match_frames(&scan, rig, &mut report);
-    let found = find_grips(&frames, rig);
+    let gaps: Vec<f64> = frames.iter().map(|f| f.gap).collect();
+    let found = find_grips(&gaps, rig);
     if found.is_empty() {
         return Err(RigError::Empty(format!(
             "{}: no grip in the gripper's opening ({} matched frame sets; a grip is the gap \
@@ -646,10 +517,13 @@ pub fn import(
         slot.width = im.width as usize;
         slot.height = im.height as usize;
         if i == 0 {
-            slot.depth = depth_pixels(&im, cameras[c].depth_scale)
+            slot.depth = im
+                .depth_units(cameras[c].depth_scale)
                 .map_err(|e| message_error(topic, im.header.stamp, e))?;
         } else {
-            slot.color = color_pixels(&im).map_err(|e| message_error(topic, im.header.stamp, e))?;
+            slot.color = im
+                .rgb()
+                .map_err(|e| message_error(topic, im.header.stamp, e))?;
         }
         entry.1 += 1;
         if entry.1 == 2 * cams {

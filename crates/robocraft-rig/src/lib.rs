@@ -11,6 +11,7 @@
 pub mod cdr;
 pub mod config;
 pub mod error;
+mod grips;
 pub mod import;
 pub mod live;
 pub mod msgs;

@@ -92,6 +92,91 @@ impl Image {
     }
 }
 
+impl Image {
+    /// The depth in a camera's units (`scale` per metre) as a frame set holds it; 32-bit
+    /// metres are converted, no reading (NaN, 0) is 0.
+    pub fn depth_units(&self, scale: f32) -> Result<Vec<u16>, String> {
+        let im = self;
+        let (w, h, step) = (im.width as usize, im.height as usize, im.step as usize);
+        let bpp = match im.encoding.as_str() {
+            "16UC1" | "mono16" => 2,
+            "32FC1" => 4,
+            e => {
+                return Err(format!(
+                    "depth encoding `{e}` is not 16UC1, mono16 or 32FC1"
+                ))
+            }
+        };
+        if step < w * bpp || im.data.len() < step * h {
+            return Err(format!(
+                "{} bytes for {w}x{h} pixels at {step} bytes a row",
+                im.data.len()
+            ));
+        }
+        let mut out = Vec::with_capacity(w * h);
+        for row in im.data.chunks(step).take(h) {
+            for px in row[..w * bpp].chunks_exact(bpp) {
+                out.push(if bpp == 2 {
+                    let b = [px[0], px[1]];
+                    if im.is_bigendian {
+                        u16::from_be_bytes(b)
+                    } else {
+                        u16::from_le_bytes(b)
+                    }
+                } else {
+                    let b = [px[0], px[1], px[2], px[3]];
+                    let m = if im.is_bigendian {
+                        f32::from_be_bytes(b)
+                    } else {
+                        f32::from_le_bytes(b)
+                    };
+                    // Metres to the camera's units; no reading where the sensor had none.
+                    if m.is_finite() && m > 0.0 {
+                        (m * scale).round().min(u16::MAX as f32) as u16
+                    } else {
+                        0
+                    }
+                });
+            }
+        }
+        Ok(out)
+    }
+
+    /// The colour as 8-bit RGB.
+    pub fn rgb(&self) -> Result<Vec<[u8; 3]>, String> {
+        let im = self;
+        let (w, h, step) = (im.width as usize, im.height as usize, im.step as usize);
+        let (bpp, bgr) = match im.encoding.as_str() {
+            "rgb8" => (3, false),
+            "bgr8" => (3, true),
+            "rgba8" => (4, false),
+            "bgra8" => (4, true),
+            e => {
+                return Err(format!(
+                    "colour encoding `{e}` is not rgb8, bgr8, rgba8 or bgra8"
+                ))
+            }
+        };
+        if step < w * bpp || im.data.len() < step * h {
+            return Err(format!(
+                "{} bytes for {w}x{h} pixels at {step} bytes a row",
+                im.data.len()
+            ));
+        }
+        let mut out = Vec::with_capacity(w * h);
+        for row in im.data.chunks(step).take(h) {
+            for px in row[..w * bpp].chunks_exact(bpp) {
+                out.push(if bgr {
+                    [px[2], px[1], px[0]]
+                } else {
+                    [px[0], px[1], px[2]]
+                });
+            }
+        }
+        Ok(out)
+    }
+}
+
 /// `sensor_msgs/CameraInfo`, the fields a pinhole camera needs.
 #[derive(Clone, Debug, PartialEq)]
 pub struct CameraInfo {
