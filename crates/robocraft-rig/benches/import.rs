@@ -121,6 +121,7 @@ fn main() {
                 depth_topic: format!("/{}/depth", c.name),
                 color_topic: format!("/{}/color", c.name),
                 info_topic: format!("/{}/info", c.name),
+                points_topic: None,
                 table_from_camera: PoseSpec::Quaternion(
                     c.world_from_camera.to_array7().map(|v| v as f64),
                 ),

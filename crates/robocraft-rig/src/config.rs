@@ -69,9 +69,16 @@ pub struct RigCamera {
     /// Name in the frame sets (`<name>_depth.png`).
     pub name: String,
     /// `sensor_msgs/Image` depth aligned to the colour image (`16UC1`).
+    #[serde(default)]
     pub depth_topic: String,
     /// `sensor_msgs/Image` colour (`rgb8` or `bgr8`).
+    #[serde(default)]
     pub color_topic: String,
+    /// Instead of the two images: a coloured `sensor_msgs/PointCloud2` in the camera's optical
+    /// frame (fields `x`, `y`, `z` and `rgb`), as RealSense's point-cloud filter publishes it;
+    /// its points are projected through `info_topic`'s intrinsics into the frame set's images.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub points_topic: Option<String>,
     /// `sensor_msgs/CameraInfo` of the aligned images.
     pub info_topic: String,
     /// The camera's optical frame (x right, y down, z forward) in the table frame.
@@ -83,6 +90,19 @@ pub struct RigCamera {
 
 fn default_depth_scale() -> f32 {
     1000.0
+}
+
+impl RigCamera {
+    /// The camera's image streams: `(0, depth)` and `(1, colour)`, or `(0, points)`.
+    pub fn streams(&self) -> Vec<(usize, &str)> {
+        match &self.points_topic {
+            Some(p) => vec![(0, p.as_str())],
+            None => vec![
+                (0, self.depth_topic.as_str()),
+                (1, self.color_topic.as_str()),
+            ],
+        }
+    }
 }
 
 /// The gripper's topics.
@@ -250,6 +270,14 @@ impl Rig {
                 return Err(RigError::config(
                     &format!("cameras[{i}].name"),
                     format!("`{}` cannot name image files", c.name),
+                ));
+            }
+            let images = !c.depth_topic.is_empty() && !c.color_topic.is_empty();
+            let none = c.depth_topic.is_empty() && c.color_topic.is_empty();
+            if !(c.points_topic.is_some() && none || c.points_topic.is_none() && images) {
+                return Err(RigError::config(
+                    &format!("cameras[{i}]"),
+                    "needs depth_topic and color_topic, or points_topic alone",
                 ));
             }
             if !(c.depth_scale.is_finite() && c.depth_scale > 0.0) {

@@ -22,7 +22,8 @@ use crate::error::{Result, RigError};
 use crate::grips::find_grips;
 pub use crate::grips::grip_of_pose;
 use crate::msgs::{
-    header_stamp, CameraInfo, Float64, Image, JointState, Nanos, PoseStamped, TfMessage,
+    header_stamp, CameraInfo, Float64, Image, JointState, Nanos, PointCloud2, PoseStamped,
+    TfMessage,
 };
 
 /// What an import did, for the report and `import.json`.
@@ -67,6 +68,7 @@ pub enum ImportProgress {
 enum Role {
     Depth(usize),
     Color(usize),
+    Points(usize),
     Info(usize),
     Pose,
     Opening,
@@ -96,6 +98,7 @@ struct Scan {
 fn expected_types(role: Role, rig: &Rig) -> &'static [&'static str] {
     match role {
         Role::Depth(_) | Role::Color(_) => &[Image::TYPE],
+        Role::Points(_) => &[PointCloud2::TYPE],
         Role::Info(_) => &[CameraInfo::TYPE],
         Role::Pose => {
             if rig.config.gripper.tf_child_frame.is_some() {
@@ -125,8 +128,13 @@ fn roles(rig: &Rig) -> Result<HashMap<String, Role>> {
         Ok(())
     };
     for (c, cam) in rig.config.cameras.iter().enumerate() {
-        add(&cam.depth_topic, Role::Depth(c))?;
-        add(&cam.color_topic, Role::Color(c))?;
+        match &cam.points_topic {
+            Some(points) => add(points, Role::Points(c))?,
+            None => {
+                add(&cam.depth_topic, Role::Depth(c))?;
+                add(&cam.color_topic, Role::Color(c))?;
+            }
+        }
         add(&cam.info_topic, Role::Info(c))?;
     }
     add(&rig.config.gripper.pose_topic, Role::Pose)?;
@@ -136,7 +144,7 @@ fn roles(rig: &Rig) -> Result<HashMap<String, Role>> {
 
 fn stream_key(role: Role) -> Option<usize> {
     match role {
-        Role::Depth(c) => Some(2 * c),
+        Role::Depth(c) | Role::Points(c) => Some(2 * c),
         Role::Color(c) => Some(2 * c + 1),
         _ => None,
     }
@@ -218,7 +226,7 @@ fn scan(
         let data = &message.data[..];
         let fail = |e: crate::cdr::CdrError| message_error(topic, message.log_time as i64, e.0);
         match role {
-            Role::Depth(_) | Role::Color(_) => {
+            Role::Depth(_) | Role::Color(_) | Role::Points(_) => {
                 let stamp = header_stamp(data).map_err(fail)?;
                 let key = stream_key(role).expect("an image role");
                 scan.stamps.entry(key).or_default().push((stamp, ordinal));
@@ -317,7 +325,7 @@ fn nearest<T>(sorted: &[(Nanos, T)], stamp: Nanos, tolerance: Nanos) -> Option<u
         .filter(|&j| (sorted[j].0 - stamp).abs() <= tolerance)
 }
 
-/// Matches every stream to the first camera's depth stamps.
+/// Matches every stream to the first camera's first stream (its depth or its points).
 fn match_frames(scan: &Scan, rig: &Rig, report: &mut ImportReport) -> Vec<Matched> {
     let tolerance = (rig.config.tolerance_s * 1e9).round() as Nanos;
     let cams = rig.config.cameras.len();
@@ -327,13 +335,13 @@ fn match_frames(scan: &Scan, rig: &Rig, report: &mut ImportReport) -> Vec<Matche
         let mut images = vec![[ordinal, 0]; cams];
         let mut missing = Vec::new();
         for (c, cam) in rig.config.cameras.iter().enumerate() {
-            for (k, topic) in [(0, &cam.depth_topic), (1, &cam.color_topic)] {
+            for (k, topic) in cam.streams() {
                 if c == 0 && k == 0 {
                     continue;
                 }
                 match nearest(&scan.stamps[&(2 * c + k)], stamp, tolerance) {
                     Some(j) => images[c][k] = scan.stamps[&(2 * c + k)][j].1,
-                    None => missing.push(topic.clone()),
+                    None => missing.push(topic.to_string()),
                 }
             }
         }
@@ -478,10 +486,17 @@ pub fn import(
 
     // Second pass: the images of the kept frames, each set written once complete.
     let cams = cameras.len();
+    let streams: Vec<usize> = rig
+        .config
+        .cameras
+        .iter()
+        .map(|c| c.streams().len())
+        .collect();
+    let per_set: usize = streams.iter().sum();
     let mut wanted: HashMap<usize, (usize, usize, usize)> = HashMap::new();
     for (k, &(t, _, _)) in kept.iter().enumerate() {
         for (c, pair) in frames[t].images.iter().enumerate() {
-            for (i, &ordinal) in pair.iter().enumerate() {
+            for (i, &ordinal) in pair.iter().enumerate().take(streams[c]) {
                 wanted.insert(ordinal, (k, c, i));
             }
         }
@@ -497,36 +512,59 @@ pub fn import(
             continue;
         };
         let topic = message.channel.topic.as_str();
-        let im = Image::decode(&message.data)
-            .map_err(|e| message_error(topic, message.log_time as i64, e.0))?;
         let size = (cameras[c].intrinsics.width, cameras[c].intrinsics.height);
-        if (im.width, im.height) != size {
-            return Err(message_error(
-                topic,
-                im.header.stamp,
-                format!(
-                    "is {}x{} but its camera info says {}x{} (depth must be aligned to colour)",
-                    im.width, im.height, size.0, size.1
-                ),
-            ));
-        }
-        let entry = pending
-            .entry(k)
-            .or_insert_with(|| (vec![RgbdImage::default(); cams], 0));
-        let slot = &mut entry.0[c];
-        slot.width = im.width as usize;
-        slot.height = im.height as usize;
-        if i == 0 {
-            slot.depth = im
-                .depth_units(cameras[c].depth_scale)
-                .map_err(|e| message_error(topic, im.header.stamp, e))?;
+        if rig.config.cameras[c].points_topic.is_some() {
+            let cloud = PointCloud2::decode(&message.data)
+                .map_err(|e| message_error(topic, message.log_time as i64, e.0))?;
+            let k_ = &cameras[c].intrinsics;
+            let (depth, color) = cloud
+                .project(
+                    [size.0, size.1],
+                    [k_.fx, k_.fy, k_.cx, k_.cy],
+                    cameras[c].depth_scale,
+                )
+                .map_err(|e| message_error(topic, cloud.header.stamp, e))?;
+            let entry = pending
+                .entry(k)
+                .or_insert_with(|| (vec![RgbdImage::default(); cams], 0));
+            entry.0[c] = RgbdImage {
+                width: size.0 as usize,
+                height: size.1 as usize,
+                depth,
+                color,
+            };
+            entry.1 += 1;
         } else {
-            slot.color = im
-                .rgb()
-                .map_err(|e| message_error(topic, im.header.stamp, e))?;
+            let im = Image::decode(&message.data)
+                .map_err(|e| message_error(topic, message.log_time as i64, e.0))?;
+            if (im.width, im.height) != size {
+                return Err(message_error(
+                    topic,
+                    im.header.stamp,
+                    format!(
+                        "is {}x{} but its camera info says {}x{} (depth must be aligned to colour)",
+                        im.width, im.height, size.0, size.1
+                    ),
+                ));
+            }
+            let entry = pending
+                .entry(k)
+                .or_insert_with(|| (vec![RgbdImage::default(); cams], 0));
+            let slot = &mut entry.0[c];
+            slot.width = im.width as usize;
+            slot.height = im.height as usize;
+            if i == 0 {
+                slot.depth = im
+                    .depth_units(cameras[c].depth_scale)
+                    .map_err(|e| message_error(topic, im.header.stamp, e))?;
+            } else {
+                slot.color = im
+                    .rgb()
+                    .map_err(|e| message_error(topic, im.header.stamp, e))?;
+            }
+            entry.1 += 1;
         }
-        entry.1 += 1;
-        if entry.1 == 2 * cams {
+        if pending.get(&k).is_some_and(|e| e.1 == per_set) {
             let (images, _) = pending.remove(&k).expect("pending");
             let refs: Vec<&RgbdImage> = images.iter().collect();
             write_frame_set(&frame_dir(out, k), &cameras, &refs, &tools[k])?;

@@ -177,6 +177,161 @@ impl Image {
     }
 }
 
+/// `sensor_msgs/PointCloud2`.
+#[derive(Clone, Debug, PartialEq)]
+pub struct PointCloud2 {
+    /// Header; `frame_id` is the frame the points are in.
+    pub header: Header,
+    /// Rows (1 for an unorganised cloud).
+    pub height: u32,
+    /// Points a row.
+    pub width: u32,
+    /// `(name, offset, datatype, count)` of each field.
+    pub fields: Vec<(String, u32, u8, u32)>,
+    /// Whether multi-byte values are big-endian.
+    pub is_bigendian: bool,
+    /// Bytes a point.
+    pub point_step: u32,
+    /// Bytes a row.
+    pub row_step: u32,
+    /// The points.
+    pub data: Vec<u8>,
+    /// Whether every point is finite.
+    pub is_dense: bool,
+}
+
+/// `sensor_msgs/PointField`'s FLOAT32.
+pub const FLOAT32: u8 = 7;
+/// `sensor_msgs/PointField`'s UINT32.
+pub const UINT32: u8 = 6;
+
+impl PointCloud2 {
+    /// ROS 2's type name.
+    pub const TYPE: &'static str = "sensor_msgs/msg/PointCloud2";
+
+    /// Decodes a CDR message.
+    pub fn decode(data: &[u8]) -> Result<PointCloud2, CdrError> {
+        let mut r = CdrReader::new(data)?;
+        let header = Header::read(&mut r)?;
+        let (height, width) = (r.u32()?, r.u32()?);
+        let n = r.len(13)?;
+        let fields = (0..n)
+            .map(|_| Ok((r.string()?, r.u32()?, r.u8()?, r.u32()?)))
+            .collect::<Result<_, CdrError>>()?;
+        Ok(PointCloud2 {
+            header,
+            height,
+            width,
+            fields,
+            is_bigendian: r.u8()? != 0,
+            point_step: r.u32()?,
+            row_step: r.u32()?,
+            data: r.bytes()?.to_vec(),
+            is_dense: r.u8()? != 0,
+        })
+    }
+
+    /// Encodes as CDR.
+    pub fn encode(&self) -> Vec<u8> {
+        let mut w = CdrWriter::new();
+        self.header.write(&mut w);
+        w.u32(self.height);
+        w.u32(self.width);
+        w.u32(self.fields.len() as u32);
+        for (name, offset, datatype, count) in &self.fields {
+            w.string(name);
+            w.u32(*offset);
+            w.u8(*datatype);
+            w.u32(*count);
+        }
+        w.u8(self.is_bigendian as u8);
+        w.u32(self.point_step);
+        w.u32(self.row_step);
+        w.bytes(&self.data);
+        w.u8(self.is_dense as u8);
+        w.finish()
+    }
+
+    /// The points projected into a `width` × `height` pinhole image (intrinsics in pixels, the
+    /// points in the camera's optical frame): depth in units of `scale` per metre (the nearest
+    /// point of a pixel wins; 0 where none falls) and colour from the `rgb` field (packed
+    /// `0x00RRGGBB` as a FLOAT32 or UINT32).
+    pub fn project(
+        &self,
+        [width, height]: [u32; 2],
+        [fx, fy, cx, cy]: [f32; 4],
+        scale: f32,
+    ) -> Result<(Vec<u16>, Vec<[u8; 3]>), String> {
+        let field = |name: &str| {
+            self.fields
+                .iter()
+                .find(|f| f.0 == name)
+                .ok_or_else(|| format!("has no `{name}` field (it has {:?})", self.fields))
+        };
+        let [x, y, z] = ["x", "y", "z"].map(field);
+        let (x, y, z, rgb) = (x?, y?, z?, field("rgb")?);
+        for f in [x, y, z] {
+            if f.2 != FLOAT32 {
+                return Err(format!("field `{}` is of type {}, not FLOAT32", f.0, f.2));
+            }
+        }
+        if rgb.2 != FLOAT32 && rgb.2 != UINT32 {
+            return Err(format!(
+                "field `rgb` is of type {}, not a packed 32-bit colour",
+                rgb.2
+            ));
+        }
+        let step = self.point_step as usize;
+        let points = self.width as usize * self.height as usize;
+        if step < 16 || self.data.len() < points * step.min(self.row_step.max(1) as usize) {
+            return Err(format!(
+                "{} bytes for {points} points of {step} bytes",
+                self.data.len()
+            ));
+        }
+        let word = |p: &[u8], offset: u32| -> Option<[u8; 4]> {
+            let o = offset as usize;
+            let mut b: [u8; 4] = p.get(o..o + 4)?.try_into().ok()?;
+            if self.is_bigendian {
+                b.reverse();
+            }
+            Some(b)
+        };
+        let (w, h) = (width as usize, height as usize);
+        let mut depth = vec![0u16; w * h];
+        let mut color = vec![[0u8; 3]; w * h];
+        let row = self.row_step as usize;
+        for r in 0..self.height as usize {
+            for c in 0..self.width as usize {
+                let start = r * row + c * step;
+                let Some(p) = self.data.get(start..start + step) else {
+                    return Err(format!("point {r}, {c} lies past the data"));
+                };
+                let get = |f: &(String, u32, u8, u32)| word(p, f.1).map(f32::from_le_bytes);
+                let (Some(px), Some(py), Some(pz)) = (get(x), get(y), get(z)) else {
+                    return Err(format!("a field lies past the {step}-byte point"));
+                };
+                if !(px.is_finite() && py.is_finite() && pz.is_finite() && pz > 0.0) {
+                    continue;
+                }
+                let u = (fx * px / pz + cx).round();
+                let v = (fy * py / pz + cy).round();
+                if u < 0.0 || v < 0.0 || u >= width as f32 || v >= height as f32 {
+                    continue;
+                }
+                let i = v as usize * w + u as usize;
+                let d = (pz * scale).round().min(u16::MAX as f32) as u16;
+                if depth[i] == 0 || d < depth[i] {
+                    depth[i] = d;
+                    let packed = u32::from_le_bytes(word(p, rgb.1).unwrap_or_default());
+                    color[i] = [(packed >> 16) as u8, (packed >> 8) as u8, packed as u8];
+                }
+            }
+        }
+        Ok((depth, color))
+    }
+}
+
 /// `sensor_msgs/CameraInfo`, the fields a pinhole camera needs.
 #[derive(Clone, Debug, PartialEq)]
 pub struct CameraInfo {

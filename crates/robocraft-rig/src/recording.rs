@@ -16,7 +16,8 @@ use robocraft_rgbd::FrameSet;
 use crate::config::{from_pose, pose_array, Rig};
 use crate::error::{Result, RigError};
 use crate::msgs::{
-    CameraInfo, Float64, Header, Image, JointState, Nanos, PoseStamped, TfMessage, TransformStamped,
+    CameraInfo, Float64, Header, Image, JointState, Nanos, PointCloud2, PoseStamped, TfMessage,
+    TransformStamped, FLOAT32,
 };
 
 /// An MCAP being written to memory, then to its file atomically.
@@ -156,8 +157,54 @@ pub fn grip_frame_of_fingers(
     ))
 }
 
+/// An image's valid depth pixels as a coloured cloud in the camera's optical frame, as
+/// RealSense's point-cloud filter publishes them (`x y z rgb`, FLOAT32, 16 bytes a point).
+fn point_cloud(
+    header: Header,
+    image: &robocraft_rgbd::RgbdImage,
+    k: &robocraft_geom::Intrinsics,
+    scale: f32,
+) -> PointCloud2 {
+    let mut data = Vec::new();
+    let mut n = 0u32;
+    for (i, (&d, rgb)) in image.depth.iter().zip(&image.color).enumerate() {
+        if d == 0 {
+            continue;
+        }
+        let (u, v) = ((i % image.width) as f32, (i / image.width) as f32);
+        let z = d as f32 / scale;
+        let (x, y) = ((u - k.cx) * z / k.fx, (v - k.cy) * z / k.fy);
+        let packed = (rgb[0] as u32) << 16 | (rgb[1] as u32) << 8 | rgb[2] as u32;
+        for w in [
+            x.to_le_bytes(),
+            y.to_le_bytes(),
+            z.to_le_bytes(),
+            packed.to_le_bytes(),
+        ] {
+            data.extend(w);
+        }
+        n += 1;
+    }
+    PointCloud2 {
+        header,
+        height: 1,
+        width: n,
+        fields: ["x", "y", "z", "rgb"]
+            .iter()
+            .enumerate()
+            .map(|(i, f)| (f.to_string(), 4 * i as u32, FLOAT32, 1))
+            .collect(),
+        is_bigendian: false,
+        point_step: 16,
+        row_step: 16 * n,
+        data,
+        is_dense: true,
+    }
+}
+
 /// Writes the rendered episode in `episode_dir` as a recording of `rig` to `out`: per frame
-/// and camera a `16UC1` depth and an `rgb8` colour image with their `CameraInfo`, the end
+/// and camera a `16UC1` depth and an `rgb8` colour image (or, where the rig names a points
+/// topic, a coloured `PointCloud2`) with their `CameraInfo`, the end
 /// effector's `PoseStamped` in the robot base frame and the fingers' `JointState`, on `clock`.
 pub fn write_recording(
     episode_dir: &Path,
@@ -250,6 +297,19 @@ pub fn write_recording(
                 info.header.stamp,
                 &info.encode(),
             )?;
+            if let Some(points) = &cam.points_topic {
+                if !clock.dropped.contains(&(t, c)) {
+                    let scale = set.cameras[i].depth_scale;
+                    let cloud = point_cloud(header(1, &optical), image, k, scale);
+                    mcap.write(
+                        points,
+                        PointCloud2::TYPE,
+                        cloud.header.stamp,
+                        &cloud.encode(),
+                    )?;
+                }
+                continue;
+            }
             let depth = Image {
                 header: header(1, &optical),
                 height: k.height,

@@ -43,6 +43,7 @@ fn rig_config(cameras: &[Camera]) -> RigConfig {
                 depth_topic: format!("/{}/aligned_depth_to_color/image_raw", c.name),
                 color_topic: format!("/{}/color/image_raw", c.name),
                 info_topic: format!("/{}/color/camera_info", c.name),
+                points_topic: None,
                 table_from_camera: PoseSpec::Quaternion(
                     c.world_from_camera.to_array7().map(|v| v as f64),
                 ),
@@ -433,5 +434,37 @@ fn a_tf_pose_and_a_float_opening_import_as_the_pose_and_joint_topics_do() {
         &grips(),
         0.01,
         0.01,
+    );
+}
+
+#[test]
+fn a_camera_published_as_a_point_cloud_imports_to_the_same_images() {
+    let f = fixture();
+    let mut config = f.rig.config.clone();
+    config.cameras[1].depth_topic.clear();
+    config.cameras[1].color_topic.clear();
+    config.cameras[1].points_topic = Some("/cam1/depth/color/points".into());
+    let rig = Rig::new(config.clone()).unwrap();
+    let mcap = f.root.join("points.mcap");
+    write_recording(&f.episode, &rig, &RecordingOptions::default(), &mcap).unwrap();
+    let out = f.root.join("imported");
+    let report = import(&mcap, &rig, &out, &mut |_| {}).unwrap();
+    let source = Episode::read(&f.episode).unwrap();
+    assert_eq!(report.frame_sets, source.frames(), "{report:?}");
+    for t in 0..source.frames() {
+        let (a, b) = (
+            FrameSet::read(&frame_dir(&out, t)).unwrap(),
+            FrameSet::read(&frame_dir(&f.episode, t)).unwrap(),
+        );
+        for (x, y) in a.images.iter().zip(&b.images) {
+            assert_eq!(x.as_ref().unwrap(), y.as_ref().unwrap(), "frame {t}");
+        }
+    }
+    // A camera with both images and points, or neither, is refused naming it.
+    config.cameras[1].color_topic = "/cam1/color/image_raw".into();
+    let e = Rig::new(config).unwrap_err().to_string();
+    assert!(
+        e.contains("cameras[1]") && e.contains("points_topic"),
+        "{e}"
     );
 }

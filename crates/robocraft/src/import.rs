@@ -12,7 +12,8 @@ use robocraft_rig::{import, ImportProgress, Rig};
 #[derive(Args)]
 pub struct ImportArgs {
     /// The recording: an MCAP file of CDR-encoded ROS 2 messages (per camera an aligned depth
-    /// and colour `sensor_msgs/Image` with its `sensor_msgs/CameraInfo`; the end effector's
+    /// and colour `sensor_msgs/Image`, or a coloured `sensor_msgs/PointCloud2`, with its
+    /// `sensor_msgs/CameraInfo`; the end effector's
     /// `geometry_msgs/PoseStamped` or `tf2_msgs/TFMessage`; the opening as
     /// `sensor_msgs/JointState` or `std_msgs/Float64`).
     pub recording: PathBuf,
