@@ -27,6 +27,16 @@ use report::{write_step, Picture};
 
 use crate::targets::params_for_scene;
 
+/// The committed grip sequence `spec` names, unless it names a built-in letter or shape first:
+/// `cross` and `diamond` are both, and mean the letters' set's shapes; `reach-cross` the
+/// reachable one.
+fn reachable_sequence(spec: &str) -> Option<robocraft_world::Result<reachable::GripSequence>> {
+    if robocraft_shapes::canonical_name(spec).is_some() {
+        return None;
+    }
+    reachable::sequence(spec)
+}
+
 /// Where `shape` looks for the shipped model when `--model` is not given: `models/default`
 /// under the working directory, then under the source tree the binary was built from.
 fn default_model() -> Result<PathBuf> {
@@ -332,7 +342,7 @@ impl Shaper {
     }
 
     pub(crate) fn target(&self, spec: &str) -> Result<TargetSpec> {
-        let target = match reachable::sequence(spec) {
+        let target = match reachable_sequence(spec) {
             Some(sequence) => {
                 let sequence = sequence?;
                 tracing::info!(target = %sequence.name, "simulating the target's grips");
@@ -505,4 +515,19 @@ pub fn run_shape(args: &ShapeArgs) -> Result<()> {
         );
     }
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_name_of_both_sets_is_the_built_in_shape_and_the_prefix_picks_the_reachable_one() {
+        for name in ["cross", "diamond", "C", "heart"] {
+            assert!(reachable_sequence(name).is_none(), "{name}");
+        }
+        for name in ["reach-cross", "reach-diamond", "pinch", "reach-bar"] {
+            assert!(reachable_sequence(name).is_some(), "{name}");
+        }
+    }
 }
