@@ -405,7 +405,7 @@ mod tests {
         // Without naming its recording, an episode without particles is refused.
         let msg = ep.write(dir.path()).unwrap_err().to_string();
         assert!(msg.contains("not a recording"), "{msg}");
-        ep.meta.recording = Some("session.mcap".into());
+        ep.meta.recording = Some("recording.mcap".into());
         ep.write(dir.path()).unwrap();
         assert!(!dir.path().join("gt.npy").exists());
         let back = Episode::read(dir.path()).unwrap();

@@ -153,7 +153,7 @@ fn main() {
         gap_speed: 0.02,
     })
     .unwrap();
-    let mcap = dir.path().join("session.mcap");
+    let mcap = dir.path().join("recording.mcap");
     write_recording(&source, &rig, &RecordingOptions::default(), &mcap).unwrap();
     let bytes = std::fs::metadata(&mcap).unwrap().len();
     let mut best = f64::INFINITY;

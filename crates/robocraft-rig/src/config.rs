@@ -340,6 +340,17 @@ impl Rig {
         Rig::new(config).map_err(|e| RigError::file(path, e.to_string()))
     }
 
+    /// The finger joints a `JointState` of the opening names: the rig's `opening_joints`, or
+    /// two generic ones where it names none.
+    pub fn finger_joints(&self) -> Vec<String> {
+        let named = &self.config.gripper.opening_joints;
+        if named.is_empty() {
+            vec!["finger_joint1".into(), "finger_joint2".into()]
+        } else {
+            named.clone()
+        }
+    }
+
     /// The poses of both fingers, table frame, when the grip frame is at `table_from_grip`
     /// and the surfaces are `gap` apart: as the simulator places them.
     pub fn finger_poses(&self, table_from_grip: &Isometry3<f64>, gap: f64) -> [Isometry3<f64>; 2] {

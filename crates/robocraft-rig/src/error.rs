@@ -56,6 +56,10 @@ pub enum RigError {
     /// The recording holds nothing to import.
     #[error("{0}")]
     Empty(String),
+    /// A recording or plan cannot be made from what was given (an episode's frames, a plan's
+    /// waypoints).
+    #[error("{0}")]
+    Recording(String),
     /// Writing the episode.
     #[error(transparent)]
     Data(#[from] robocraft_data::DataError),

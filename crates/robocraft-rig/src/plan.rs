@@ -146,7 +146,9 @@ impl RobotPlan {
                     .waypoints
                     .iter()
                     .find(|w| w.name == "close")
-                    .ok_or_else(|| RigError::Empty(format!("grip {k} has no `close` waypoint")))?;
+                    .ok_or_else(|| {
+                        RigError::Recording(format!("grip {k} has no `close` waypoint"))
+                    })?;
                 let [x, y, z, w_] = w.orientation_xyzw;
                 let base_from_ee = isometry(
                     &format!("grips[{k}].close"),
@@ -170,11 +172,7 @@ impl RobotPlan {
     /// Writes the waypoints as an MCAP: `/robocraft/ee_target` (`PoseStamped`, base frame) and
     /// `/robocraft/gripper` (`JointState`, the two finger joints at half the gap each).
     pub fn write_mcap(&self, path: &Path, rig: &Rig) -> Result<()> {
-        let joints = if rig.config.gripper.opening_joints.is_empty() {
-            vec!["finger_joint1".to_string(), "finger_joint2".to_string()]
-        } else {
-            rig.config.gripper.opening_joints.clone()
-        };
+        let joints = rig.finger_joints();
         let mut mcap = McapOut::new(1 << 20)?;
         for w in self.grips.iter().flat_map(|g| &g.waypoints) {
             let stamp = (w.time_s * 1e9).round() as i64;

@@ -35,7 +35,7 @@ impl McapOut {
             .profile("ros2")
             .chunk_size(Some(chunk_size))
             .create(std::io::Cursor::new(Vec::new()))
-            .map_err(|e| RigError::Empty(format!("cannot start an MCAP: {e}")))?;
+            .map_err(|e| RigError::Recording(format!("cannot start an MCAP: {e}")))?;
         Ok(McapOut {
             writer,
             channels: BTreeMap::new(),
@@ -137,7 +137,7 @@ pub fn grip_frame_of_fingers(
     length: f32,
 ) -> Result<(Isometry3<f64>, f64)> {
     if fingers.len() != 2 {
-        return Err(RigError::Empty(format!(
+        return Err(RigError::Recording(format!(
             "{} fingers: a parallel gripper has two",
             fingers.len()
         )));
@@ -222,11 +222,7 @@ pub fn write_recording(
     let fingers = &episode.meta.scene.fingers[0];
     let base_from_table = rig.table_from_base.inverse();
     let grip_from_ee = rig.ee_from_grip.inverse();
-    let joints = if rig.config.gripper.opening_joints.is_empty() {
-        vec!["finger_joint1".to_string(), "finger_joint2".to_string()]
-    } else {
-        rig.config.gripper.opening_joints.clone()
-    };
+    let joints = rig.finger_joints();
     // Chunks of 64 KiB: a cut file loses little more than its last frame.
     let mut mcap = McapOut::new(1 << 16)?;
     for (t, frame) in episode.meta.frames.iter().enumerate() {
@@ -246,7 +242,7 @@ pub fn write_recording(
                 })?;
             let image = set.images[i]
                 .as_ref()
-                .map_err(|e| RigError::Empty(e.to_string()))?;
+                .map_err(|e| RigError::Recording(e.to_string()))?;
             let k = &set.cameras[i].intrinsics;
             let offset = clock
                 .camera_offsets_s

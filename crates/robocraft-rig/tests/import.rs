@@ -194,7 +194,7 @@ fn assert_grips_close(got: &[Grip], want: &[Grip], mm: f32, deg: f32) {
 #[test]
 fn an_imported_recording_is_the_episode_it_was_made_from() {
     let f = fixture();
-    let mcap = f.root.join("session.mcap");
+    let mcap = f.root.join("recording.mcap");
     write_recording(&f.episode, &f.rig, &RecordingOptions::default(), &mcap).unwrap();
     let out = f.root.join("imported");
     let report = import(&mcap, &f.rig, &out, &mut |_| {}).unwrap();
@@ -207,7 +207,7 @@ fn an_imported_recording_is_the_episode_it_was_made_from() {
     );
     assert_eq!(report.outside_grips, 0);
     assert!(!got.has_ground_truth());
-    assert_eq!(got.meta.recording.as_deref(), Some("session.mcap"));
+    assert_eq!(got.meta.recording.as_deref(), Some("recording.mcap"));
     // The grips recovered from the opening are the executed ones.
     assert_grips_close(&got.meta.grips, &grips(), 0.01, 0.01);
     // Frames, phases and finger poses as recorded.
@@ -292,7 +292,7 @@ fn jitter_beyond_the_tolerance_drops_frames_and_within_it_does_not() {
 #[test]
 fn wrong_types_missing_cameras_and_bad_rotations_are_refused_naming_them() {
     let f = fixture();
-    let mcap = f.root.join("session.mcap");
+    let mcap = f.root.join("recording.mcap");
     write_recording(&f.episode, &f.rig, &RecordingOptions::default(), &mcap).unwrap();
     let out = f.root.join("imported");
 
@@ -337,7 +337,7 @@ fn wrong_types_missing_cameras_and_bad_rotations_are_refused_naming_them() {
 #[test]
 fn a_truncated_recording_is_read_as_far_as_it_goes() {
     let f = fixture();
-    let mcap = f.root.join("session.mcap");
+    let mcap = f.root.join("recording.mcap");
     write_recording(&f.episode, &f.rig, &RecordingOptions::default(), &mcap).unwrap();
     let bytes = std::fs::read(&mcap).unwrap();
     let cut = f.root.join("cut.mcap");

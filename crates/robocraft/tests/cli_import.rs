@@ -75,7 +75,7 @@ fn an_imported_recording_perceives_and_trains_as_the_frames_it_was_made_from() {
     let imported = root.join("imported");
     for i in 0..3 {
         let episode = data.join(format!("episode_{i:04}"));
-        let mcap = root.join(format!("session_{i}.mcap"));
+        let mcap = root.join(format!("recording_{i}.mcap"));
         write_recording(&episode, &rig, &RecordingOptions::default(), &mcap).unwrap();
         let out = imported.join(format!("episode_{i:04}"));
         let report: serde_json::Value = serde_json::from_str(&ok(&robocraft(&[
