@@ -1,59 +1,12 @@
-//! Line charts (training curves, error against horizon) drawn on a [`Canvas`].
+//! Line charts (training curves, error against horizon), drawn with `plotters`.
 
 use std::path::Path;
+use std::sync::Once;
 
-use anyhow::Result;
+use anyhow::{anyhow, Result};
+use plotters::prelude::*;
 
-use crate::plot::{Canvas, Lettering};
-
-/// A 3 × 5 pixel font for the tick labels: digits, point, minus.
-fn glyph(c: char) -> Option<[u8; 5]> {
-    Some(match c {
-        '0' => [0b111, 0b101, 0b101, 0b101, 0b111],
-        '1' => [0b010, 0b110, 0b010, 0b010, 0b111],
-        '2' => [0b111, 0b001, 0b111, 0b100, 0b111],
-        '3' => [0b111, 0b001, 0b111, 0b001, 0b111],
-        '4' => [0b101, 0b101, 0b111, 0b001, 0b001],
-        '5' => [0b111, 0b100, 0b111, 0b001, 0b111],
-        '6' => [0b111, 0b100, 0b111, 0b101, 0b111],
-        '7' => [0b111, 0b001, 0b010, 0b010, 0b010],
-        '8' => [0b111, 0b101, 0b111, 0b101, 0b111],
-        '9' => [0b111, 0b101, 0b111, 0b001, 0b111],
-        '.' => [0b000, 0b000, 0b000, 0b000, 0b010],
-        '-' => [0b000, 0b000, 0b111, 0b000, 0b000],
-        _ => return None,
-    })
-}
-
-fn number(canvas: &mut Canvas, x: usize, y: usize, scale: usize, text: &str, right_align: bool) {
-    let w = text.chars().count() * 4 * scale;
-    let x0 = if right_align { x.saturating_sub(w) } else { x };
-    for (k, c) in text.chars().enumerate() {
-        if let Some(rows) = glyph(c) {
-            for (r, bits) in rows.iter().enumerate() {
-                for col in 0..3 {
-                    if bits & (0b100 >> col) != 0 {
-                        canvas.rect(
-                            x0 + (k * 4 + col) * scale,
-                            y + r * scale,
-                            scale,
-                            scale,
-                            [40, 40, 40],
-                        );
-                    }
-                }
-            }
-        }
-    }
-}
-
-fn tick_label(v: f64) -> String {
-    if v == 0.0 {
-        return "0".into();
-    }
-    let digits = (2 - v.abs().log10().floor() as i64).clamp(0, 6) as usize;
-    format!("{v:.digits$}")
-}
+use crate::plot::{Canvas, SANS};
 
 /// One line of a chart.
 pub struct Series<'a> {
@@ -65,8 +18,37 @@ pub struct Series<'a> {
     pub color: [u8; 3],
 }
 
-/// A chart with linear axes from zero (y) and from the data's range (x), ticks labelled with
-/// numbers, a title and axis names in capitals, and a legend of coloured bars with names.
+/// Makes the shipped font plotters' `sans-serif`, so charts need no system fonts.
+fn register_font() -> Result<()> {
+    static ONCE: Once = Once::new();
+    let mut failed = false;
+    ONCE.call_once(|| {
+        failed = plotters::style::register_font("sans-serif", FontStyle::Normal, SANS).is_err();
+    });
+    if failed {
+        return Err(anyhow!(
+            "the shipped label font is not a valid TrueType file"
+        ));
+    }
+    Ok(())
+}
+
+/// The x range of the finite points, widened to a unit around a single value.
+fn x_range(points: &[(f64, f64)]) -> (f64, f64) {
+    let (lo, hi) = points
+        .iter()
+        .fold((f64::INFINITY, f64::NEG_INFINITY), |(l, h), p| {
+            (l.min(p.0), h.max(p.0))
+        });
+    match (lo.is_finite(), lo < hi) {
+        (true, true) => (lo, hi),
+        (true, false) => (lo - 1.0, lo + 1.0),
+        _ => (0.0, 1.0),
+    }
+}
+
+/// A chart with a linear y axis from zero and an x axis over the data, a title, axis names,
+/// and a legend; non-finite points are left out. Written as PNG, atomically.
 pub fn line_chart(
     path: &Path,
     title: &str,
@@ -74,124 +56,121 @@ pub fn line_chart(
     y_name: &str,
     series: &[Series],
 ) -> Result<()> {
-    let (w, h) = (900usize, 560usize);
-    let (left, right, top, bottom) = (110usize, 30usize, 70usize, 80usize);
-    let mut canvas = Canvas::new(w, h, [255, 255, 255]);
-    let finite = |v: f64| v.is_finite();
-    let all: Vec<(f64, f64)> = series
+    register_font()?;
+    let (w, h) = (900u32, 560u32);
+    let finite: Vec<Vec<(f64, f64)>> = series
         .iter()
-        .flat_map(|s| s.points.iter().copied())
-        .filter(|p| finite(p.0) && finite(p.1))
+        .map(|s| {
+            s.points
+                .iter()
+                .copied()
+                .filter(|p| p.0.is_finite() && p.1.is_finite())
+                .collect()
+        })
         .collect();
-    let (x_lo, x_hi) = all
-        .iter()
-        .fold((f64::INFINITY, f64::NEG_INFINITY), |(l, h), p| {
-            (l.min(p.0), h.max(p.0))
-        });
+    let all: Vec<(f64, f64)> = finite.iter().flatten().copied().collect();
+    let (x_lo, x_hi) = x_range(&all);
     let y_hi = all.iter().fold(0.0f64, |m, p| m.max(p.1)) * 1.08;
-    let (x_lo, x_hi) = if x_lo < x_hi {
-        (x_lo, x_hi)
-    } else {
-        (x_lo - 1.0, x_lo + 1.0)
-    };
     let y_hi = if y_hi > 0.0 { y_hi } else { 1.0 };
-    let (pw, ph) = (w - left - right, h - top - bottom);
-    let to_px = |p: (f64, f64)| -> (f64, f64) {
-        (
-            left as f64 + (p.0 - x_lo) / (x_hi - x_lo) * pw as f64,
-            (top + ph) as f64 - p.1 / y_hi * ph as f64,
-        )
+    // Epochs and frame counts read as whole numbers.
+    let integral = all.iter().all(|p| p.0.fract() == 0.0);
+    let x_label = |v: &f64| {
+        if integral && v.fract() == 0.0 {
+            format!("{v:.0}")
+        } else {
+            format!("{v}")
+        }
     };
-    // Grid and ticks.
-    for k in 0..=5 {
-        let y = top + ph - k * ph / 5;
-        canvas.rect(left, y, pw, 1, [225, 225, 225]);
-        number(
-            &mut canvas,
-            left - 8,
-            y.saturating_sub(5),
-            2,
-            &tick_label(y_hi * k as f64 / 5.0),
-            true,
-        );
-        let x = left + k * pw / 5;
-        canvas.rect(x, top, 1, ph, [235, 235, 235]);
-        let xv = x_lo + (x_hi - x_lo) * k as f64 / 5.0;
-        number(
-            &mut canvas,
-            x.saturating_sub(10),
-            top + ph + 8,
-            2,
-            &tick_label(xv),
-            false,
-        );
-    }
-    canvas.rect(left, top, 2, ph, [60, 60, 60]);
-    canvas.rect(left, top + ph, pw, 2, [60, 60, 60]);
-    for s in series {
-        let pts: Vec<(f64, f64)> = s
-            .points
-            .iter()
-            .copied()
-            .filter(|p| finite(p.0) && finite(p.1))
-            .map(to_px)
-            .collect();
-        for pair in pts.windows(2) {
-            let (a, b) = (pair[0], pair[1]);
-            let steps = ((b.0 - a.0).abs().max((b.1 - a.1).abs()).ceil() as usize).max(1);
-            for i in 0..=steps {
-                let t = i as f64 / steps as f64;
-                let (x, y) = (a.0 + t * (b.0 - a.0), a.1 + t * (b.1 - a.1));
-                canvas.rect(
-                    (x - 1.0).max(0.0) as usize,
-                    (y - 1.0).max(0.0) as usize,
-                    3,
-                    3,
-                    s.color,
-                );
-            }
+    let fail = |e: &dyn std::fmt::Display| anyhow!("drawing the chart {}: {e}", path.display());
+    let mut rgb = vec![255u8; (w * h * 3) as usize];
+    {
+        let root = BitMapBackend::with_buffer(&mut rgb, (w, h)).into_drawing_area();
+        root.fill(&WHITE).map_err(|e| fail(&e))?;
+        let mut chart = ChartBuilder::on(&root)
+            .caption(title, ("sans-serif", 28))
+            .margin(24)
+            .x_label_area_size(56)
+            .y_label_area_size(84)
+            .build_cartesian_2d(x_lo..x_hi, 0.0..y_hi)
+            .map_err(|e| fail(&e))?;
+        chart
+            .configure_mesh()
+            .x_desc(x_name)
+            .y_desc(y_name)
+            .x_label_formatter(&x_label)
+            .label_style(("sans-serif", 16))
+            .axis_desc_style(("sans-serif", 18))
+            .light_line_style(RGBColor(238, 238, 238))
+            .draw()
+            .map_err(|e| fail(&e))?;
+        for (s, points) in series.iter().zip(&finite) {
+            let color = RGBColor(s.color[0], s.color[1], s.color[2]);
+            chart
+                .draw_series(LineSeries::new(
+                    points.iter().copied(),
+                    color.stroke_width(2),
+                ))
+                .map_err(|e| fail(&e))?
+                .label(s.name)
+                .legend(move |(x, y)| {
+                    PathElement::new(vec![(x, y), (x + 24, y)], color.stroke_width(4))
+                });
+            chart
+                .draw_series(points.iter().map(|&p| Circle::new(p, 3, color.filled())))
+                .map_err(|e| fail(&e))?;
         }
-        for p in &pts {
-            canvas.rect(
-                (p.0 - 3.0).max(0.0) as usize,
-                (p.1 - 3.0).max(0.0) as usize,
-                7,
-                7,
-                s.color,
-            );
-        }
+        chart
+            .configure_series_labels()
+            .label_font(("sans-serif", 16))
+            .background_style(WHITE.mix(0.85))
+            .border_style(RGBColor(160, 160, 160))
+            .draw()
+            .map_err(|e| fail(&e))?;
+        root.present().map_err(|e| fail(&e))?;
     }
-    let font = Lettering::new()?;
-    font.draw(&mut canvas, left as f64, 40.0, 22.0, title, [20, 20, 20]);
-    font.draw(
-        &mut canvas,
-        (left + pw / 2 - 60) as f64,
-        (h - 22) as f64,
-        16.0,
-        x_name,
-        [40, 40, 40],
-    );
-    font.draw(
-        &mut canvas,
-        10.0,
-        (top - 12) as f64,
-        14.0,
-        y_name,
-        [40, 40, 40],
-    );
-    let mut lx = left + pw.saturating_sub(260);
-    for s in series {
-        let name = s.name;
-        canvas.rect(lx, top + 14, 22, 6, s.color);
-        font.draw(
-            &mut canvas,
-            (lx + 28) as f64,
-            (top + 22) as f64,
-            12.0,
-            name,
-            [40, 40, 40],
-        );
-        lx += 30 + 12 * name.len();
+    Canvas::from_rgb(w as usize, h as usize, &rgb).write_png(path)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_chart_is_drawn_with_its_lines_and_written() {
+        let dir = std::env::temp_dir().join(format!("robocraft-chart-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let path = dir.join("chart.png");
+        let points: Vec<(f64, f64)> = (0..10).map(|i| (i as f64, (i * i) as f64)).collect();
+        let gaps = [(0.0, f64::NAN), (1.0, 2.0)];
+        line_chart(
+            &path,
+            "Training",
+            "Epoch",
+            "Loss",
+            &[
+                Series {
+                    name: "Train",
+                    points: &points,
+                    color: [40, 90, 200],
+                },
+                Series {
+                    name: "Valid",
+                    points: &gaps,
+                    color: [220, 90, 30],
+                },
+            ],
+        )
+        .unwrap();
+        let decoder =
+            png::Decoder::new(std::io::BufReader::new(std::fs::File::open(&path).unwrap()));
+        let mut reader = decoder.read_info().unwrap();
+        let mut buf = vec![0; reader.output_buffer_size().unwrap()];
+        let info = reader.next_frame(&mut buf).unwrap();
+        assert_eq!((info.width, info.height), (900, 560));
+        let blue = buf.chunks_exact(3).filter(|p| p == &[40, 90, 200]).count();
+        let orange = buf.chunks_exact(3).filter(|p| p == &[220, 90, 30]).count();
+        assert!(blue > 500, "{blue} pixels of the first line");
+        assert!(orange > 30, "{orange} pixels of the second series");
+        std::fs::remove_dir_all(&dir).ok();
     }
-    canvas.write_png(path)
 }

@@ -14,7 +14,7 @@ use robocraft_dynamics::{
 };
 
 use crate::chart::{line_chart, Series};
-use crate::plot::{Lettering, TopSide};
+use crate::plot::TopSide;
 
 fn parse_loss(s: &str) -> Result<LossKind, String> {
     LossKind::parse(s).ok_or_else(|| format!("`{s}` is not a loss (cd, emd, mixed, hd, tracked)"))
@@ -415,15 +415,14 @@ pub fn run_eval(args: &EvalArgs) -> Result<()> {
         "Spacings",
         &series,
     )?;
-    let font = Lettering::new()?;
     for ex in &report.examples {
         let centre = centroid(&ex.observed);
         let mut pic = TopSide::new(centre, 0.09);
         pic.dots(&ex.observed, [40, 90, 220], 3.0, 0.8);
         pic.dots(&ex.predicted, [235, 120, 20], 2.0, 0.9);
         let mut canvas = pic.finish(0.01);
-        font.draw(&mut canvas, 12.0, 28.0, 16.0, "Observed", [40, 90, 220]);
-        font.draw(&mut canvas, 160.0, 28.0, 16.0, "Model", [235, 120, 20]);
+        canvas.text(12.0, 28.0, 20.0, "Observed", [40, 90, 220]);
+        canvas.text(160.0, 28.0, 20.0, "Model", [235, 120, 20]);
         let path = out.join(format!(
             "{}_grip{}_step{:02}.png",
             ex.episode, ex.grip, ex.step

@@ -1,7 +1,9 @@
 //! Small raster pictures of particles and fingers, written as PNG.
 
 use std::path::Path;
+use std::sync::OnceLock;
 
+use ab_glyph::{point, Font, FontRef, PxScale, ScaleFont};
 use anyhow::{Context, Result};
 use robocraft_geom::io::write_atomic;
 
@@ -168,6 +170,15 @@ impl Canvas {
         self.rect(x0, y0, px, 3, [30, 30, 30]);
     }
 
+    /// A canvas of `width` × `height` pixels from rows of RGB bytes, top down.
+    pub fn from_rgb(width: usize, height: usize, rgb: &[u8]) -> Canvas {
+        Canvas {
+            width,
+            height,
+            pixels: rgb.chunks_exact(3).map(|p| [p[0], p[1], p[2]]).collect(),
+        }
+    }
+
     /// Writes the canvas as an 8-bit RGB PNG, atomically.
     pub fn write_png(&self, path: &Path) -> Result<()> {
         let mut bytes = Vec::new();
@@ -184,119 +195,42 @@ impl Canvas {
     }
 }
 
-/// 3 × 5 bitmaps of the characters numbers need, rows top down, bit 2 the left column.
-const DIGITS: &[(char, [u8; 5])] = &[
-    ('0', [7, 5, 5, 5, 7]),
-    ('1', [2, 6, 2, 2, 7]),
-    ('2', [7, 1, 7, 4, 7]),
-    ('3', [7, 1, 7, 1, 7]),
-    ('4', [5, 5, 7, 1, 1]),
-    ('5', [7, 4, 7, 1, 7]),
-    ('6', [7, 4, 7, 5, 7]),
-    ('7', [7, 1, 1, 1, 1]),
-    ('8', [7, 5, 7, 5, 7]),
-    ('9', [7, 5, 7, 1, 7]),
-    ('.', [0, 0, 0, 0, 2]),
-    ('+', [0, 2, 7, 2, 0]),
-    ('-', [0, 0, 7, 0, 0]),
-];
+/// The labels' font: DejaVu Sans cut down to printable ASCII (see `assets/README.md`).
+pub const SANS: &[u8] = include_bytes!("../assets/RobocraftSans.ttf");
+
+/// The parsed label font, shared by the canvases and the charts.
+pub fn sans() -> &'static FontRef<'static> {
+    static FONT: OnceLock<FontRef<'static>> = OnceLock::new();
+    // The font is part of the binary and checked by a unit test, so parsing cannot fail at run time.
+    FONT.get_or_init(|| FontRef::try_from_slice(SANS).expect("the shipped label font parses"))
+}
 
 impl Canvas {
-    /// A number (digits, sign, point) in a blocky 3 × 5 font of `scale` px a cell, its top left
-    /// at pixel (`left`, `top`); other characters leave a space.
-    pub fn number(&mut self, left: usize, top: usize, scale: usize, text: &str, color: [u8; 3]) {
+    /// Writes `text`, anti-aliased, its baseline at pixel row `baseline` from column `left`,
+    /// `size` px to the em (capitals are about 0.73 of it).
+    pub fn text(&mut self, left: f32, baseline: f32, size: f32, text: &str, color: [u8; 3]) {
+        let font = sans().as_scaled(PxScale::from(size));
         let mut x = left;
+        let mut previous = None;
         for ch in text.chars() {
-            if let Some((_, rows)) = DIGITS.iter().find(|(c, _)| *c == ch) {
-                for (r, bits) in rows.iter().enumerate() {
-                    for c in 0..3 {
-                        if bits & (4 >> c) != 0 {
-                            self.rect(x + c * scale, top + r * scale, scale, scale, color);
-                        }
-                    }
-                }
+            let id = font.glyph_id(ch);
+            if let Some(p) = previous {
+                x += font.kern(p, id);
             }
-            x += 4 * scale;
-        }
-    }
-}
-
-/// Text in the capitals of the shipped letter font (other characters leave a space).
-pub struct Lettering {
-    /// Per letter: contours in font units, y up.
-    glyphs: Vec<Vec<Vec<[f64; 2]>>>,
-    /// Font units of a capital's height.
-    cap_height: f64,
-}
-
-impl Lettering {
-    /// Loads the 26 capitals.
-    pub fn new() -> Result<Lettering> {
-        let glyphs = ('A'..='Z')
-            .map(robocraft_shapes::letter_contours)
-            .collect::<Result<Vec<_>, _>>()
-            .context("loading the letter font")?;
-        let cap_height = glyphs[(b'H' - b'A') as usize]
-            .iter()
-            .flatten()
-            .map(|p| p[1])
-            .fold(0.0, f64::max);
-        Ok(Lettering { glyphs, cap_height })
-    }
-
-    /// Writes `text` upper-cased with its baseline at pixel row `baseline`, starting at column
-    /// `left`, capitals `height` px tall, filled even-odd so counters stay open.
-    pub fn draw(
-        &self,
-        canvas: &mut Canvas,
-        left: f64,
-        baseline: f64,
-        height: f64,
-        text: &str,
-        color: [u8; 3],
-    ) {
-        let s = height / self.cap_height;
-        let mut x = left;
-        for ch in text.chars().map(|c| c.to_ascii_uppercase()) {
-            if !ch.is_ascii_uppercase() {
-                x += 0.4 * height;
-                continue;
-            }
-            let contours = &self.glyphs[(ch as u8 - b'A') as usize];
-            let (lo, hi) = contours.iter().flatten().fold(
-                ([f64::INFINITY; 2], [f64::NEG_INFINITY; 2]),
-                |(lo, hi), p| {
-                    (
-                        [lo[0].min(p[0]), lo[1].min(p[1])],
-                        [hi[0].max(p[0]), hi[1].max(p[1])],
+            previous = Some(id);
+            let glyph = id.with_scale_and_position(size, point(x, baseline));
+            x += font.h_advance(id);
+            if let Some(outline) = sans().outline_glyph(glyph) {
+                let min = outline.px_bounds().min;
+                outline.draw(|gx, gy, coverage| {
+                    self.blend(
+                        min.x as i64 + gx as i64,
+                        min.y as i64 + gy as i64,
+                        color,
+                        coverage.clamp(0.0, 1.0),
                     )
-                },
-            );
-            for py in (baseline - hi[1] * s).floor() as i64..=(baseline - lo[1] * s).ceil() as i64 {
-                for px in (x + 0.0).floor() as i64..=(x + (hi[0] - lo[0]) * s).ceil() as i64 {
-                    // Pixel centre in font units.
-                    let fx = (px as f64 + 0.5 - x) / s + lo[0];
-                    let fy = (baseline - (py as f64 + 0.5)) / s;
-                    let mut inside = false;
-                    for c in contours {
-                        let n = c.len();
-                        let mut j = n - 1;
-                        for i in 0..n {
-                            let (a, b) = (c[i], c[j]);
-                            if (a[1] > fy) != (b[1] > fy)
-                                && fx < a[0] + (fy - a[1]) * (b[0] - a[0]) / (b[1] - a[1])
-                            {
-                                inside = !inside;
-                            }
-                            j = i;
-                        }
-                    }
-                    if inside {
-                        canvas.blend(px, py, color, 1.0);
-                    }
-                }
+                });
             }
-            x += (hi[0] - lo[0]) * s + 0.15 * height;
         }
     }
 }
@@ -438,5 +372,31 @@ impl TopSide {
         self.canvas.scale_bar(&self.top, length);
         self.canvas.scale_bar(&self.side, length);
         self.canvas
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn label_font_has_every_printable_ascii_glyph() {
+        let font = sans();
+        for ch in ' '..='~' {
+            assert_ne!(font.glyph_id(ch).0, 0, "no glyph for {ch:?}");
+        }
+    }
+
+    #[test]
+    fn text_inks_inside_its_line_only() {
+        let mut canvas = Canvas::new(120, 40, [255, 255, 255]);
+        canvas.text(4.0, 30.0, 20.0, "Loss 0.5", [0, 0, 0]);
+        let inked: Vec<(usize, usize)> = (0..40)
+            .flat_map(|y| (0..120).map(move |x| (x, y)))
+            .filter(|&(x, y)| canvas.pixels[y * 120 + x] != [255, 255, 255])
+            .collect();
+        assert!(inked.len() > 100, "only {} pixels inked", inked.len());
+        // Nothing below the baseline (no descenders in the text) nor above a capital's height.
+        assert!(inked.iter().all(|&(_, y)| (30 - 16..=30).contains(&y)));
     }
 }

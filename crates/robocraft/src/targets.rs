@@ -14,7 +14,7 @@ use robocraft_sim::{Grip, Scene};
 use robocraft_world::reachable;
 use serde::Serialize;
 
-use crate::plot::{Canvas, Lettering, Panel};
+use crate::plot::{Canvas, Panel};
 
 /// Which targets: the 26 letters and 5 shapes, the shapes fixed grip sequences reach, or both.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
@@ -343,7 +343,6 @@ pub fn contact_sheet(items: &[SheetItem]) -> Result<Canvas> {
         LABEL
     };
     let mut canvas = Canvas::new(cols * PANEL, rows * (PANEL + label), [250, 250, 248]);
-    let letters = Lettering::new()?;
     for (i, t) in items.iter().enumerate() {
         let (col, row) = (i % cols, i / cols);
         let origin = (col * PANEL, row * (PANEL + label));
@@ -381,13 +380,18 @@ pub fn contact_sheet(items: &[SheetItem]) -> Result<Canvas> {
             None => canvas.particles(&panel, t.points, 2, true),
         }
         if let Some(score) = &t.score {
-            canvas.number(origin.0 + 8, origin.1 + 25, 3, score, [40, 40, 40]);
+            canvas.text(
+                origin.0 as f32 + 8.0,
+                origin.1 as f32 + 40.0,
+                18.0,
+                score,
+                [40, 40, 40],
+            );
         }
-        letters.draw(
-            &mut canvas,
-            origin.0 as f64 + 8.0,
-            origin.1 as f64 + 20.0,
-            14.0,
+        canvas.text(
+            origin.0 as f32 + 8.0,
+            origin.1 as f32 + 20.0,
+            19.0,
             &t.name,
             [40, 40, 40],
         );
