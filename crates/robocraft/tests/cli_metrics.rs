@@ -109,7 +109,13 @@ fn bad_files_fail_with_the_file_named() {
     let empty = dir.join("empty.npy");
     write_npy(&empty, &[0, 3], &[]).unwrap();
     let inf = dir.join("inf.ply");
-    std::fs::write(&inf, "ply\nformat ascii 1.0\nelement vertex 1\nproperty float x\nproperty float y\nproperty float z\nend_header\n0 inf 0\n").unwrap();
+    let mut binary = b"ply\nformat binary_little_endian 1.0\nelement vertex 1\nproperty float x\nproperty float y\nproperty float z\nend_header\n".to_vec();
+    for v in [0.0f32, f32::INFINITY, 0.0] {
+        binary.extend_from_slice(&v.to_le_bytes());
+    }
+    std::fs::write(&inf, binary).unwrap();
+    let bad_text = dir.join("text.ply");
+    std::fs::write(&bad_text, "ply\nformat ascii 1.0\nelement vertex 1\nproperty float x\nproperty float y\nproperty float z\nend_header\n0 x 0\n").unwrap();
     let truncated = dir.join("truncated.npy");
     let bytes = std::fs::read(&good).unwrap();
     std::fs::write(&truncated, &bytes[..bytes.len() - 7]).unwrap();
@@ -119,6 +125,7 @@ fn bad_files_fail_with_the_file_named() {
         (&shape, "(N, 3)"),
         (&empty, "empty"),
         (&inf, "non-finite"),
+        (&bad_text, "Line 8"),
         (&truncated, "truncated"),
         (&missing, "No such file"),
     ] {

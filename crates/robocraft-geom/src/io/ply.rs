@@ -1,7 +1,16 @@
-//! Stanford `.ply` point clouds: ASCII and binary little-endian, x y z with optional colour
-//! (`red green blue`) and normals (`nx ny nz`). Other elements (faces) are skipped on reading.
+//! Stanford `.ply` point clouds through `ply-rs-bw`: ASCII and binary, x y z with optional
+//! colour (`red green blue`) and normals (`nx ny nz`). Other elements (faces) are skipped on
+//! reading.
 
+use std::io::BufReader;
 use std::path::Path;
+
+use ply_rs_bw::parser::{Parser, Reader};
+use ply_rs_bw::ply::{
+    Addable, ElementDef, Encoding, Ply, Property, PropertyAccess, PropertyAccessResult,
+    PropertyDef, PropertyType, ScalarType,
+};
+use ply_rs_bw::writer::Writer;
 
 use crate::error::{GeomError, Result};
 use crate::io::atomic::write_atomic;
@@ -27,83 +36,65 @@ pub enum PlyEncoding {
     BinaryLittleEndian,
 }
 
-#[derive(Clone, Copy, Debug, PartialEq)]
-enum Scalar {
-    I8,
-    U8,
-    I16,
-    U16,
-    I32,
-    U32,
-    F32,
-    F64,
+/// One vertex as read or written: position, normal, colour (as stored, any scalar type).
+#[derive(Default)]
+struct Vertex {
+    position: [f32; 3],
+    normal: [f32; 3],
+    color: [f64; 3],
 }
 
-impl Scalar {
-    fn parse(name: &str) -> Option<Scalar> {
-        Some(match name {
-            "char" | "int8" => Scalar::I8,
-            "uchar" | "uint8" => Scalar::U8,
-            "short" | "int16" => Scalar::I16,
-            "ushort" | "uint16" => Scalar::U16,
-            "int" | "int32" => Scalar::I32,
-            "uint" | "uint32" => Scalar::U32,
-            "float" | "float32" => Scalar::F32,
-            "double" | "float64" => Scalar::F64,
-            _ => return None,
-        })
+const POSITION: [&str; 3] = ["x", "y", "z"];
+const NORMAL: [&str; 3] = ["nx", "ny", "nz"];
+const COLOR: [&str; 3] = ["red", "green", "blue"];
+
+fn slot(names: &[&str; 3], key: &str) -> Option<usize> {
+    names.iter().position(|n| *n == key)
+}
+
+impl PropertyAccess for Vertex {
+    fn new() -> Self {
+        Vertex::default()
     }
 
-    fn size(self) -> usize {
-        match self {
-            Scalar::I8 | Scalar::U8 => 1,
-            Scalar::I16 | Scalar::U16 => 2,
-            Scalar::I32 | Scalar::U32 | Scalar::F32 => 4,
-            Scalar::F64 => 8,
+    fn set_property(&mut self, key: &str, property: Property) -> PropertyAccessResult {
+        let value = match &property {
+            Property::Double(v) => Some(*v),
+            other => other.to_f32_lossy().map(f64::from),
+        };
+        let Some(value) = value else {
+            return PropertyAccessResult::Ignored;
+        };
+        if let Some(i) = slot(&POSITION, key) {
+            self.position[i] = value as f32;
+        } else if let Some(i) = slot(&NORMAL, key) {
+            self.normal[i] = value as f32;
+        } else if let Some(i) = slot(&COLOR, key) {
+            self.color[i] = value;
+        } else {
+            return PropertyAccessResult::Ignored;
         }
+        PropertyAccessResult::Set
     }
 
-    fn read(self, b: &[u8], big: bool) -> f64 {
-        macro_rules! num {
-            ($t:ty, $n:expr) => {{
-                let a: [u8; $n] = b[..$n].try_into().expect("sized");
-                (if big {
-                    <$t>::from_be_bytes(a)
-                } else {
-                    <$t>::from_le_bytes(a)
-                }) as f64
-            }};
-        }
-        match self {
-            Scalar::I8 => b[0] as i8 as f64,
-            Scalar::U8 => b[0] as f64,
-            Scalar::I16 => num!(i16, 2),
-            Scalar::U16 => num!(u16, 2),
-            Scalar::I32 => num!(i32, 4),
-            Scalar::U32 => num!(u32, 4),
-            Scalar::F32 => num!(f32, 4),
-            Scalar::F64 => num!(f64, 8),
-        }
+    fn get_float(&self, key: &str) -> Option<f32> {
+        slot(&POSITION, key)
+            .map(|i| self.position[i])
+            .or_else(|| slot(&NORMAL, key).map(|i| self.normal[i]))
+    }
+
+    fn get_uchar(&self, key: &str) -> Option<u8> {
+        slot(&COLOR, key).map(|i| self.color[i] as u8)
     }
 }
 
-#[derive(Debug)]
-enum Property {
-    Scalar(String, Scalar),
-    List(Scalar, Scalar),
-}
+/// An element read only to be passed over.
+struct Skipped;
 
-#[derive(Debug)]
-struct Element {
-    name: String,
-    count: usize,
-    properties: Vec<Property>,
-}
-
-#[derive(Clone, Copy, PartialEq)]
-enum Format {
-    Ascii,
-    Binary { big: bool },
+impl PropertyAccess for Skipped {
+    fn new() -> Self {
+        Skipped
+    }
 }
 
 /// Reads a `.ply` point cloud (the `vertex` element).
@@ -114,282 +105,122 @@ pub fn read_ply(path: &Path) -> Result<PlyCloud> {
 
 /// Writes a `.ply` point cloud, atomically.
 pub fn write_ply(path: &Path, cloud: &PlyCloud, encoding: PlyEncoding) -> Result<()> {
+    let bytes = encode_ply(cloud, encoding).map_err(|reason| GeomError::format(path, reason))?;
+    write_atomic(path, &bytes)
+}
+
+/// Encodes a cloud as `.ply` bytes; colours or normals that do not match the points are an error.
+pub fn encode_ply(cloud: &PlyCloud, encoding: PlyEncoding) -> std::result::Result<Vec<u8>, String> {
     let n = cloud.points.len();
     if cloud.colors.as_ref().is_some_and(|c| c.len() != n)
         || cloud.normals.as_ref().is_some_and(|c| c.len() != n)
     {
-        return Err(GeomError::format(
-            path,
-            "colours or normals do not match the point count",
-        ));
+        return Err("colours or normals do not match the point count".into());
     }
-    write_atomic(path, &encode_ply(cloud, encoding))
-}
-
-/// Encodes a cloud as `.ply` bytes.
-pub fn encode_ply(cloud: &PlyCloud, encoding: PlyEncoding) -> Vec<u8> {
-    let mut header = String::from("ply\n");
-    header.push_str(match encoding {
-        PlyEncoding::Ascii => "format ascii 1.0\n",
-        PlyEncoding::BinaryLittleEndian => "format binary_little_endian 1.0\n",
-    });
-    header.push_str("comment written by robocraft (metres, world frame)\n");
-    header.push_str(&format!("element vertex {}\n", cloud.points.len()));
-    header.push_str("property float x\nproperty float y\nproperty float z\n");
+    let mut ply = Ply::<Vertex>::new();
+    ply.header.encoding = match encoding {
+        PlyEncoding::Ascii => Encoding::Ascii,
+        PlyEncoding::BinaryLittleEndian => Encoding::BinaryLittleEndian,
+    };
+    ply.header
+        .comments
+        .push("written by robocraft (metres, world frame)".into());
+    let mut vertex = ElementDef::new("vertex".into());
+    let mut add = |names: &[&str; 3], ty: ScalarType| {
+        for name in names {
+            let ty = PropertyType::Scalar(ty.clone());
+            vertex
+                .properties
+                .add(PropertyDef::new(name.to_string(), ty));
+        }
+    };
+    add(&POSITION, ScalarType::Float);
     if cloud.normals.is_some() {
-        header.push_str("property float nx\nproperty float ny\nproperty float nz\n");
+        add(&NORMAL, ScalarType::Float);
     }
     if cloud.colors.is_some() {
-        header.push_str("property uchar red\nproperty uchar green\nproperty uchar blue\n");
+        add(&COLOR, ScalarType::UChar);
     }
-    header.push_str("end_header\n");
-    let mut out = header.into_bytes();
-    for (i, p) in cloud.points.iter().enumerate() {
-        let normal = cloud.normals.as_ref().map(|n| n[i]);
-        let color = cloud.colors.as_ref().map(|c| c[i]);
-        match encoding {
-            PlyEncoding::Ascii => {
-                // `{}` prints the shortest text that reads back to the same f32.
-                let mut line = format!("{} {} {}", p[0], p[1], p[2]);
-                if let Some(n) = normal {
-                    line.push_str(&format!(" {} {} {}", n[0], n[1], n[2]));
-                }
-                if let Some(c) = color {
-                    line.push_str(&format!(" {} {} {}", c[0], c[1], c[2]));
-                }
-                line.push('\n');
-                out.extend_from_slice(line.as_bytes());
-            }
-            PlyEncoding::BinaryLittleEndian => {
-                for v in p {
-                    out.extend_from_slice(&v.to_le_bytes());
-                }
-                if let Some(n) = normal {
-                    for v in n {
-                        out.extend_from_slice(&v.to_le_bytes());
-                    }
-                }
-                if let Some(c) = color {
-                    out.extend_from_slice(&c);
-                }
-            }
-        }
-    }
-    out
+    vertex.count = n;
+    ply.header.elements.add(vertex);
+    let rows = cloud
+        .points
+        .iter()
+        .enumerate()
+        .map(|(i, p)| Vertex {
+            position: *p,
+            normal: cloud.normals.as_ref().map_or([0.0; 3], |v| v[i]),
+            color: cloud
+                .colors
+                .as_ref()
+                .map_or([0.0; 3], |c| c[i].map(f64::from)),
+        })
+        .collect();
+    ply.payload.insert("vertex".into(), rows);
+    let mut out = Vec::new();
+    Writer::new()
+        .write_ply_unchecked(&mut out, &ply)
+        .map_err(|e| e.to_string())?;
+    Ok(out)
+}
+
+/// `ply-rs-bw`'s message (the line, what was expected, the text there) without the grammar's
+/// internal dump that follows it.
+fn ply_error(e: impl std::fmt::Display) -> String {
+    // The quoted line keeps its line break inside the quotes.
+    let text = e.to_string().replace("\n'", "'");
+    let head = text.split("\n\tError:").next().unwrap_or(&text);
+    head.split('\n')
+        .map(str::trim)
+        .filter(|l| !l.is_empty())
+        .collect::<Vec<_>>()
+        .join(" ")
 }
 
 /// Parses `.ply` bytes; the error says what is wrong, the caller adds the file name.
 pub fn parse_ply(bytes: &[u8]) -> std::result::Result<PlyCloud, String> {
-    let end = find_subslice(bytes, b"end_header").ok_or("not a .ply file: no end_header")?;
-    let mut body_start = end + b"end_header".len();
-    if bytes.get(body_start) == Some(&b'\r') {
-        body_start += 1;
-    }
-    if bytes.get(body_start) == Some(&b'\n') {
-        body_start += 1;
-    }
-    let header = std::str::from_utf8(&bytes[..end]).map_err(|_| "the .ply header is not text")?;
-    let mut lines = header.lines().map(str::trim);
-    if lines.next() != Some("ply") {
-        return Err("not a .ply file: it does not start with 'ply'".into());
-    }
-    let mut format = None;
-    let mut elements: Vec<Element> = Vec::new();
-    for line in lines {
-        let words: Vec<&str> = line.split_whitespace().collect();
-        match words.as_slice() {
-            ["format", "ascii", _] => format = Some(Format::Ascii),
-            ["format", "binary_little_endian", _] => format = Some(Format::Binary { big: false }),
-            ["format", "binary_big_endian", _] => format = Some(Format::Binary { big: true }),
-            ["format", ..] => return Err(format!("unknown .ply format line '{line}'")),
-            ["element", name, count] => elements.push(Element {
-                name: name.to_string(),
-                count: count
-                    .parse()
-                    .map_err(|_| format!("bad element count in '{line}'"))?,
-                properties: Vec::new(),
-            }),
-            ["property", "list", count_type, item_type, _name] => {
-                let element = elements.last_mut().ok_or("property before any element")?;
-                let c =
-                    Scalar::parse(count_type).ok_or_else(|| format!("unknown type in '{line}'"))?;
-                let i =
-                    Scalar::parse(item_type).ok_or_else(|| format!("unknown type in '{line}'"))?;
-                element.properties.push(Property::List(c, i));
-            }
-            ["property", ty, name] => {
-                let element = elements.last_mut().ok_or("property before any element")?;
-                let s = Scalar::parse(ty).ok_or_else(|| format!("unknown type in '{line}'"))?;
-                element
-                    .properties
-                    .push(Property::Scalar(name.to_string(), s));
-            }
-            ["comment", ..] | ["obj_info", ..] | [] => {}
-            _ => return Err(format!("unexpected .ply header line '{line}'")),
-        }
-    }
-    let format = format.ok_or("the .ply header has no format line")?;
-    let vertex_at = elements
-        .iter()
-        .position(|e| e.name == "vertex")
+    let mut reader = Reader::new(BufReader::new(bytes));
+    let vertex_parser = Parser::<Vertex>::new();
+    let header = vertex_parser.read_header(&mut reader).map_err(ply_error)?;
+    let vertex = header
+        .elements
+        .get("vertex")
         .ok_or("the .ply file has no vertex element")?;
-    let vertex = &elements[vertex_at];
-    let column = |name: &str| {
-        vertex
-            .properties
-            .iter()
-            .position(|p| matches!(p, Property::Scalar(n, _) if n == name))
-    };
-    let xyz = [column("x"), column("y"), column("z")];
-    let [Some(cx), Some(cy), Some(cz)] = xyz else {
+    let has = |names: &[&str; 3]| names.iter().all(|n| vertex.properties.contains_key(*n));
+    if !has(&POSITION) {
         return Err("the vertex element lacks x, y or z".into());
-    };
-    let normal_cols = [column("nx"), column("ny"), column("nz")];
-    let color_cols = [column("red"), column("green"), column("blue")];
-    let has_normals = normal_cols.iter().all(Option::is_some);
-    let has_colors = color_cols.iter().all(Option::is_some);
-
-    let mut reader = BodyReader::new(&bytes[body_start..], format);
-    for element in &elements[..vertex_at] {
-        for _ in 0..element.count {
-            reader.skip_row(&element.properties)?;
-        }
     }
-    let n = vertex.count;
-    let mut points = Vec::with_capacity(n);
-    let mut normals = Vec::with_capacity(if has_normals { n } else { 0 });
-    let mut colors = Vec::with_capacity(if has_colors { n } else { 0 });
-    let mut row = Vec::with_capacity(vertex.properties.len());
-    for i in 0..n {
-        row.clear();
-        reader
-            .read_row(&vertex.properties, &mut row)
-            .map_err(|e| format!("vertex {i}: {e}"))?;
-        points.push([row[cx] as f32, row[cy] as f32, row[cz] as f32]);
-        if has_normals {
-            normals.push(normal_cols.map(|c| row[c.expect("checked")] as f32));
+    let (has_normals, has_colors) = (has(&NORMAL), has(&COLOR));
+    // Colours stored as floats are in [0, 1].
+    let color_scale = match vertex.properties.get("red").map(|p| &p.data_type) {
+        Some(PropertyType::Scalar(ScalarType::Float | ScalarType::Double)) => 255.0,
+        _ => 1.0,
+    };
+    let skip_parser = Parser::<Skipped>::new();
+    let mut rows = Vec::new();
+    for element in header.elements.values() {
+        if element.name == "vertex" {
+            rows = vertex_parser
+                .read_payload_for_element(&mut reader, element, &header)
+                .map_err(ply_error)?;
+            break;
         }
-        if has_colors {
-            colors.push(color_cols.map(|c| {
-                let v = row[c.expect("checked")];
-                // Colours stored as floats are in [0, 1].
-                let v = if matches!(
-                    vertex.properties[c.expect("checked")],
-                    Property::Scalar(_, Scalar::F32 | Scalar::F64)
-                ) {
-                    v * 255.0
-                } else {
-                    v
-                };
-                v.round().clamp(0.0, 255.0) as u8
-            }));
-        }
+        skip_parser
+            .read_payload_for_element(&mut reader, element, &header)
+            .map_err(ply_error)?;
     }
     Ok(PlyCloud {
-        points: Points::new(points),
-        colors: has_colors.then_some(colors),
-        normals: has_normals.then_some(normals),
+        points: Points::new(rows.iter().map(|v| v.position).collect()),
+        colors: has_colors.then(|| {
+            rows.iter()
+                .map(|v| {
+                    v.color
+                        .map(|c| (c * color_scale).round().clamp(0.0, 255.0) as u8)
+                })
+                .collect()
+        }),
+        normals: has_normals.then(|| rows.iter().map(|v| v.normal).collect()),
     })
-}
-
-struct BodyReader<'a> {
-    bytes: &'a [u8],
-    at: usize,
-    format: Format,
-}
-
-impl<'a> BodyReader<'a> {
-    fn new(bytes: &'a [u8], format: Format) -> Self {
-        BodyReader {
-            bytes,
-            at: 0,
-            format,
-        }
-    }
-
-    fn next_line(&mut self) -> std::result::Result<&'a str, String> {
-        loop {
-            if self.at >= self.bytes.len() {
-                return Err("truncated: the file ends before all elements are read".into());
-            }
-            let rest = &self.bytes[self.at..];
-            let len = rest.iter().position(|&b| b == b'\n').unwrap_or(rest.len());
-            self.at += len + 1;
-            let line = std::str::from_utf8(&rest[..len]).map_err(|_| "non-text ASCII body")?;
-            if !line.trim().is_empty() {
-                return Ok(line);
-            }
-        }
-    }
-
-    fn scalar(&mut self, s: Scalar, big: bool) -> std::result::Result<f64, String> {
-        let size = s.size();
-        if self.at + size > self.bytes.len() {
-            return Err("truncated: the file ends before all elements are read".into());
-        }
-        let v = s.read(&self.bytes[self.at..], big);
-        self.at += size;
-        Ok(v)
-    }
-
-    fn read_row(
-        &mut self,
-        props: &[Property],
-        row: &mut Vec<f64>,
-    ) -> std::result::Result<(), String> {
-        match self.format {
-            Format::Ascii => {
-                let line = self.next_line()?;
-                let mut words = line.split_whitespace();
-                for p in props {
-                    let mut next = || -> std::result::Result<f64, String> {
-                        let w = words.next().ok_or("too few values on a line")?;
-                        w.parse::<f64>()
-                            .map_err(|_| format!("'{w}' is not a number"))
-                    };
-                    match p {
-                        Property::Scalar(..) => row.push(next()?),
-                        Property::List(..) => {
-                            let count = next()? as usize;
-                            for _ in 0..count {
-                                next()?;
-                            }
-                            row.push(f64::NAN);
-                        }
-                    }
-                }
-            }
-            Format::Binary { big } => {
-                for p in props {
-                    match p {
-                        Property::Scalar(_, s) => {
-                            let v = self.scalar(*s, big)?;
-                            row.push(v);
-                        }
-                        Property::List(c, item) => {
-                            let count = self.scalar(*c, big)? as usize;
-                            let skip = count * item.size();
-                            if self.at + skip > self.bytes.len() {
-                                return Err("truncated list property".into());
-                            }
-                            self.at += skip;
-                            row.push(f64::NAN);
-                        }
-                    }
-                }
-            }
-        }
-        Ok(())
-    }
-
-    fn skip_row(&mut self, props: &[Property]) -> std::result::Result<(), String> {
-        let mut scratch = Vec::new();
-        self.read_row(props, &mut scratch)
-    }
-}
-
-fn find_subslice(hay: &[u8], needle: &[u8]) -> Option<usize> {
-    hay.windows(needle.len()).position(|w| w == needle)
 }
 
 #[cfg(test)]
@@ -407,7 +238,7 @@ mod tests {
     #[test]
     fn both_encodings_round_trip_with_attributes() {
         for enc in [PlyEncoding::Ascii, PlyEncoding::BinaryLittleEndian] {
-            let back = parse_ply(&encode_ply(&cloud(), enc)).unwrap();
+            let back = parse_ply(&encode_ply(&cloud(), enc).unwrap()).unwrap();
             assert_eq!(back, cloud(), "{enc:?}");
         }
     }
@@ -425,8 +256,19 @@ mod tests {
 
     #[test]
     fn truncated_binary_is_an_error() {
-        let mut bytes = encode_ply(&cloud(), PlyEncoding::BinaryLittleEndian);
+        let mut bytes = encode_ply(&cloud(), PlyEncoding::BinaryLittleEndian).unwrap();
         bytes.truncate(bytes.len() - 5);
-        assert!(parse_ply(&bytes).unwrap_err().contains("truncated"));
+        let err = parse_ply(&bytes).unwrap_err();
+        assert!(err.contains("end of file"), "{err}");
+        assert!(err.contains("vertex"), "{err}");
+        assert!(!err.contains('\n'), "{err}");
+        let text = "ply\nformat ascii 1.0\nelement vertex 1\nproperty float x\nproperty float y\n\
+                    property float z\nend_header\nabc 1 2\n";
+        let err = parse_ply(text.as_bytes()).unwrap_err();
+        assert!(
+            err.starts_with("Line 8:") && err.contains("'abc 1 2'"),
+            "{err}"
+        );
+        assert!(!err.contains("ParseError"), "{err}");
     }
 }
