@@ -5,7 +5,7 @@
 //! particle spacing apart in Chamfer distance even when both are exact (measured: a perfect
 //! uniform sampling of the default block, reduced by FPS, scores CD 1.02 s and EMD 0.56 s
 //! against the simulator's tracked particles). We allow 25 % over that for CD, and hold EMD to
-//! the 0.85 s.
+//! the perception target of 0.85 s.
 
 use nalgebra::Vector3;
 use robocraft_geom::metrics::{chamfer, emd};

@@ -16,6 +16,9 @@ use crate::objective::{
 };
 use crate::planners::{PlanOutcome, Planner, PlannerConfig};
 
+/// Mixed into the plan's seed for the wider search, so that it samples other plans.
+const WIDER_SEED: u64 = 0x5769_6465_7253_6561;
+
 /// Settings of the closed loop. `Default` is the paper's: a look-ahead of 2 grips, at most 5.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
@@ -34,6 +37,9 @@ pub struct MpcConfig {
     /// benchmark, 1 % skipped a third of the grips, and the scores came out a little better
     /// (BENCHMARKS.md).
     pub min_gain: f64,
+    /// Before the gain rule stops the loop, plan once more with this many times the budget
+    /// (and another seed), and stop only if that plan gains no more; 1 stops at once.
+    pub wider_budget: f64,
     /// The shape cost.
     pub weights: CostWeights,
     /// Where grips may go.
@@ -47,6 +53,7 @@ impl Default for MpcConfig {
             max_grips: 5,
             stop_cost_spacings: 0.75,
             min_gain: 0.01,
+            wider_budget: 4.0,
             weights: CostWeights::default(),
             action_space: ActionSpace::default(),
         }
@@ -147,6 +154,12 @@ impl Mpc<'_> {
                 self.config.min_gain
             )));
         }
+        if !(self.config.wider_budget >= 1.0 && self.config.wider_budget.is_finite()) {
+            return Err(PlannerError::Config(format!(
+                "wider_budget: the wider search's factor of the budget is at least 1, not {}",
+                self.config.wider_budget
+            )));
+        }
         self.config
             .action_space
             .validate(world.scene().gripper.opening)?;
@@ -181,32 +194,32 @@ impl Mpc<'_> {
                 ..self.planner.clone()
             };
             let t0 = Instant::now();
-            let (outcome, predicted): (PlanOutcome, Vec<[f32; 3]>) = match &self.plan_with {
-                PlanWith::Model(model) => plan_and_predict(&planner, &bounds, horizon, |h| {
-                    ModelObjective::new(model, &observed, target, h, self.config.weights)
-                })?,
-                PlanWith::Ensemble(models, combine) => {
-                    plan_and_predict(&planner, &bounds, horizon, |h| {
-                        let w = self.config.weights;
-                        EnsembleObjective::new(models, &observed, target, h, w, *combine)
-                    })?
+            let (mut outcome, mut predicted) =
+                self.plan(&planner, &*world, &observed, target, &bounds, horizon)?;
+            // The random baseline's plans have no cost, and it always grips.
+            let gain = self.config.min_gain;
+            let no_gain =
+                |o: &PlanOutcome| gain > 0.0 && o.cost.is_finite() && o.cost > (1.0 - gain) * now;
+            if no_gain(&outcome) && self.config.wider_budget > 1.0 {
+                let wider = PlannerConfig {
+                    budget: planner.budget * self.config.wider_budget,
+                    seed: planner.seed ^ WIDER_SEED,
+                    ..planner.clone()
+                };
+                let (better, better_predicted) =
+                    self.plan(&wider, &*world, &observed, target, &bounds, horizon)?;
+                tracing::info!(
+                    grip = g,
+                    budget = wider.budget,
+                    cost_spacings = better.cost / self.spacing,
+                    "no gain at the budget; searched wider"
+                );
+                let spent = outcome.spent + better.spent;
+                if better.cost < outcome.cost {
+                    (outcome, predicted) = (better, better_predicted);
                 }
-                PlanWith::Simulator => {
-                    let sim = world.simulator().ok_or_else(|| {
-                        PlannerError::Config(
-                            "planning through the simulator needs a simulated environment".into(),
-                        )
-                    })?;
-                    let mut objective =
-                        SimObjective::new(sim, target, horizon, self.config.weights);
-                    // The simulator's prediction is the execution itself: none is stored.
-                    (planner.plan(&mut objective, &bounds)?, Vec::new())
-                }
-                PlanWith::Nothing => {
-                    let mut objective = NoObjective { horizon };
-                    (planner.plan(&mut objective, &bounds)?, Vec::new())
-                }
-            };
+                outcome.spent = spent;
+            }
             let plan_seconds = t0.elapsed().as_secs_f64();
             let grip = outcome.plan[0];
             tracing::info!(
@@ -217,9 +230,7 @@ impl Mpc<'_> {
                 "planned {:?}",
                 grip
             );
-            // The random baseline's plans have no cost, and it always grips.
-            let gain = self.config.min_gain;
-            if gain > 0.0 && outcome.cost.is_finite() && outcome.cost > (1.0 - gain) * now {
+            if no_gain(&outcome) {
                 stopped = format!(
                     "no plan is predicted to lower the cost {:.3} spacings by {} % (the best: \
                      {:.3})",
@@ -257,6 +268,45 @@ impl Mpc<'_> {
             steps,
             stopped,
         })
+    }
+}
+
+impl Mpc<'_> {
+    /// One plan of `horizon` grips from `observed`, and the first grip's predicted result.
+    fn plan(
+        &self,
+        planner: &PlannerConfig,
+        world: &dyn Environment,
+        observed: &[[f32; 3]],
+        target: &[[f32; 3]],
+        bounds: &Bounds,
+        horizon: usize,
+    ) -> Result<(PlanOutcome, Vec<[f32; 3]>)> {
+        match &self.plan_with {
+            PlanWith::Model(model) => plan_and_predict(planner, bounds, horizon, |h| {
+                ModelObjective::new(model, observed, target, h, self.config.weights)
+            }),
+            PlanWith::Ensemble(models, combine) => {
+                plan_and_predict(planner, bounds, horizon, |h| {
+                    let w = self.config.weights;
+                    EnsembleObjective::new(models, observed, target, h, w, *combine)
+                })
+            }
+            PlanWith::Simulator => {
+                let sim = world.simulator().ok_or_else(|| {
+                    PlannerError::Config(
+                        "planning through the simulator needs a simulated environment".into(),
+                    )
+                })?;
+                let mut objective = SimObjective::new(sim, target, horizon, self.config.weights);
+                // The simulator's prediction is the execution itself: none is stored.
+                Ok((planner.plan(&mut objective, bounds)?, Vec::new()))
+            }
+            PlanWith::Nothing => {
+                let mut objective = NoObjective { horizon };
+                Ok((planner.plan(&mut objective, bounds)?, Vec::new()))
+            }
+        }
     }
 }
 

@@ -538,6 +538,63 @@ fn the_loop_grips_only_where_the_model_predicts_a_gain() {
     assert!(err.to_string().contains("minimum gain"), "{err}");
 }
 
+/// Where the budget finds no plan with the gain asked for, a search four times wider runs
+/// before the loop stops; with the factor 1 it stops at once.
+#[test]
+fn the_loop_searches_wider_before_it_stops() {
+    let scene = Scene::default();
+    let model = fixture_model();
+    let target = robocraft_shapes::build_target("C", &robocraft_shapes::TargetParams::default())
+        .unwrap()
+        .points;
+    let spacing = (0.06f64 * 0.06 * 0.025 / 300.0).cbrt();
+    let run = |min_gain: f64, wider_budget: f64| {
+        let mpc = Mpc {
+            config: MpcConfig {
+                horizon: 1,
+                max_grips: 1,
+                min_gain,
+                wider_budget,
+                ..MpcConfig::default()
+            },
+            planner: PlannerConfig {
+                budget: 4.0,
+                ..PlannerConfig::default()
+            },
+            plan_with: PlanWith::Model(&model),
+            spacing,
+        };
+        let mut world = World::new(&scene, Observe::Gt, 300, 0).unwrap();
+        mpc.run(&mut world, &target, &mut |_| {}).unwrap()
+    };
+    // The gain the budget's best plan just misses.
+    let plain = run(0.0, 1.0);
+    let step = &plain.steps[0];
+    assert!(step.spent <= 4.0 + 1e-9, "{}", step.spent);
+    let missed = (1.0 - step.planned_cost / step.observed_cost + 1e-4).max(1e-3);
+    assert!(missed < 1.0, "{missed}");
+    let stopped = run(missed, 1.0);
+    assert!(stopped.steps.is_empty(), "{}", stopped.stopped);
+    assert!(stopped.stopped.starts_with("no plan is predicted"));
+    let wider = run(missed, 4.0);
+    assert_eq!(wider.steps.len(), 1, "{}", wider.stopped);
+    let step = &wider.steps[0];
+    assert!(step.spent > 4.0, "the wider search spent {}", step.spent);
+    assert!(step.planned_cost <= (1.0 - missed) * step.observed_cost);
+    let mpc = Mpc {
+        config: MpcConfig {
+            wider_budget: 0.5,
+            ..MpcConfig::default()
+        },
+        planner: PlannerConfig::default(),
+        plan_with: PlanWith::Model(&model),
+        spacing,
+    };
+    let mut world = World::new(&scene, Observe::Gt, 300, 0).unwrap();
+    let err = mpc.run(&mut world, &target, &mut |_| {}).unwrap_err();
+    assert!(err.to_string().contains("wider_budget"), "{err}");
+}
+
 /// The sim-in-the-loop objective on a known simulated grip: only `d` is free, and the best of
 /// four simulated gaps is the one nearest the known gap.
 #[test]

@@ -93,6 +93,10 @@ pub struct ShapeSettings {
     /// (0: always grip, as the paper does).
     #[arg(long, default_value_t = MpcConfig::default().min_gain)]
     pub min_gain: f64,
+    /// Before `--min-gain` stops the loop, plan once more with this many times the budget, and
+    /// stop only if that finds no gain either (1: stop at once).
+    #[arg(long, default_value_t = MpcConfig::default().wider_budget)]
+    pub wider_budget: f64,
     /// Where grips may go: auto (the policy the model's training data was collected with,
     /// shaping where there is no model), centred (the paper's: centres within 1.5 cm of the
     /// centroid, gaps 1.5–4.5 cm) or shaping (centres anywhere over the footprint and 1 cm past
@@ -308,6 +312,7 @@ impl Shaper {
             max_grips: settings.max_grips,
             stop_cost_spacings: settings.stop,
             min_gain: settings.min_gain,
+            wider_budget: settings.wider_budget,
             action_space,
             ..MpcConfig::default()
         };
