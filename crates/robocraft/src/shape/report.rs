@@ -121,6 +121,9 @@ pub struct ShapeReport {
     pub(crate) ensemble: Option<Combine>,
     pub(crate) budget: f64,
     pub(crate) horizon: usize,
+    /// The gain a plan had to promise, and the factor of the wider search before stopping.
+    pub(crate) min_gain: f64,
+    pub(crate) wider_budget: f64,
     /// Where grips could go.
     pub(crate) action_space: ActionSpace,
     pub(crate) spacing: f64,
@@ -206,6 +209,8 @@ impl ShapeReport {
             ensemble: (shaper.models.len() > 1).then_some(shaper.combine),
             budget: shaper.planner.budget,
             horizon: shaper.mpc.horizon,
+            min_gain: shaper.mpc.min_gain,
+            wider_budget: shaper.mpc.wider_budget,
             action_space: shaper.mpc.action_space.clone(),
             spacing: s,
             cd: f.cd,
