@@ -9,8 +9,8 @@ use robocraft_dynamics::load_model;
 use robocraft_geom::ops::farthest_point_sampling;
 use robocraft_planner::{
     grip_of, ActionSpace, Bounds, Combine, CostWeights, EnsembleObjective, ModelObjective, Mpc,
-    MpcConfig, Objective, Plan, PlanWith, Planner, PlannerConfig, PlannerKind, PlanningModel,
-    Result, Scores, SimObjective,
+    MpcConfig, MpcResult, Objective, Plan, PlanWith, Planner, PlannerConfig, PlannerKind,
+    PlanningModel, Result, Scores, SimObjective,
 };
 use robocraft_sim::{Scene, Simulator};
 use robocraft_world::{Observe, World};
@@ -483,6 +483,31 @@ fn direct_plan_gradients_match_burn_over_two_grips() {
     }
 }
 
+/// One grip of the closed loop toward the `C` from the default block, planned with a budget of
+/// 4 rollouts through the fixture model; the gain rule and the wider search as given.
+fn one_grip_toward_c(model: &PlanningModel, min_gain: f64, wider_budget: f64) -> MpcResult {
+    let target = robocraft_shapes::build_target("C", &robocraft_shapes::TargetParams::default())
+        .unwrap()
+        .points;
+    let mpc = Mpc {
+        config: MpcConfig {
+            horizon: 1,
+            max_grips: 1,
+            min_gain,
+            wider_budget,
+            ..MpcConfig::default()
+        },
+        planner: PlannerConfig {
+            budget: 4.0,
+            ..PlannerConfig::default()
+        },
+        plan_with: PlanWith::Model(model),
+        spacing: (0.06f64 * 0.06 * 0.025 / 300.0).cbrt(),
+    };
+    let mut world = World::new(&Scene::default(), Observe::Gt, 300, 0).unwrap();
+    mpc.run(&mut world, &target, &mut |_| {}).unwrap()
+}
+
 /// The closed loop grips only where the model predicts the gain asked for: no plan can lower
 /// the cost by 99 %, while with no gain asked it grips, and the step records both costs.
 #[test]
@@ -493,24 +518,7 @@ fn the_loop_grips_only_where_the_model_predicts_a_gain() {
         .unwrap()
         .points;
     let spacing = (0.06f64 * 0.06 * 0.025 / 300.0).cbrt();
-    let run = |min_gain: f64| {
-        let mpc = Mpc {
-            config: MpcConfig {
-                horizon: 1,
-                max_grips: 1,
-                min_gain,
-                ..MpcConfig::default()
-            },
-            planner: PlannerConfig {
-                budget: 4.0,
-                ..PlannerConfig::default()
-            },
-            plan_with: PlanWith::Model(&model),
-            spacing,
-        };
-        let mut world = World::new(&scene, Observe::Gt, 300, 0).unwrap();
-        mpc.run(&mut world, &target, &mut |_| {}).unwrap()
-    };
+    let run = |min_gain: f64| one_grip_toward_c(&model, min_gain, 1.0);
     let held = run(0.99);
     assert!(held.steps.is_empty());
     assert!(
@@ -548,25 +556,7 @@ fn the_loop_searches_wider_before_it_stops() {
         .unwrap()
         .points;
     let spacing = (0.06f64 * 0.06 * 0.025 / 300.0).cbrt();
-    let run = |min_gain: f64, wider_budget: f64| {
-        let mpc = Mpc {
-            config: MpcConfig {
-                horizon: 1,
-                max_grips: 1,
-                min_gain,
-                wider_budget,
-                ..MpcConfig::default()
-            },
-            planner: PlannerConfig {
-                budget: 4.0,
-                ..PlannerConfig::default()
-            },
-            plan_with: PlanWith::Model(&model),
-            spacing,
-        };
-        let mut world = World::new(&scene, Observe::Gt, 300, 0).unwrap();
-        mpc.run(&mut world, &target, &mut |_| {}).unwrap()
-    };
+    let run = |min_gain: f64, wider_budget: f64| one_grip_toward_c(&model, min_gain, wider_budget);
     // The gain the budget's best plan just misses.
     let plain = run(0.0, 1.0);
     let step = &plain.steps[0];
