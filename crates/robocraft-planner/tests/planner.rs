@@ -508,16 +508,28 @@ fn one_grip_toward_c(model: &PlanningModel, min_gain: f64, wider_budget: f64) ->
     mpc.run(&mut world, &target, &mut |_| {}).unwrap()
 }
 
+/// The message the loop refuses `config` with, before it plans anything.
+fn refusal(model: &PlanningModel, config: MpcConfig) -> String {
+    let target = robocraft_shapes::build_target("C", &robocraft_shapes::TargetParams::default())
+        .unwrap()
+        .points;
+    let mpc = Mpc {
+        config,
+        planner: PlannerConfig::default(),
+        plan_with: PlanWith::Model(model),
+        spacing: (0.06f64 * 0.06 * 0.025 / 300.0).cbrt(),
+    };
+    let mut world = World::new(&Scene::default(), Observe::Gt, 300, 0).unwrap();
+    mpc.run(&mut world, &target, &mut |_| {})
+        .unwrap_err()
+        .to_string()
+}
+
 /// The closed loop grips only where the model predicts the gain asked for: no plan can lower
 /// the cost by 99 %, while with no gain asked it grips, and the step records both costs.
 #[test]
 fn the_loop_grips_only_where_the_model_predicts_a_gain() {
-    let scene = Scene::default();
     let model = fixture_model();
-    let target = robocraft_shapes::build_target("C", &robocraft_shapes::TargetParams::default())
-        .unwrap()
-        .points;
-    let spacing = (0.06f64 * 0.06 * 0.025 / 300.0).cbrt();
     let run = |min_gain: f64| one_grip_toward_c(&model, min_gain, 1.0);
     let held = run(0.99);
     assert!(held.steps.is_empty());
@@ -532,30 +544,21 @@ fn the_loop_grips_only_where_the_model_predicts_a_gain() {
     let step = &gripped.steps[0];
     assert!(step.planned_cost.is_finite() && step.observed_cost > 0.0);
     assert!(step.planned_cost > 0.01 * step.observed_cost);
-    let mpc = Mpc {
-        config: MpcConfig {
+    let err = refusal(
+        &model,
+        MpcConfig {
             min_gain: 1.0,
             ..MpcConfig::default()
         },
-        planner: PlannerConfig::default(),
-        plan_with: PlanWith::Model(&model),
-        spacing,
-    };
-    let mut world = World::new(&scene, Observe::Gt, 300, 0).unwrap();
-    let err = mpc.run(&mut world, &target, &mut |_| {}).unwrap_err();
-    assert!(err.to_string().contains("minimum gain"), "{err}");
+    );
+    assert!(err.contains("minimum gain"), "{err}");
 }
 
 /// Where the budget finds no plan with the gain asked for, a search four times wider runs
 /// before the loop stops; with the factor 1 it stops at once.
 #[test]
 fn the_loop_searches_wider_before_it_stops() {
-    let scene = Scene::default();
     let model = fixture_model();
-    let target = robocraft_shapes::build_target("C", &robocraft_shapes::TargetParams::default())
-        .unwrap()
-        .points;
-    let spacing = (0.06f64 * 0.06 * 0.025 / 300.0).cbrt();
     let run = |min_gain: f64, wider_budget: f64| one_grip_toward_c(&model, min_gain, wider_budget);
     // The gain the budget's best plan just misses.
     let plain = run(0.0, 1.0);
@@ -571,18 +574,14 @@ fn the_loop_searches_wider_before_it_stops() {
     let step = &wider.steps[0];
     assert!(step.spent > 4.0, "the wider search spent {}", step.spent);
     assert!(step.planned_cost <= (1.0 - missed) * step.observed_cost);
-    let mpc = Mpc {
-        config: MpcConfig {
+    let err = refusal(
+        &model,
+        MpcConfig {
             wider_budget: 0.5,
             ..MpcConfig::default()
         },
-        planner: PlannerConfig::default(),
-        plan_with: PlanWith::Model(&model),
-        spacing,
-    };
-    let mut world = World::new(&scene, Observe::Gt, 300, 0).unwrap();
-    let err = mpc.run(&mut world, &target, &mut |_| {}).unwrap_err();
-    assert!(err.to_string().contains("wider_budget"), "{err}");
+    );
+    assert!(err.contains("wider_budget"), "{err}");
 }
 
 /// The sim-in-the-loop objective on a known simulated grip: only `d` is free, and the best of

@@ -97,7 +97,7 @@ impl Image {
     /// metres are converted, no reading (NaN, 0) is 0.
     pub fn depth_units(&self, scale: f32) -> Result<Vec<u16>, String> {
         let im = self;
-        let (w, h, step) = (im.width as usize, im.height as usize, im.step as usize);
+        let (w, h) = (im.width as usize, im.height as usize);
         let bpp = match im.encoding.as_str() {
             "16UC1" | "mono16" => 2,
             "32FC1" => 4,
@@ -107,15 +107,9 @@ impl Image {
                 ))
             }
         };
-        if step < w * bpp || im.data.len() < step * h {
-            return Err(format!(
-                "{} bytes for {w}x{h} pixels at {step} bytes a row",
-                im.data.len()
-            ));
-        }
         let mut out = Vec::with_capacity(w * h);
-        for row in im.data.chunks(step).take(h) {
-            for px in row[..w * bpp].chunks_exact(bpp) {
+        for row in im.pixel_rows(bpp)? {
+            for px in row.chunks_exact(bpp) {
                 out.push(if bpp == 2 {
                     let b = [px[0], px[1]];
                     if im.is_bigendian {
@@ -142,10 +136,31 @@ impl Image {
         Ok(out)
     }
 
+    /// Each row's pixel bytes (`width · bpp`, the row padding left out), once the data is
+    /// checked to hold `height` rows of `step` bytes.
+    fn pixel_rows(&self, bpp: usize) -> Result<impl Iterator<Item = &[u8]>, String> {
+        let (w, h, step) = (
+            self.width as usize,
+            self.height as usize,
+            self.step as usize,
+        );
+        if step == 0 || step < w * bpp || self.data.len() < step * h {
+            return Err(format!(
+                "{} bytes for {w}x{h} pixels at {step} bytes a row",
+                self.data.len()
+            ));
+        }
+        Ok(self
+            .data
+            .chunks(step)
+            .take(h)
+            .map(move |row| &row[..w * bpp]))
+    }
+
     /// The colour as 8-bit RGB.
     pub fn rgb(&self) -> Result<Vec<[u8; 3]>, String> {
         let im = self;
-        let (w, h, step) = (im.width as usize, im.height as usize, im.step as usize);
+        let (w, h) = (im.width as usize, im.height as usize);
         let (bpp, bgr) = match im.encoding.as_str() {
             "rgb8" => (3, false),
             "bgr8" => (3, true),
@@ -157,15 +172,9 @@ impl Image {
                 ))
             }
         };
-        if step < w * bpp || im.data.len() < step * h {
-            return Err(format!(
-                "{} bytes for {w}x{h} pixels at {step} bytes a row",
-                im.data.len()
-            ));
-        }
         let mut out = Vec::with_capacity(w * h);
-        for row in im.data.chunks(step).take(h) {
-            for px in row[..w * bpp].chunks_exact(bpp) {
+        for row in im.pixel_rows(bpp)? {
+            for px in row.chunks_exact(bpp) {
                 out.push(if bgr {
                     [px[2], px[1], px[0]]
                 } else {

@@ -1,7 +1,7 @@
 //! Line charts (training curves, error against horizon), drawn with `plotters`.
 
 use std::path::Path;
-use std::sync::Once;
+use std::sync::OnceLock;
 
 use anyhow::{anyhow, Result};
 use plotters::prelude::*;
@@ -20,12 +20,11 @@ pub struct Series<'a> {
 
 /// Makes the shipped font plotters' `sans-serif`, so charts need no system fonts.
 fn register_font() -> Result<()> {
-    static ONCE: Once = Once::new();
-    let mut failed = false;
-    ONCE.call_once(|| {
-        failed = plotters::style::register_font("sans-serif", FontStyle::Normal, SANS).is_err();
+    static REGISTERED: OnceLock<bool> = OnceLock::new();
+    let ok = *REGISTERED.get_or_init(|| {
+        plotters::style::register_font("sans-serif", FontStyle::Normal, SANS).is_ok()
     });
-    if failed {
+    if !ok {
         return Err(anyhow!(
             "the shipped label font is not a valid TrueType file"
         ));
