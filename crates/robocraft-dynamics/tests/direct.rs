@@ -103,6 +103,9 @@ fn direct_against_burn(object_history: bool) {
     // the same predictions and input gradients to the bit, and no weight gradients.
     let light = direct.rollout_taping(b, &past, &tool, steps, Taping::Inputs);
     assert_eq!(light.predictions, tape.predictions);
+    // A forward-only rollout (a planner's screening) keeps no ReLU record at all.
+    let forward = direct.rollout_taping(b, &past, &tool, steps, Taping::Nothing);
+    assert_eq!(forward.predictions, tape.predictions);
     assert!(
         light.bytes() * 3 < tape.bytes(),
         "the input-only tape holds {} bytes against {}",

@@ -415,6 +415,46 @@ fn planning_through_the_model_recovers_a_known_grip() {
     }
 }
 
+/// A batch of candidate grips rolled out together predicts what each rolled out alone does, to
+/// the bit: every row of a layer is the same dot products whatever the other rows are, and a
+/// graph's relations are built from its own particles only.
+#[test]
+fn batched_rollouts_equal_single_ones_to_the_bit() {
+    use rand::SeedableRng;
+    let scene = Scene::default();
+    let start = block_particles(&Simulator::new(&scene).unwrap());
+    let model = fixture_model();
+    let target = block_particles(&Simulator::new(&scene).unwrap());
+    let bounds = ActionSpace::default().bounds(&start).unwrap();
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(5);
+    let horizon = 2;
+    let plans: Vec<Plan> = (0..7)
+        .map(|_| bounds.plan_of(&Bounds::sample_unit(horizon, &mut rng)))
+        .collect();
+    let costs_at = |batch: usize| {
+        let mut objective =
+            ModelObjective::new(&model, &start, &target, horizon, CostWeights::default()).unwrap();
+        objective.batch = batch;
+        let costs = objective.costs(&plans).unwrap();
+        assert_eq!(objective.spent(), plans.len() as f64);
+        costs
+    };
+    let single = costs_at(1);
+    assert!(single.iter().all(|c| c.is_finite()));
+    // The plans differ, and so do their predictions.
+    assert!(single.windows(2).any(|w| w[0] != w[1]));
+    for batch in [3, 7, 64] {
+        let batched = costs_at(batch);
+        for (i, (a, b)) in single.iter().zip(&batched).enumerate() {
+            assert_eq!(
+                a.to_bits(),
+                b.to_bits(),
+                "plan {i}, batch {batch}: {a} against {b}"
+            );
+        }
+    }
+}
+
 /// Plan gradients by the direct path (the network's backward pass on the host, the tool's
 /// gradient taken back to the grip through burn) against burn's autodiff end to end, over two
 /// grips so that the second grip's gradient flows back through the first's rollout.

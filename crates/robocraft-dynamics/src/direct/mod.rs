@@ -22,7 +22,7 @@ use crate::graph::{build_relations, Relations};
 use crate::model::DynamicsModel;
 
 use kernels::{buffer, chain_forward, chain_forward_masks, recycle, split_rows, Link};
-use relations::{message_nodes, span, Edges};
+use relations::{message_nodes, message_sums, span, Edges};
 
 /// Rows one pass of a chain of layers takes at a time, so that its activations stay in the
 /// core's cache from one layer to the next.
@@ -326,22 +326,33 @@ impl DirectModel {
             let rs = chain_forward(&[(&w.relation_effects, false)], effect, rows)
                 .pop()
                 .expect("one layer");
-            let mut passed = vec![0u8; e * h];
-            let mut aggregate = vec![0.0f32; rows * h];
-            let mut passed_parts = Vec::with_capacity(cuts.len());
-            let mut rest = passed.as_mut_slice();
-            for w in edge_cuts.windows(2) {
-                let (head, tail) = rest.split_at_mut((w[1] - w[0]) * h);
-                passed_parts.push(head);
-                rest = tail;
-            }
-            passed_parts
-                .into_par_iter()
-                .zip(split_rows(&mut aggregate, h, &cuts))
-                .enumerate()
-                .for_each(|(c, (passed, agg))| {
-                    message_nodes(span(&edges, &cuts, c, h), &rs, &code, passed, agg)
-                });
+            let mut aggregate = buffer(rows * h);
+            aggregate.fill(0.0);
+            // A forward-only pass keeps no record of the ReLUs: no backward pass reads it.
+            let passed = if taping == Taping::Nothing {
+                split_rows(&mut aggregate, h, &cuts)
+                    .into_par_iter()
+                    .enumerate()
+                    .for_each(|(c, agg)| message_sums(span(&edges, &cuts, c, h), &rs, &code, agg));
+                Vec::new()
+            } else {
+                let mut passed = vec![0u8; e * h];
+                let mut passed_parts = Vec::with_capacity(cuts.len());
+                let mut rest = passed.as_mut_slice();
+                for w in edge_cuts.windows(2) {
+                    let (head, tail) = rest.split_at_mut((w[1] - w[0]) * h);
+                    passed_parts.push(head);
+                    rest = tail;
+                }
+                passed_parts
+                    .into_par_iter()
+                    .zip(split_rows(&mut aggregate, h, &cuts))
+                    .enumerate()
+                    .for_each(|(c, (passed, agg))| {
+                        message_nodes(span(&edges, &cuts, c, h), &rs, &code, passed, agg)
+                    });
+                passed
+            };
             let mut next = chain_forward(&[(&w.particle_effect, false)], &aggregate, rows)
                 .pop()
                 .expect("one layer");

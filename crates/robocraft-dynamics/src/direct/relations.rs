@@ -62,6 +62,35 @@ fn message_nodes_body(span: Span, rs: &[f32], code: &[f32], passed: &mut [u8], a
 }
 
 two_builds!(
+    /// [`message_nodes`] for a forward-only pass: the same sums, with no record of which
+    /// elements passed the ReLU.
+    pub(super) fn message_sums => message_sums_body(
+        span: Span, rs: &[f32], code: &[f32], agg: &mut [f32],
+    )
+);
+#[inline(always)]
+fn message_sums_body(span: Span, rs: &[f32], code: &[f32], agg: &mut [f32]) {
+    let Span {
+        edges,
+        start,
+        end,
+        h,
+    } = span;
+    for node in start..end {
+        let own = &rs[node * 2 * h..node * 2 * h + h];
+        let sum = &mut agg[(node - start) * h..(node - start + 1) * h];
+        for k in edges.received(node) {
+            let s = edges.senders[k] as usize;
+            let theirs = &rs[s * 2 * h + h..(s + 1) * 2 * h];
+            let code = &code[k * h..(k + 1) * h];
+            for (((x, o), t), c) in sum.iter_mut().zip(own).zip(theirs).zip(code) {
+                *x += (o + t + c).max(0.0);
+            }
+        }
+    }
+}
+
+two_builds!(
     /// Backward of [`message_nodes`] on the receivers' side: adds each relation's message
     /// gradient to its code's gradient `gc` (writes it there if `first`), and writes their sums,
     /// the receiver term's gradient, into the first half of each node's row of `grs`.

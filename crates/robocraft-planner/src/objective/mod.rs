@@ -195,7 +195,9 @@ pub struct ModelObjective<'a> {
     target: Vec<[f32; 3]>,
     horizon: usize,
     weights: CostWeights,
-    /// Plans per forward batch.
+    /// Plans per forward batch. A batch predicts what its plans predict alone, to the bit; 64
+    /// amortises the per-step work over more graphs than 16 (`cargo bench -p robocraft-planner
+    /// --bench planning -- forward`).
     pub batch: usize,
     /// Plans per gradient batch (each holds the whole rollout's activations).
     pub gradient_batch: usize,
@@ -242,7 +244,7 @@ impl<'a> ModelObjective<'a> {
             target: target.to_vec(),
             horizon,
             weights,
-            batch: 16,
+            batch: 64,
             gradient_batch: 4,
             gradient_rollouts: gradient_rollouts(model),
             spent: 0.0,
