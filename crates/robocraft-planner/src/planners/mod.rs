@@ -64,17 +64,17 @@ impl PlannerKind {
     }
 }
 
-/// Budgets and settings of every planner. `Default` plans a two-grip look-ahead in under 20 s
-/// on two cores with the shipped model (one two-grip rollout takes about 1 s there, one with
-/// gradients about 4 s): 8 random samples, a gradient at the best and a line search of 4
-/// trial steps along it.
+/// Budgets and settings of every planner. `Default` plans a two-grip look-ahead in 10–15 s on
+/// two cores with the shipped model (a two-grip forward rollout about 40 ms in batches of 64, one
+/// with gradients about 2.5 times that): 128 random plans, the best refined by L-BFGS with the
+/// other half of the budget.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct PlannerConfig {
     /// Which planner.
     pub kind: PlannerKind,
     /// Rollouts each plan may spend (a gradient evaluation counts as the objective's
-    /// `gradient_cost`). 64: about 10 s a plan with a keyframed model on 2 cores (the paper's
+    /// `gradient_cost`). 256: 10–15 s a plan with the shipped model on 2 cores (the paper's
     /// planner spends 320 × 3 simulations and L-BFGS).
     pub budget: f64,
     /// Seed; a plan is a deterministic function of it and the inputs.
@@ -106,7 +106,7 @@ impl Default for PlannerConfig {
     fn default() -> Self {
         PlannerConfig {
             kind: PlannerKind::RsLbfgs,
-            budget: 64.0,
+            budget: 256.0,
             seed: 0,
             cem_iterations: 4,
             cem_elite_fraction: 0.125,

@@ -81,7 +81,7 @@ pub struct ShapeSettings {
     /// Grips planned ahead (default 2; 1 for the sim planner).
     #[arg(long)]
     pub horizon: Option<usize>,
-    /// Rollouts each plan may spend (default 64, a gradient counting 2.5 by the host path and 4
+    /// Rollouts each plan may spend (default 256, a gradient counting 2.5 by the host path and 4
     /// through burn; 8 simulations for the sim planner).
     #[arg(long)]
     pub budget: Option<f64>,
