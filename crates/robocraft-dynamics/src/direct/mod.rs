@@ -337,14 +337,7 @@ impl DirectModel {
                 Vec::new()
             } else {
                 let mut passed = vec![0u8; e * h];
-                let mut passed_parts = Vec::with_capacity(cuts.len());
-                let mut rest = passed.as_mut_slice();
-                for w in edge_cuts.windows(2) {
-                    let (head, tail) = rest.split_at_mut((w[1] - w[0]) * h);
-                    passed_parts.push(head);
-                    rest = tail;
-                }
-                passed_parts
+                split_rows(&mut passed, h, &edge_cuts)
                     .into_par_iter()
                     .zip(split_rows(&mut aggregate, h, &cuts))
                     .enumerate()
