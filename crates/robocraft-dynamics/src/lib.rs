@@ -12,6 +12,7 @@
 //! - [`direct`]: the same network's forward and backward on host buffers, for fast training.
 //! - [`engine`]: which of the two runs forward rollouts, chosen once per set of weights.
 //! - [`loss`]: CD, EMD and HD as differentiable losses.
+//! - [`field`]: a grip-level displacement field, the planner's cheap screen of candidate grips.
 //! - [`data`], [`train`](mod@train), [`eval`], [`store`]: samples, training, evaluation, model folders.
 #![warn(missing_docs)]
 
@@ -21,6 +22,7 @@ pub mod direct;
 pub mod engine;
 pub mod error;
 pub mod eval;
+pub mod field;
 pub mod graph;
 pub mod loss;
 pub mod model;
@@ -33,6 +35,7 @@ pub use data::DynamicsData;
 pub use engine::Engine;
 pub use error::{DynamicsError, Result};
 pub use eval::{evaluate, evaluate_predictions, EvalReport, GripScore};
+pub use field::{FieldGrid, GripField};
 pub use model::{from_points, to_points, DynamicsModel, Gnn};
 pub use store::{load_model, save_model};
 pub use tools::{every_time_step, grip_tool_trajectory, ToolPoints};

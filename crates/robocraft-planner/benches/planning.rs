@@ -9,9 +9,9 @@ use std::time::Instant;
 use rand::{Rng, SeedableRng};
 use robocraft_dynamics::burn::prelude::Device;
 use robocraft_dynamics::direct::Taping;
-use robocraft_dynamics::load_model;
+use robocraft_dynamics::{load_model, GripField};
 use robocraft_planner::{
-    ActionSpace, Bounds, CostWeights, ModelObjective, Objective, Planner, PlannerConfig,
+    ActionSpace, Bounds, CostWeights, ModelObjective, Objective, Plan, Planner, PlannerConfig,
     PlannerKind, PlanningModel,
 };
 use robocraft_shapes::{build_target, TargetParams};
@@ -179,6 +179,83 @@ fn main() {
             report.insert(key, outcome.seconds.into());
         }
     }
+    if only == "screen" {
+        screen_quality(&planning, &dir, &start, &mut rng, &mut report);
+    }
     let _ = rng.random::<u8>();
     println!("{}", serde_json::Value::Object(report));
+}
+
+/// Ranks of `v`, 0 for the smallest.
+fn ranks(v: &[f64]) -> Vec<f64> {
+    let mut order: Vec<usize> = (0..v.len()).collect();
+    order.sort_by(|&a, &b| v[a].total_cmp(&v[b]));
+    let mut r = vec![0.0; v.len()];
+    for (rank, &i) in order.iter().enumerate() {
+        r[i] = rank as f64;
+    }
+    r
+}
+
+fn pearson(a: &[f64], b: &[f64]) -> f64 {
+    let n = a.len() as f64;
+    let (ma, mb) = (a.iter().sum::<f64>() / n, b.iter().sum::<f64>() / n);
+    let cov: f64 = a.iter().zip(b).map(|(x, y)| (x - ma) * (y - mb)).sum();
+    let va: f64 = a.iter().map(|x| (x - ma).powi(2)).sum();
+    let vb: f64 = b.iter().map(|y| (y - mb).powi(2)).sum();
+    cov / (va * vb).sqrt()
+}
+
+/// How well the grip field ranks two-grip plans from the untouched block for the model: over
+/// 1024 uniform plans of the shaping action space toward three targets, the rank correlation of
+/// the field's and the model's costs, and the model's best cost among 128 uniform plans (what
+/// random shooting rolls out) against among the field's best 128 of the 1024.
+fn screen_quality(
+    planning: &PlanningModel,
+    dir: &Path,
+    start: &[[f32; 3]],
+    rng: &mut rand_chacha::ChaCha8Rng,
+    report: &mut serde_json::Map<String, serde_json::Value>,
+) {
+    let field = GripField::load(dir)
+        .expect("the grip field")
+        .expect("the model folder has a grip field (`robocraft field`)");
+    let planning = planning.clone().with_field(Some(field));
+    let bounds = ActionSpace::shaping().bounds(start).expect("bounds");
+    let (n, k) = (1024usize, 128usize);
+    for name in ["C", "E", "Z"] {
+        let target = build_target(name, &TargetParams::default()).expect("target");
+        let plans: Vec<Plan> = (0..n)
+            .map(|_| bounds.plan_of(&Bounds::sample_unit(2, rng)))
+            .collect();
+        let mut objective =
+            ModelObjective::new(&planning, start, &target.points, 2, CostWeights::default())
+                .expect("objective");
+        let t = Instant::now();
+        let screen = objective.screen(&plans).expect("screen").expect("a field");
+        let screen_s = t.elapsed().as_secs_f64();
+        let model = objective.costs(&plans).expect("costs");
+        let rho = pearson(&ranks(&screen), &ranks(&model));
+        let mut by_screen: Vec<usize> = (0..n).collect();
+        by_screen.sort_by(|&a, &b| screen[a].total_cmp(&screen[b]));
+        let best = |idx: &mut dyn Iterator<Item = usize>| {
+            idx.map(|i| model[i]).fold(f64::INFINITY, f64::min)
+        };
+        let uniform = best(&mut (0..k));
+        let screened = best(&mut by_screen.iter().copied().take(k));
+        let overall = best(&mut (0..n));
+        let now = objective
+            .costs(&[vec![[0.0, 0.0, 0.2, 0.0, 0.06]; 2]])
+            .expect("cost")[0];
+        eprintln!(
+            "{name}: screen of {n} plans {screen_s:.2} s; rank correlation {rho:.3}; model's best \
+             of {k} uniform {uniform:.5} m, of the field's best {k} {screened:.5} m, of all {n} \
+             {overall:.5} m (a grip in the air: {now:.5} m)"
+        );
+        report.insert(format!("screen_{name}_rho"), rho.into());
+        report.insert(format!("screen_{name}_s"), screen_s.into());
+        report.insert(format!("screen_{name}_best_uniform"), uniform.into());
+        report.insert(format!("screen_{name}_best_screened"), screened.into());
+        report.insert(format!("screen_{name}_best_all"), overall.into());
+    }
 }

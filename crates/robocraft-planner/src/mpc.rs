@@ -84,6 +84,9 @@ pub struct MpcStep {
     pub plan_seconds: f64,
     /// Rollouts the planner spent.
     pub spent: f64,
+    /// Candidate plans its screen ranked besides (not counted in `spent`).
+    #[serde(default)]
+    pub screened: usize,
     /// Execution and observation time, s.
     pub execute_seconds: f64,
 }
@@ -203,6 +206,7 @@ impl Mpc<'_> {
             if no_gain(&outcome) && self.config.wider_budget > 1.0 {
                 let wider = PlannerConfig {
                     budget: planner.budget * self.config.wider_budget,
+                    screen: (planner.screen as f64 * self.config.wider_budget) as usize,
                     seed: planner.seed ^ WIDER_SEED,
                     ..planner.clone()
                 };
@@ -215,10 +219,12 @@ impl Mpc<'_> {
                     "no gain at the budget; searched wider"
                 );
                 let spent = outcome.spent + better.spent;
+                let screened = outcome.screened + better.screened;
                 if better.cost < outcome.cost {
                     (outcome, predicted) = (better, better_predicted);
                 }
                 outcome.spent = spent;
+                outcome.screened = screened;
             }
             let plan_seconds = t0.elapsed().as_secs_f64();
             let grip = outcome.plan[0];
@@ -256,6 +262,7 @@ impl Mpc<'_> {
                 scores,
                 plan_seconds,
                 spent: outcome.spent,
+                screened: outcome.screened,
                 execute_seconds: t1.elapsed().as_secs_f64(),
             };
             hook(&step);

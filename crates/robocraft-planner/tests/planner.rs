@@ -740,3 +740,153 @@ fn the_loop_acts_on_any_environment_and_scores_what_it_sees_where_no_truth_is_kn
         .to_string();
     assert!(err.contains("simulated environment"), "{err}");
 }
+
+/// The bowl with a screen: `exact` ranks as the bowl does, otherwise it ranks in reverse.
+struct ScreenedBowl {
+    bowl: Bowl,
+    exact: bool,
+    screened: Vec<Plan>,
+}
+
+impl Objective for ScreenedBowl {
+    fn horizon(&self) -> usize {
+        self.bowl.horizon()
+    }
+    fn costs(&mut self, plans: &[Plan]) -> Result<Vec<f64>> {
+        self.bowl.costs(plans)
+    }
+    fn costs_and_gradients(&mut self, plans: &[Plan]) -> Result<Option<(Vec<f64>, Vec<Plan>)>> {
+        self.bowl.costs_and_gradients(plans)
+    }
+    fn gradient_cost(&self) -> f64 {
+        self.bowl.gradient_cost()
+    }
+    fn spent(&self) -> f64 {
+        self.bowl.spent()
+    }
+    fn predict(&mut self, plan: &Plan) -> Result<Vec<[f32; 3]>> {
+        self.bowl.predict(plan)
+    }
+    fn screen(&mut self, plans: &[Plan]) -> Result<Option<Vec<f64>>> {
+        self.screened.extend(plans.iter().cloned());
+        let sign = if self.exact { 1.0 } else { -1.0 };
+        Ok(Some(
+            plans.iter().map(|p| sign * self.bowl.cost(p)).collect(),
+        ))
+    }
+}
+
+/// Random shooting with a screen rolls out only the screen's best candidates, all within the
+/// bounds; with a screen that ranks as the objective does it finds the best of all of them,
+/// never worse than the uniform samples alone, and an objective without a screen plans as if
+/// there were none.
+#[test]
+fn random_shooting_rolls_out_the_screens_best_candidates() {
+    let b = bounds();
+    let config = |screen| PlannerConfig {
+        kind: PlannerKind::Rs,
+        budget: 16.0,
+        seed: 5,
+        screen,
+        ..PlannerConfig::default()
+    };
+    let uniform = config(0).plan(&mut Bowl::new(optimum()), &b).unwrap();
+    assert_eq!(uniform.screened, 0);
+    let ignored = config(512).plan(&mut Bowl::new(optimum()), &b).unwrap();
+    assert_eq!(
+        ignored.plan, uniform.plan,
+        "a screen the objective lacks changes nothing"
+    );
+
+    let mut exact = ScreenedBowl {
+        bowl: Bowl::new(optimum()),
+        exact: true,
+        screened: Vec::new(),
+    };
+    let out = config(512).plan(&mut exact, &b).unwrap();
+    assert_eq!(out.screened, 512);
+    assert_eq!(exact.screened.len(), 512);
+    assert_eq!(exact.bowl.seen.len(), 16, "only the budget is rolled out");
+    let best_of_all = exact
+        .screened
+        .iter()
+        .map(|p| exact.bowl.cost(p))
+        .fold(f64::INFINITY, f64::min);
+    assert!((out.cost - best_of_all).abs() < 1e-12);
+    assert!(out.cost <= uniform.cost, "{} > {}", out.cost, uniform.cost);
+    assert!(out.spent <= 16.0 + 1e-9);
+    for plan in &exact.screened {
+        for g in plan {
+            assert!(b.contains(g, 1e-6), "screened {g:?} outside the bounds");
+        }
+    }
+    // The rolled-out plans are the screen's best 16: a screen that ranks backwards hands over
+    // the worst.
+    let mut backwards = ScreenedBowl {
+        bowl: Bowl::new(optimum()),
+        exact: false,
+        screened: Vec::new(),
+    };
+    let worst = config(512).plan(&mut backwards, &b).unwrap();
+    assert!(
+        worst.cost > uniform.cost,
+        "{} <= {}",
+        worst.cost,
+        uniform.cost
+    );
+}
+
+/// A grip field fitted to a model's own predictions ranks other grips as the model does: the
+/// screen is a cheap stand-in for the rollouts it ranks for.
+#[test]
+fn a_grip_field_fitted_to_the_model_ranks_grips_as_the_model_does() {
+    use rand::SeedableRng;
+    let scene = Scene::default();
+    let start = block_particles(&Simulator::new(&scene).unwrap());
+    let model = fixture_model();
+    let bounds = ActionSpace::shaping().bounds(&start).unwrap();
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(11);
+    let mut sample = |n: usize| -> Vec<Plan> {
+        (0..n)
+            .map(|_| bounds.plan_of(&Bounds::sample_unit(1, &mut rng)))
+            .collect()
+    };
+    let mut teacher =
+        ModelObjective::new(&model, &start, &start, 1, CostWeights::default()).unwrap();
+    let mut field = robocraft_dynamics::GripField::empty(Default::default()).unwrap();
+    for plan in sample(24) {
+        let end = teacher.predict(&plan).unwrap();
+        field.add_grip(&plan[0], &start, &end).unwrap();
+    }
+    let target = teacher.predict(&vec![KNOWN]).unwrap();
+    let model = model.clone().with_field(Some(field));
+    let mut objective =
+        ModelObjective::new(&model, &start, &target, 1, CostWeights::default()).unwrap();
+    let plans = sample(48);
+    let screen = objective
+        .screen(&plans)
+        .unwrap()
+        .expect("the model has a field");
+    let costs = objective.costs(&plans).unwrap();
+    let rank = |v: &[f64]| {
+        let mut order: Vec<usize> = (0..v.len()).collect();
+        order.sort_by(|&a, &b| v[a].total_cmp(&v[b]));
+        let mut r = vec![0.0f64; v.len()];
+        for (k, &i) in order.iter().enumerate() {
+            r[i] = k as f64;
+        }
+        r
+    };
+    let (rs, rc) = (rank(&screen), rank(&costs));
+    let n = rs.len() as f64;
+    let mean = (n - 1.0) / 2.0;
+    let cov: f64 = rs
+        .iter()
+        .zip(&rc)
+        .map(|(a, b)| (a - mean) * (b - mean))
+        .sum();
+    let var: f64 = rs.iter().map(|a| (a - mean).powi(2)).sum();
+    let rho = cov / var;
+    eprintln!("rank correlation of the field's and the model's costs: {rho:.3}");
+    assert!(rho > 0.6, "rank correlation {rho:.3}");
+}

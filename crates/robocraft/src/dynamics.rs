@@ -1,4 +1,4 @@
-//! `robocraft train` and `robocraft eval`: the learned dynamics.
+//! `robocraft train`, `robocraft eval` and `robocraft field`: the learned dynamics.
 
 use std::path::{Path, PathBuf};
 
@@ -9,8 +9,8 @@ use robocraft_dynamics::burn::prelude::Device;
 use robocraft_dynamics::config::Source;
 use robocraft_dynamics::train::{read_state, EpochRecord};
 use robocraft_dynamics::{
-    evaluate, load_model, train, DynamicsData, GnnConfig, LossKind, TrainConfig, TrainEvent,
-    TrainRun,
+    evaluate, load_model, train, DynamicsData, FieldGrid, GnnConfig, GripField, LossKind,
+    TrainConfig, TrainEvent, TrainRun,
 };
 
 use crate::chart::{line_chart, Series};
@@ -525,4 +525,57 @@ fn centroid(points: &[[f32; 3]]) -> [f32; 3] {
         .iter()
         .fold([0.0f32; 3], |a, p| [a[0] + p[0], a[1] + p[1], a[2] + p[2]]);
     [s[0] / n, s[1] / n, s[2] / n]
+}
+
+/// Arguments of `robocraft field`.
+#[derive(Args)]
+pub struct FieldArgs {
+    /// Data roots to fit on (episodes with simulator particles); repeat for several.
+    #[arg(long, required = true, num_args = 1..)]
+    data: Vec<PathBuf>,
+    /// Model folder to write the field into (grip_field.json, grip_field.npy).
+    #[arg(long)]
+    model: PathBuf,
+    /// Data roots to score the field on (episodes it was not fitted to); repeat for several.
+    #[arg(long, num_args = 1..)]
+    test: Vec<PathBuf>,
+}
+
+/// Runs `robocraft field`: fits the grip field, scores it on `--test`, writes it.
+pub fn run_field(args: &FieldArgs) -> Result<()> {
+    if !args.model.join("config.json").exists() {
+        bail!(
+            "{}: not a model folder (no config.json); the field goes beside a model's weights",
+            args.model.display()
+        );
+    }
+    let open = |root: &PathBuf| {
+        robocraft_data::Dataset::open(root).with_context(|| format!("reading {}", root.display()))
+    };
+    let datasets = args.data.iter().map(open).collect::<Result<Vec<_>>>()?;
+    let field = GripField::fit(&datasets, FieldGrid::default())?;
+    let p = &field.provenance;
+    println!(
+        "grip field: {} grips of {} episodes, {} particle motions",
+        p.grips, p.episodes, p.samples
+    );
+    for root in &args.test {
+        let score = field.explained(&open(root)?)?;
+        println!(
+            "{}: {} grips, whole-grip EMD {:.2} mm (held still {:.2} mm), motion explained {:.3}",
+            root.display(),
+            score.grips,
+            1e3 * score.emd,
+            1e3 * score.still_emd,
+            score.explained
+        );
+    }
+    field
+        .save(&args.model)
+        .with_context(|| format!("writing the field into {}", args.model.display()))?;
+    println!(
+        "wrote {}",
+        args.model.join(robocraft_dynamics::field::FIELD).display()
+    );
+    Ok(())
 }

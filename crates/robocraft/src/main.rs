@@ -46,6 +46,8 @@ enum Command {
     Train(dynamics::TrainArgs),
     /// Open-loop rollout accuracy of a trained model (CD, EMD, HD over the horizon).
     Eval(dynamics::EvalArgs),
+    /// Fit the grip field (each particle's mean motion over a grip, by where it sits in the grip's frame) into a model folder: the planner's cheap screen of candidate grips.
+    Field(dynamics::FieldArgs),
     /// Plan and execute grips in closed loop toward a target shape.
     Shape(shape::ShapeArgs),
     /// Shape every benchmark target (or compare planners) and tabulate the results.
@@ -87,6 +89,7 @@ fn main() -> ExitCode {
         Command::EvalPerception(args) => perceive::eval(&args),
         Command::Train(args) => dynamics::run_train(&args),
         Command::Eval(args) => dynamics::run_eval(&args),
+        Command::Field(args) => dynamics::run_field(&args),
         Command::Shape(args) => shape::run_shape(&args),
         Command::Benchmark(args) => benchmark::run_benchmark(&args),
     };

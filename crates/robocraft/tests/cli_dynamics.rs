@@ -1,4 +1,4 @@
-//! `robocraft train` and `robocraft eval` end to end on a tiny collection.
+//! `robocraft train`, `robocraft eval` and `robocraft field` end to end on a tiny collection.
 
 mod common;
 
@@ -245,5 +245,32 @@ fn train_then_eval_on_a_tiny_collection() {
     fails_with(&out, &["--split holdout"]);
     let out = robocraft(&["eval", "--model", d, "--data", d]);
     fails_with(&out, &["config.json", "missing"]);
+
+    // The grip field goes into the model folder; on the grips it was fitted to it explains
+    // part of the motion, and less than all of it.
+    let out = ok(&robocraft(&[
+        "field", "--data", d, "--model", m, "--test", d,
+    ]));
+    assert!(out.contains("3 grips of 3 episodes"), "{out}");
+    let explained: f64 = out
+        .split("motion explained ")
+        .nth(1)
+        .and_then(|t| t.split_whitespace().next()?.parse().ok())
+        .unwrap_or_else(|| panic!("no motion explained in: {out}"));
+    assert!(explained > 0.0 && explained < 1.0, "{out}");
+    assert!(model.join("grip_field.json").exists() && model.join("grip_field.npy").exists());
+    let out = robocraft(&["field", "--data", d, "--model", d]);
+    fails_with(&out, &["not a model folder"]);
+    std::fs::write(model.join("grip_field.npy"), b"truncated").unwrap();
+    let out = robocraft(&[
+        "shape",
+        "--target",
+        "C",
+        "--out",
+        dir.join("shape").to_str().unwrap(),
+        "--model",
+        m,
+    ]);
+    fails_with(&out, &["grip_field.npy"]);
     let _ = std::fs::remove_dir_all(&dir);
 }

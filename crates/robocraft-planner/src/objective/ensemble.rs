@@ -149,4 +149,9 @@ impl Objective for EnsembleObjective<'_> {
         }
         Ok(mean)
     }
+
+    /// The first member's screen: the screen only ranks candidates for the ensemble to score.
+    fn screen(&mut self, plans: &[Plan]) -> Result<Option<Vec<f64>>> {
+        self.members[0].screen(plans)
+    }
 }

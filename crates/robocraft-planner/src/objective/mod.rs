@@ -12,7 +12,7 @@ use robocraft_dynamics::direct::{DirectModel, Taping};
 use robocraft_dynamics::loss::set_losses;
 use robocraft_dynamics::{
     every_time_step, from_points, grip_tool_trajectory, to_points, DynamicsModel, Engine,
-    ModelConfig, ToolPoints,
+    GripField, ModelConfig, ToolPoints,
 };
 use robocraft_geom::{chamfer, EmdWorkspace};
 use robocraft_sim::{FingerSpec, GripperSpec};
@@ -78,6 +78,12 @@ pub trait Objective {
     fn spent(&self) -> f64;
     /// The particles `plan` is predicted to leave.
     fn predict(&mut self, plan: &Plan) -> Result<Vec<[f32; 3]>>;
+    /// Cheap, coarse costs of `plans` for ranking candidates before [`Objective::costs`] scores
+    /// the best of them, or `None` where the objective has no such screen. Not counted in
+    /// [`Objective::spent`].
+    fn screen(&mut self, _plans: &[Plan]) -> Result<Option<Vec<f64>>> {
+        Ok(None)
+    }
 }
 
 /// A dynamics model ready to plan with: its weights on an autodiff device (frozen: only the grip
@@ -97,6 +103,8 @@ pub struct PlanningModel {
     pub fingers: [FingerSpec; 2],
     /// The gripper timing the grips are executed with.
     pub gripper: GripperSpec,
+    /// The grip field that screens candidate plans, where the model folder has one.
+    field: Option<GripField>,
 }
 
 impl PlanningModel {
@@ -126,7 +134,19 @@ impl PlanningModel {
             gripper,
             autodiff,
             plain,
+            field: None,
         })
+    }
+
+    /// The same model with `field` (or none) to screen candidate plans by.
+    pub fn with_field(mut self, field: Option<GripField>) -> PlanningModel {
+        self.field = field;
+        self
+    }
+
+    /// The grip field candidate plans are screened by, if any.
+    pub fn field(&self) -> Option<&GripField> {
+        self.field.as_ref()
     }
 
     /// The engine its rollouts run on.
@@ -421,6 +441,23 @@ impl Objective for ModelObjective<'_> {
 
     fn spent(&self) -> f64 {
         self.spent
+    }
+
+    fn screen(&mut self, plans: &[Plan]) -> Result<Option<Vec<f64>>> {
+        let Some(field) = self.model.field() else {
+            return Ok(None);
+        };
+        let costs = plans
+            .par_iter()
+            .map_init(EmdWorkspace::new, |work, plan| {
+                let mut state = self.start.clone();
+                for grip in plan {
+                    state = field.apply(grip, &state);
+                }
+                shape_cost(&state, &self.target, self.weights, work)
+            })
+            .collect::<Result<Vec<f64>>>()?;
+        Ok(Some(costs))
     }
 
     fn predict(&mut self, plan: &Plan) -> Result<Vec<[f32; 3]>> {

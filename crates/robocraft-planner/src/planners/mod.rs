@@ -66,8 +66,9 @@ impl PlannerKind {
 
 /// Budgets and settings of every planner. `Default` plans a two-grip look-ahead in 10–15 s on
 /// two cores with the shipped model (a two-grip forward rollout about 40 ms in batches of 64, one
-/// with gradients about 2.5 times that): 128 random plans, the best refined by L-BFGS with the
-/// other half of the budget.
+/// with gradients about 2.5 times that): 2048 random plans ranked by the model's grip field, the
+/// best 128 rolled out, and the best of those refined by L-BFGS with the other half of the
+/// budget.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct PlannerConfig {
@@ -100,6 +101,11 @@ pub struct PlannerConfig {
     pub rs_share: f64,
     /// RS + L-BFGS: best samples refined.
     pub refine: usize,
+    /// RS and RS + L-BFGS: candidate plans ranked by the objective's cheap screen (the model
+    /// folder's grip field), of which the best are rolled out as the random shooting's samples.
+    /// 2048: about 1 s a plan on 2 cores, outside the budget. Fewer than the samples, or an
+    /// objective without a screen, draws the samples uniformly.
+    pub screen: usize,
 }
 
 impl Default for PlannerConfig {
@@ -118,6 +124,7 @@ impl Default for PlannerConfig {
             line_search_trials: 3,
             rs_share: 0.5,
             refine: 1,
+            screen: 2048,
         }
     }
 }
@@ -179,6 +186,9 @@ pub struct PlanOutcome {
     pub seconds: f64,
     /// Best cost over the search.
     pub trace: Vec<TracePoint>,
+    /// Candidate plans ranked by the objective's screen (not counted in `spent`).
+    #[serde(default)]
+    pub screened: usize,
 }
 
 /// A planner: finds a plan of the objective's horizon within `bounds`.
@@ -205,7 +215,7 @@ impl Planner for PlannerConfig {
                 search.best_u = u;
             }
             PlannerKind::Rs => {
-                random_shooting(&mut search, self.budget, &mut rng)?;
+                random_shooting(&mut search, self.budget, self.screen, &mut rng)?;
             }
             PlannerKind::Cem => cem(&mut search, self, &mut rng)?,
             PlannerKind::Gd => {
@@ -219,7 +229,12 @@ impl Planner for PlannerConfig {
                 lbfgs(&mut search, self, starts, &mut more)?;
             }
             PlannerKind::RsLbfgs => {
-                let samples = random_shooting(&mut search, self.rs_share * self.budget, &mut rng)?;
+                let samples = random_shooting(
+                    &mut search,
+                    self.rs_share * self.budget,
+                    self.screen,
+                    &mut rng,
+                )?;
                 let mut ranked: Vec<(f64, Vec<f32>)> = samples;
                 ranked.sort_by(|a, b| a.0.total_cmp(&b.0));
                 let mut ranked = ranked.into_iter().map(|(c, u)| (u, Some(c)));
@@ -243,6 +258,7 @@ impl Planner for PlannerConfig {
             spent: search.objective.spent(),
             seconds: start.elapsed().as_secs_f64(),
             trace: search.trace,
+            screened: search.screened,
         })
     }
 }
@@ -260,6 +276,7 @@ struct Search<'a> {
     best: f64,
     best_u: Vec<f32>,
     trace: Vec<TracePoint>,
+    screened: usize,
 }
 
 impl<'a> Search<'a> {
@@ -276,6 +293,7 @@ impl<'a> Search<'a> {
             best: f64::NAN,
             best_u: Vec::new(),
             trace: Vec::new(),
+            screened: 0,
         }
     }
 
@@ -349,15 +367,34 @@ impl<'a> Search<'a> {
     }
 }
 
+/// The best `budget` of `screen` uniform samples by the objective's screen (or `budget` uniform
+/// samples where it has none, or `screen` is no more), rolled out.
 fn random_shooting(
     search: &mut Search<'_>,
     budget: f64,
+    screen: usize,
     rng: &mut ChaCha8Rng,
 ) -> Result<Vec<(f64, Vec<f32>)>> {
     let n = ((budget + 1e-9).floor() as usize).min(search.forward_left());
-    let us: Vec<Vec<f32>> = (0..n)
+    let mut us: Vec<Vec<f32>> = (0..n)
         .map(|_| Bounds::sample_unit(search.grips, rng))
         .collect();
+    if screen > n && n > 0 {
+        let more: Vec<Vec<f32>> = (n..screen)
+            .map(|_| Bounds::sample_unit(search.grips, rng))
+            .collect();
+        let candidates: Vec<Vec<f32>> = us.iter().cloned().chain(more).collect();
+        let plans: Vec<Plan> = candidates
+            .iter()
+            .map(|u| search.bounds.plan_of(u))
+            .collect();
+        if let Some(rank) = search.objective.screen(&plans)? {
+            let mut order: Vec<usize> = (0..candidates.len()).collect();
+            order.sort_by(|&a, &b| rank[a].total_cmp(&rank[b]).then(a.cmp(&b)));
+            us = order[..n].iter().map(|&i| candidates[i].clone()).collect();
+            search.screened += candidates.len();
+        }
+    }
     let costs = search.costs(&us)?;
     Ok(costs.into_iter().zip(us).collect())
 }

@@ -6,7 +6,7 @@ use anyhow::{bail, Context, Result};
 use clap::Args;
 use indicatif::{ProgressBar, ProgressStyle};
 use robocraft_dynamics::burn::prelude::Device;
-use robocraft_dynamics::load_model;
+use robocraft_dynamics::{load_model, GripField};
 use robocraft_geom::io::write_atomic;
 use robocraft_geom::Points;
 use robocraft_geom::PARTICLES;
@@ -85,6 +85,11 @@ pub struct ShapeSettings {
     /// through burn; 8 simulations for the sim planner).
     #[arg(long)]
     pub budget: Option<f64>,
+    /// Candidate plans the model folder's grip field ranks before the random shooting rolls
+    /// the best of them out (`robocraft field`); 0, or a model folder without a field, samples
+    /// them uniformly.
+    #[arg(long, default_value_t = PlannerConfig::default().screen)]
+    pub screen: usize,
     /// Stop once the observed cost is under this many particle spacings (two samplings of one
     /// target score 0.63: 0.9·EMD 0.59 + 0.1·CD 1.02).
     #[arg(long, default_value_t = MpcConfig::default().stop_cost_spacings)]
@@ -276,8 +281,11 @@ impl Shaper {
                 let (model, config) = load_model(dir, &device)
                     .with_context(|| format!("loading the model {}", dir.display()))?;
                 spaces.push(space_of_model(&config));
-                PlanningModel::new(model, &config, scene.gripper.clone())
-                    .with_context(|| format!("planning with the model {}", dir.display()))
+                let field = GripField::load(dir)
+                    .with_context(|| format!("loading the grip field of {}", dir.display()))?;
+                let planning = PlanningModel::new(model, &config, scene.gripper.clone())
+                    .with_context(|| format!("planning with the model {}", dir.display()))?;
+                Ok(planning.with_field(field))
             })
             .collect::<Result<Vec<_>>>()?;
         let mut action_space = match settings.action_space {
@@ -302,6 +310,7 @@ impl Shaper {
                 PlannerConfig::default().budget
             }),
             seed: settings.seed,
+            screen: settings.screen,
             ..PlannerConfig::default()
         };
         planner
@@ -421,6 +430,20 @@ impl Shaper {
                 index += 1;
                 if let Err(e) = write_step(out, index, s, &picture, &self.scene) {
                     failure.get_or_insert(e);
+                }
+                if !quiet {
+                    let sc = s.scores.in_spacings(self.spacing);
+                    bar.println(format!(
+                        "{} grip {index}: planned in {:.1} s ({} screened, {:.0} rollouts), \
+                         executed in {:.1} s; now CD {:.2}, EMD {:.2} spacings",
+                        target.name(),
+                        s.plan_seconds,
+                        s.screened,
+                        s.spent,
+                        s.execute_seconds,
+                        sc.cd,
+                        sc.emd
+                    ));
                 }
                 bar.inc(1);
             })

@@ -100,6 +100,8 @@ pub(super) struct GripRecord {
     pub(super) hd_s: f64,
     pub(super) plan_seconds: f64,
     pub(super) rollouts: f64,
+    /// Candidate plans the grip field ranked besides the rollouts.
+    pub(super) screened: usize,
     pub(super) execute_seconds: f64,
 }
 
@@ -120,6 +122,8 @@ pub struct ShapeReport {
     #[serde(skip_serializing_if = "Option::is_none")]
     pub(crate) ensemble: Option<Combine>,
     pub(crate) budget: f64,
+    /// Candidate plans the grip field ranked before each plan's random shooting (0: none).
+    pub(crate) screen: usize,
     pub(crate) horizon: usize,
     /// The gain a plan had to promise, and the factor of the wider search before stopping.
     pub(crate) min_gain: f64,
@@ -171,6 +175,7 @@ impl ShapeReport {
                     hd_s: sc.hd,
                     plan_seconds: st.plan_seconds,
                     rollouts: st.spent,
+                    screened: st.screened,
                     execute_seconds: st.execute_seconds,
                 })
                 .expect("serialisable")
@@ -208,6 +213,11 @@ impl ShapeReport {
             }),
             ensemble: (shaper.models.len() > 1).then_some(shaper.combine),
             budget: shaper.planner.budget,
+            screen: if shaper.models.iter().any(|m| m.field().is_some()) {
+                shaper.planner.screen
+            } else {
+                0
+            },
             horizon: shaper.mpc.horizon,
             min_gain: shaper.mpc.min_gain,
             wider_budget: shaper.mpc.wider_budget,
