@@ -458,10 +458,7 @@ type GripVisitor<'a> = dyn FnMut(&[f32; 5], &[[f32; 3]], &[[f32; 3]]) -> Result<
 /// Calls `visit` with every grip of the episodes with simulator particles in `dataset`: its
 /// parameters and the tracked particles at its start (the previous grip's last frame, or the
 /// episode's first) and at its last frame. Returns the episodes visited.
-fn each_grip(
-    dataset: &Dataset,
-    visit: &mut GripVisitor<'_>,
-) -> Result<usize> {
+fn each_grip(dataset: &Dataset, visit: &mut GripVisitor<'_>) -> Result<usize> {
     let mut episodes = 0;
     for (episode, dir) in dataset.episodes.iter().zip(&dataset.dirs) {
         if !episode.has_ground_truth() {

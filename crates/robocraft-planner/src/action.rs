@@ -3,7 +3,7 @@
 use std::f32::consts::PI;
 
 use rand::Rng;
-use robocraft_sim::Grip;
+use robocraft_sim::{Grip, Scene};
 use serde::{Deserialize, Serialize};
 
 use crate::error::{PlannerError, Result};
@@ -115,7 +115,51 @@ impl ActionSpace {
         Ok(Bounds {
             lo: [x0, y0, self.z[0], 0.0, self.d[0]],
             hi: [x1, y1, self.z[1], PI, self.d[1]],
+            walls: None,
         })
+    }
+}
+
+/// The simulation domain's walls as they limit a grip's centre: the simulator refuses a grip
+/// whose open fingers cross them, and an object spread toward a wall would otherwise let a
+/// planner choose one.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Walls {
+    /// The walls' lower x and y, world, m.
+    pub lo: [f32; 2],
+    /// Their upper x and y, m.
+    pub hi: [f32; 2],
+    /// How far an open finger's axis lies from the grip centre along the closing axis, m.
+    pub offset: f32,
+    /// The fingers' (larger) radius, m.
+    pub radius: f32,
+}
+
+impl Walls {
+    /// The walls of `scene`'s domain for its gripper and fingers.
+    pub fn of(scene: &Scene) -> Walls {
+        let (lo, hi) = scene.domain.interior();
+        let radius = scene
+            .fingers
+            .iter()
+            .map(|f| f.radius)
+            .fold(0.0f32, f32::max);
+        Walls {
+            lo: [lo[0], lo[1]],
+            hi: [hi[0], hi[1]],
+            offset: 0.5 * scene.gripper.opening + radius,
+            radius,
+        }
+    }
+
+    /// Moves the centre of `p` the least that keeps both open fingers inside, for its `rz`.
+    pub fn project(&self, p: &mut GripParams) {
+        let along = [p[RZ].cos().abs(), p[RZ].sin().abs()];
+        for a in 0..2 {
+            let reach = self.offset * along[a] + self.radius;
+            let (l, h) = (self.lo[a] + reach, self.hi[a] - reach);
+            p[a] = p[a].min(h).max(l.min(h));
+        }
     }
 }
 
@@ -127,6 +171,11 @@ pub struct Bounds {
     pub lo: GripParams,
     /// Upper ends; `hi[RZ] - lo[RZ]` is the period π.
     pub hi: GripParams,
+    /// Where set, every grip drawn from the box has its centre moved inside these walls for
+    /// its turn ([`Walls::project`]); such a grip may then leave the box where the box reaches
+    /// past them.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub walls: Option<Walls>,
 }
 
 impl Bounds {
@@ -140,9 +189,13 @@ impl Bounds {
         std::array::from_fn(|i| self.hi[i] > self.lo[i])
     }
 
-    /// Grip parameters from unit coordinates (each in [0, 1]).
+    /// Grip parameters from unit coordinates (each in [0, 1]), inside the walls where set.
     pub fn from_unit(&self, u: &[f32; 5]) -> GripParams {
-        std::array::from_fn(|i| self.lo[i] + u[i] * (self.hi[i] - self.lo[i]))
+        let mut p = std::array::from_fn(|i| self.lo[i] + u[i] * (self.hi[i] - self.lo[i]));
+        if let Some(walls) = &self.walls {
+            walls.project(&mut p);
+        }
+        p
     }
 
     /// Unit coordinates of grip parameters.

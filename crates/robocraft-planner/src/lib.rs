@@ -15,7 +15,7 @@ pub mod mpc;
 pub mod objective;
 pub mod planners;
 
-pub use action::{grip_of, ActionSpace, Bounds, GripParams, Plan};
+pub use action::{grip_of, ActionSpace, Bounds, GripParams, Plan, Walls};
 pub use environment::Environment;
 pub use error::{PlannerError, Result};
 pub use mpc::{Mpc, MpcConfig, MpcResult, MpcStep, PlanWith, Scores};

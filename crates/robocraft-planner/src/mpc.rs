@@ -7,7 +7,7 @@ pub use robocraft_geom::metrics::Scores;
 use robocraft_geom::{EmdWorkspace, Points};
 use serde::{Deserialize, Serialize};
 
-use crate::action::{grip_of, ActionSpace, Bounds, GripParams, Plan};
+use crate::action::{grip_of, ActionSpace, Bounds, GripParams, Plan, Walls};
 use crate::environment::Environment;
 use crate::error::{PlannerError, Result};
 use crate::objective::{
@@ -191,7 +191,8 @@ impl Mpc<'_> {
                 break;
             }
             let horizon = self.config.horizon.min(self.config.max_grips - g);
-            let bounds = self.config.action_space.bounds(&observed)?;
+            let mut bounds = self.config.action_space.bounds(&observed)?;
+            bounds.walls = Some(Walls::of(world.scene()));
             let planner = PlannerConfig {
                 seed: self.planner.seed.wrapping_add(g as u64),
                 ..self.planner.clone()

@@ -10,7 +10,7 @@ use robocraft_geom::ops::farthest_point_sampling;
 use robocraft_planner::{
     grip_of, ActionSpace, Bounds, Combine, CostWeights, EnsembleObjective, ModelObjective, Mpc,
     MpcConfig, MpcResult, Objective, Plan, PlanWith, Planner, PlannerConfig, PlannerKind,
-    PlanningModel, Result, Scores, SimObjective,
+    PlanningModel, Result, Scores, SimObjective, Walls,
 };
 use robocraft_sim::{Scene, Simulator};
 use robocraft_world::{Observe, World};
@@ -105,6 +105,7 @@ fn bounds() -> Bounds {
     Bounds {
         lo: [-0.03, -0.03, 0.0, 0.0, 0.012],
         hi: [0.03, 0.03, 0.01, PI, 0.05],
+        walls: None,
     }
 }
 
@@ -223,6 +224,37 @@ fn action_space_bounds_follow_the_object_and_refuse_bad_ranges() {
     assert_eq!((b.lo[3], b.hi[3]), (0.0, PI));
     assert_eq!(b.free(), [true, true, false, true, true]);
     assert!(space.bounds(&[]).is_err());
+
+    // An object spread to the domain's edge: with the walls set, every grip drawn from the box
+    // keeps the open fingers inside them at any turn, which the box alone does not; a grip
+    // that closes along the wall keeps its centre.
+    let scene = Scene::default();
+    let spread = vec![[-0.02f32, -0.03, 0.0], [0.03, 0.1, 0.02]];
+    let open = ActionSpace::shaping().bounds(&spread).unwrap();
+    let walled = Bounds {
+        walls: Some(Walls::of(&scene)),
+        ..open
+    };
+    let refused = |b: &Bounds| {
+        let mut n = 0;
+        for i in 0..=8 {
+            for j in 0..=8 {
+                for k in 0..8 {
+                    let u = [i as f32 / 8.0, j as f32 / 8.0, 0.0, k as f32 / 8.0, 0.0];
+                    n += usize::from(grip_of(&b.from_unit(&u)).validate(0, &scene).is_err());
+                }
+            }
+        }
+        n
+    };
+    assert!(refused(&open) > 0, "the test object must reach the walls");
+    assert_eq!(refused(&walled), 0);
+    let along_x = walled.from_unit(&[0.5, 0.7, 0.0, 0.0, 0.5]);
+    assert_eq!(along_x, open.from_unit(&[0.5, 0.7, 0.0, 0.0, 0.5]));
+    assert!(along_x[1] > 0.06, "{along_x:?}");
+    let across = walled.from_unit(&[0.5, 0.7, 0.0, 0.5, 0.5]);
+    assert!(across[1] < along_x[1], "{across:?}");
+
     let wide = ActionSpace {
         d: [0.01, 0.09],
         ..ActionSpace::default()

@@ -183,7 +183,8 @@ fn compare_planners(args: &BenchmarkArgs, shaper: &Shaper, names: &[String]) -> 
     };
     let world = World::new(&shaper.scene, Observe::Gt, PARTICLES, 0)?;
     let start = world.true_particles()?;
-    let bounds = shaper.mpc.action_space.bounds(&start)?;
+    let mut bounds = shaper.mpc.action_space.bounds(&start)?;
+    bounds.walls = Some(robocraft_planner::Walls::of(&shaper.scene));
     let mut rows: Vec<ComparisonRun> = Vec::new();
     for name in names {
         let target = shaper.target(name)?;
