@@ -3,6 +3,7 @@
 
 use std::time::Instant;
 
+use robocraft_dynamics::GripField;
 pub use robocraft_geom::metrics::Scores;
 use robocraft_geom::{EmdWorkspace, Points};
 use serde::{Deserialize, Serialize};
@@ -119,8 +120,9 @@ pub enum PlanWith<'a> {
     Model(&'a PlanningModel),
     /// Several learned models, planning by their combined cost ([`EnsembleObjective`]).
     Ensemble(&'a [PlanningModel], Combine),
-    /// The MPM simulator, on a copy of the world's state.
-    Simulator,
+    /// The MPM simulator, on a copy of the world's state, screening candidates by a grip field
+    /// where one is given.
+    Simulator(Option<&'a GripField>),
     /// Nothing: for the random-grip baseline, whose planner evaluates no plan.
     Nothing,
 }
@@ -300,13 +302,14 @@ impl Mpc<'_> {
                     EnsembleObjective::new(models, observed, target, h, w, *combine)
                 })
             }
-            PlanWith::Simulator => {
+            PlanWith::Simulator(field) => {
                 let sim = world.simulator().ok_or_else(|| {
                     PlannerError::Config(
                         "planning through the simulator needs a simulated environment".into(),
                     )
                 })?;
-                let mut objective = SimObjective::new(sim, target, horizon, self.config.weights);
+                let mut objective = SimObjective::new(sim, target, horizon, self.config.weights)
+                    .with_field(field.cloned())?;
                 // The simulator's prediction is the execution itself: none is stored.
                 Ok((planner.plan(&mut objective, bounds)?, Vec::new()))
             }

@@ -5,7 +5,7 @@ use std::f32::consts::PI;
 use std::path::Path;
 
 use robocraft_dynamics::burn::prelude::Device;
-use robocraft_dynamics::load_model;
+use robocraft_dynamics::{load_model, FieldGrid, GripField};
 use robocraft_geom::ops::farthest_point_sampling;
 use robocraft_planner::{
     grip_of, ActionSpace, Bounds, Combine, CostWeights, EnsembleObjective, ModelObjective, Mpc,
@@ -664,6 +664,7 @@ fn simulator_objective_ranks_a_known_grip_first() {
     scene.object.particles = 3000;
     let mut sim = Simulator::new(&scene).unwrap();
     let start = block_particles(&sim);
+    let tracked_start = sim.mpm().positions();
     sim.run_grips(&[grip_of(&KNOWN)], &mut |_| {}).unwrap();
     let target = block_particles(&sim);
     let world = World::new(&scene, Observe::Gt, 300, 0).unwrap();
@@ -672,6 +673,30 @@ fn simulator_objective_ranks_a_known_grip_first() {
         .iter()
         .map(|&d| vec![[KNOWN[0], KNOWN[1], KNOWN[2], KNOWN[3], d]])
         .collect();
+    assert!(objective.screen(&plans).unwrap().is_none());
+    // A field fitted to the known grip's tracked motion screens from the simulation's own
+    // particles: it puts the known gap first, and an empty field scores every plan as the
+    // untouched state.
+    let mut field = GripField::empty(FieldGrid::default()).unwrap();
+    field
+        .add_grip(&KNOWN, &tracked_start, &sim.mpm().positions())
+        .unwrap();
+    let mut screened = SimObjective::new(world.sim(), &target, 1, CostWeights::default())
+        .with_field(Some(field))
+        .unwrap();
+    let screen = screened.screen(&plans).unwrap().unwrap();
+    let first = (0..4)
+        .min_by(|&a, &b| screen[a].total_cmp(&screen[b]))
+        .unwrap();
+    assert_eq!(first, 2, "screen {screen:?}");
+    assert_eq!(screened.spent(), 0.0, "the screen runs no simulation");
+    let empty = GripField::empty(FieldGrid::default()).unwrap();
+    let mut still = SimObjective::new(world.sim(), &target, 1, CostWeights::default())
+        .with_field(Some(empty))
+        .unwrap();
+    let unmoved = still.screen(&plans).unwrap().unwrap();
+    assert!(unmoved.windows(2).all(|w| w[0] == w[1]), "{unmoved:?}");
+    assert!(screen[2] < unmoved[2], "{screen:?} against {unmoved:?}");
     let costs = objective.costs(&plans).unwrap();
     assert_eq!(objective.spent(), 4.0);
     let best = (0..4)
@@ -763,7 +788,7 @@ fn the_loop_acts_on_any_environment_and_scores_what_it_sees_where_no_truth_is_kn
     assert_eq!(result.initial_scores, Scores::of(&start, &target).unwrap());
     // Planning through the simulator needs one.
     let through_sim = Mpc {
-        plan_with: PlanWith::Simulator,
+        plan_with: PlanWith::Simulator(None),
         ..mpc
     };
     let err = through_sim

@@ -19,8 +19,8 @@ pub mod target;
 pub use error::{Result, ShapeError};
 pub use outline::{Outline, Placement};
 pub use raster::{ParticleView, TopView};
-pub use sources::{letter_contours, letter_outline, shape_outline, LETTER_FONT, OTHER_SHAPES};
+pub use sources::{glyph_contours, glyph_outline, shape_outline, GLYPH_FONT, OTHER_SHAPES};
 pub use target::{
-    build_target, build_targets, canonical_name, resolve_target, sampling_floor, source_outline,
-    target_names, Target, TargetParams, TargetSpec,
+    build_target, build_targets, canonical_name, digit_names, resolve_target, sampling_floor,
+    source_outline, target_names, Target, TargetParams, TargetSpec,
 };

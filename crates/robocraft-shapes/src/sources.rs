@@ -1,12 +1,13 @@
-//! Where target outlines come from: the shipped letter font and five drawn shapes.
+//! Where target outlines come from: the shipped glyph font and five drawn shapes.
 
 use std::f64::consts::PI;
 
 use crate::error::{Result, ShapeError};
 use crate::outline::{signed_area, Outline};
 
-/// The letter font shipped with the crate (DejaVu Sans Bold cut to A–Z; see `assets/README.md`).
-pub const LETTER_FONT: &[u8] = include_bytes!("../assets/RobocraftLetters-Bold.ttf");
+/// The glyph font shipped with the crate (DejaVu Sans Bold cut to A–Z and 0–9; see
+/// `assets/README.md`).
+pub const GLYPH_FONT: &[u8] = include_bytes!("../assets/RobocraftGlyphs-Bold.ttf");
 
 /// The five targets that are not letters.
 pub const OTHER_SHAPES: [&str; 5] = ["heart", "star", "cross", "crescent", "diamond"];
@@ -82,9 +83,10 @@ impl ttf_parser::OutlineBuilder for ContourBuilder {
     }
 }
 
-/// Every contour of a capital letter, holes included, in font units (y up), as the font has them.
-pub fn letter_contours(letter: char) -> Result<Vec<Vec<[f64; 2]>>> {
-    let face = ttf_parser::Face::parse(LETTER_FONT, 0)
+/// Every contour of a capital letter or digit, holes included, in font units (y up), as the font
+/// has them.
+pub fn glyph_contours(letter: char) -> Result<Vec<Vec<[f64; 2]>>> {
+    let face = ttf_parser::Face::parse(GLYPH_FONT, 0)
         .map_err(|e| ShapeError::Font(format!("cannot parse the shipped font: {e}")))?;
     let id = face
         .glyph_index(letter)
@@ -96,13 +98,14 @@ pub fn letter_contours(letter: char) -> Result<Vec<Vec<[f64; 2]>>> {
     Ok(builder.contours)
 }
 
-/// A capital letter's outline with only its outer contours, as the paper's targets: a hole (in
-/// A, B, D, O, P, Q, R) would be a tunnel through the dough that no pinch can make.
+/// A capital letter's or digit's outline with only its outer contours, as the paper's targets: a
+/// hole (in A, B, D, O, P, Q, R, 0, 4, 6, 8, 9) would be a tunnel through the dough that no pinch
+/// can make.
 ///
 /// Outer contours and holes wind opposite ways; the largest contour is always outer, so the
 /// contours winding as it does are the outer ones, whatever convention the font follows.
-pub fn letter_outline(letter: char) -> Result<Outline> {
-    let contours = letter_contours(letter)?;
+pub fn glyph_outline(letter: char) -> Result<Outline> {
+    let contours = glyph_contours(letter)?;
     let largest = contours
         .iter()
         .map(|c| signed_area(c))
@@ -234,18 +237,18 @@ mod tests {
     use super::*;
 
     #[test]
-    fn every_letter_has_an_outline() {
-        for c in 'A'..='Z' {
-            let o = letter_outline(c).unwrap();
+    fn every_letter_and_digit_has_an_outline() {
+        for c in ('A'..='Z').chain('0'..='9') {
+            let o = glyph_outline(c).unwrap();
             assert!(o.area() > 0.0, "{c}");
         }
     }
 
     #[test]
     fn holes_are_dropped_and_counted() {
-        // DejaVu Sans Bold: B has two counters, the others one; C has none.
+        // DejaVu Sans Bold: B and 8 have two counters, the others one; C, X and 7 none.
         let holes =
-            |c| letter_contours(c).unwrap().len() - letter_outline(c).unwrap().contours().len();
+            |c| glyph_contours(c).unwrap().len() - glyph_outline(c).unwrap().contours().len();
         for (c, n) in [
             ('A', 1),
             ('B', 2),
@@ -256,6 +259,12 @@ mod tests {
             ('R', 1),
             ('C', 0),
             ('X', 0),
+            ('0', 1),
+            ('4', 1),
+            ('6', 1),
+            ('8', 2),
+            ('9', 1),
+            ('7', 0),
         ] {
             assert_eq!(holes(c), n, "{c}");
         }

@@ -10,7 +10,7 @@ use robocraft_geom::Points;
 use crate::error::{Result, ShapeError};
 use crate::outline::{Outline, Placement};
 use crate::raster::{ParticleView, TopView};
-use crate::sources::{letter_outline, shape_outline, OTHER_SHAPES};
+use crate::sources::{glyph_outline, shape_outline, OTHER_SHAPES};
 
 /// How targets are sized, placed and sampled. `Default` is the default scene's object.
 #[derive(Clone, Debug, PartialEq)]
@@ -129,7 +129,7 @@ impl Target {
     }
 }
 
-/// Every built-in target name: `A`–`Z`, then the other shapes.
+/// The benchmark's 31 target names: `A`–`Z`, then the other shapes.
 pub fn target_names() -> Vec<String> {
     ('A'..='Z')
         .map(String::from)
@@ -137,11 +137,17 @@ pub fn target_names() -> Vec<String> {
         .collect()
 }
 
-/// The canonical name of a built-in target (letters in either case), if it is one.
+/// The digits `0`–`9`: glyphs of the same font built by the letters' rule, which no default of
+/// the planner or the model was tuned on (the targets the project never saw).
+pub fn digit_names() -> Vec<String> {
+    ('0'..='9').map(String::from).collect()
+}
+
+/// The canonical name of a built-in target (letters in either case, digits), if it is one.
 pub fn canonical_name(name: &str) -> Option<String> {
     let mut chars = name.chars();
     if let (Some(c), None) = (chars.next(), chars.next()) {
-        if c.is_ascii_alphabetic() {
+        if c.is_ascii_alphanumeric() {
             return Some(c.to_ascii_uppercase().to_string());
         }
     }
@@ -152,7 +158,7 @@ pub fn canonical_name(name: &str) -> Option<String> {
 fn unknown(name: &str) -> ShapeError {
     ShapeError::UnknownTarget {
         name: name.to_string(),
-        valid: target_names(),
+        valid: target_names().into_iter().chain(digit_names()).collect(),
     }
 }
 
@@ -160,7 +166,7 @@ fn unknown(name: &str) -> ShapeError {
 pub fn source_outline(name: &str) -> Result<Outline> {
     let canonical = canonical_name(name).ok_or_else(|| unknown(name))?;
     match canonical.chars().next() {
-        Some(c) if canonical.len() == 1 => letter_outline(c),
+        Some(c) if canonical.len() == 1 => glyph_outline(c),
         _ => shape_outline(&canonical).ok_or_else(|| unknown(name)),
     }
 }
@@ -344,7 +350,9 @@ mod tests {
         assert_eq!(canonical_name("a").as_deref(), Some("A"));
         assert_eq!(canonical_name("Heart").as_deref(), Some("heart"));
         assert_eq!(canonical_name("AB"), None);
-        assert_eq!(canonical_name("7"), None);
+        assert_eq!(canonical_name("7").as_deref(), Some("7"));
+        assert_eq!(canonical_name("-"), None);
+        assert_eq!(digit_names().len(), 10);
     }
 
     #[test]

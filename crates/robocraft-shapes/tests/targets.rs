@@ -1,13 +1,14 @@
-//! Targets against references that do not share the crate's geometry code: the letters against
-//! ab_glyph's own rasteriser of the shipped font, the drawn shapes against their analytic
-//! inside tests.
+//! Targets against references that do not share the crate's geometry code: the glyphs (letters
+//! and digits) against ab_glyph's own rasteriser of the shipped font, the drawn shapes against
+//! their analytic inside tests.
 
 use std::f64::consts::PI;
 
 use ab_glyph::{Font, FontRef, PxScale};
 use robocraft_shapes::sources::{CRESCENT_CUT, CROSS_ARM, DIAMOND_ASPECT, STAR_INNER_RATIO};
 use robocraft_shapes::{
-    build_target, resolve_target, target_names, Target, TargetParams, TopView, LETTER_FONT,
+    build_target, digit_names, resolve_target, target_names, Target, TargetParams, TopView,
+    GLYPH_FONT,
 };
 
 /// A letter rasterised by ab_glyph at about 800 px per letter height, with its coverage
@@ -25,7 +26,7 @@ struct GlyphRaster {
 
 impl GlyphRaster {
     fn new(letter: char) -> GlyphRaster {
-        let font = FontRef::try_from_slice(LETTER_FONT).unwrap();
+        let font = FontRef::try_from_slice(GLYPH_FONT).unwrap();
         let id = font.glyph_id(letter);
         let bounds = font.outline(id).unwrap().bounds;
         // ab_glyph keeps unscaled bounds with y flipped, so take the magnitude.
@@ -179,9 +180,11 @@ fn letter_of(target: &Target) -> Option<char> {
     }
 }
 
+/// The 31 benchmark targets and the ten digits.
 fn all_targets() -> Vec<Target> {
     target_names()
         .iter()
+        .chain(digit_names().iter())
         .map(|n| build_target(n, &TargetParams::default()).unwrap())
         .collect()
 }
@@ -289,9 +292,9 @@ fn particles_lie_inside_the_extruded_outline() {
 }
 
 #[test]
-fn letters_with_holes_keep_only_the_outer_contour() {
+fn glyphs_with_holes_keep_only_the_outer_contour() {
     let params = TargetParams::default();
-    for c in ['A', 'B', 'D', 'O', 'P', 'Q', 'R'] {
+    for c in ['A', 'B', 'D', 'O', 'P', 'Q', 'R', '0', '4', '6', '8', '9'] {
         let t = build_target(&c.to_string(), &params).unwrap();
         let r = GlyphRaster::new(c);
         let hole_cells = r.holes.iter().filter(|&&h| h).count();

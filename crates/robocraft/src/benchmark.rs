@@ -27,7 +27,7 @@ pub struct BenchmarkArgs {
     #[arg(long)]
     pub out: PathBuf,
     /// Which target set: letters (26 letters and 5 shapes), reachable (shapes that committed
-    /// grip sequences make in the simulator) or all.
+    /// grip sequences make in the simulator), digits (glyphs no default was tuned on) or all.
     #[arg(long, value_enum, default_value_t = TargetSet::Letters)]
     pub set: TargetSet,
     /// `all` (the whole set) or comma-separated target names.

@@ -1,4 +1,5 @@
-//! `robocraft targets --out DIR [--set letters|reachable|all]`: the benchmark's target clouds.
+//! `robocraft targets --out DIR [--set letters|reachable|digits|all]`: the benchmark's target
+//! clouds.
 
 use std::path::PathBuf;
 
@@ -7,7 +8,7 @@ use clap::Args;
 use robocraft_geom::io::write_atomic;
 use robocraft_geom::metrics::Scores;
 use robocraft_shapes::{
-    build_targets, canonical_name, sampling_floor, target_names, Target, TargetParams,
+    build_targets, canonical_name, digit_names, sampling_floor, target_names, Target, TargetParams,
 };
 use robocraft_sim::objects::fill_object;
 use robocraft_sim::{Grip, Scene};
@@ -16,14 +17,17 @@ use serde::Serialize;
 
 use crate::plot::{Canvas, Panel};
 
-/// Which targets: the 26 letters and 5 shapes, the shapes fixed grip sequences reach, or both.
+/// Which targets: the 26 letters and 5 shapes, the shapes fixed grip sequences reach, the
+/// digits, or all of them.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
 pub enum TargetSet {
     /// The 26 letters and 5 other shapes.
     Letters,
     /// The shapes the committed grip sequences make in the simulator.
     Reachable,
-    /// Both.
+    /// The ten digits: glyphs built by the letters' rule that no default was tuned on.
+    Digits,
+    /// All three sets.
     All,
 }
 
@@ -33,9 +37,11 @@ impl TargetSet {
         match self {
             TargetSet::Letters => target_names(),
             TargetSet::Reachable => reachable::names(),
+            TargetSet::Digits => digit_names(),
             TargetSet::All => target_names()
                 .into_iter()
                 .chain(reachable::names())
+                .chain(digit_names())
                 .collect(),
         }
     }
@@ -89,7 +95,8 @@ pub struct TargetsArgs {
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
     /// Which set: letters (26 letters and 5 shapes), reachable (the shapes committed grip
-    /// sequences make in the simulator, a minute each to simulate) or all.
+    /// sequences make in the simulator, a minute each to simulate), digits (0–9, glyphs built
+    /// by the letters' rule that no default was tuned on) or all.
     #[arg(long, value_enum, default_value_t = TargetSet::Letters)]
     pub set: TargetSet,
     /// Only these targets, comma-separated (the whole set otherwise).

@@ -1,6 +1,6 @@
 //! `robocraft targets` as a user runs it: the files it writes, their volume, its errors.
 
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 
 use robocraft_geom::io::read_npy;
 
@@ -12,21 +12,15 @@ fn top_of(xyz: &[f32]) -> f32 {
     xyz.chunks(3).map(|p| p[2]).fold(f32::MIN, f32::max)
 }
 
-#[test]
-fn writes_every_target_a_contact_sheet_and_an_index() {
-    let dir = temp_dir("targets-all");
-    let out = dir.join("targets");
-    let o = robocraft(&["targets", "--out", out.to_str().unwrap(), "--json"]);
-    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
-    let index: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
-    let targets = index["targets"].as_array().unwrap();
-    assert_eq!(targets.len(), 31);
+/// Checks every target `index` lists against the block: its file, height, volume, span, top and
+/// sampling floor.
+fn check_targets(out: &Path, index: &serde_json::Value) {
     // The default object is the 6 × 6 × 2.5 cm block.
     let volume = index["volume"].as_f64().unwrap();
     assert!((volume - 9.0e-5).abs() < 1e-9, "{volume}");
     // Every target is as tall as the block, so each covers 36 cm² of table.
     assert!((index["height"].as_f64().unwrap() - 0.025).abs() < 1e-6);
-    for t in targets {
+    for t in index["targets"].as_array().unwrap() {
         let name = t["name"].as_str().unwrap();
         let npy = read_npy(&out.join(t["file"].as_str().unwrap())).unwrap();
         assert_eq!(npy.shape, vec![300, 3], "{name}");
@@ -34,7 +28,7 @@ fn writes_every_target_a_contact_sheet_and_an_index() {
         let area = t["area"].as_f64().unwrap();
         assert!((height - 0.025).abs() < 1e-6, "{name}: height {height}");
         assert!((height * area - volume).abs() / volume < 1e-6, "{name}");
-        // A letter's span is at least the side of a square of its area: 6 cm.
+        // A glyph's span is at least the side of a square of its area: 6 cm.
         let span = t["span"].as_f64().unwrap();
         assert!((0.06..0.15).contains(&span), "{name}: span {span}");
         let top = top_of(&npy.data);
@@ -51,11 +45,47 @@ fn writes_every_target_a_contact_sheet_and_an_index() {
         assert!((0.005..0.009).contains(&cd), "{name}: floor CD {cd}");
         assert!((0.0025..0.0055).contains(&emd), "{name}: floor EMD {emd}");
     }
-    let sheet = std::fs::read(out.join("contact_sheet.png")).unwrap();
-    assert_eq!(&sheet[1..4], b"PNG");
     let on_disk: serde_json::Value =
         serde_json::from_slice(&std::fs::read(out.join("targets.json")).unwrap()).unwrap();
-    assert_eq!(on_disk, index);
+    assert_eq!(&on_disk, index);
+}
+
+#[test]
+fn writes_every_target_a_contact_sheet_and_an_index() {
+    let dir = temp_dir("targets-all");
+    let out = dir.join("targets");
+    let o = robocraft(&["targets", "--out", out.to_str().unwrap(), "--json"]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let index: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    assert_eq!(index["targets"].as_array().unwrap().len(), 31);
+    check_targets(&out, &index);
+    let sheet = std::fs::read(out.join("contact_sheet.png")).unwrap();
+    assert_eq!(&sheet[1..4], b"PNG");
+    std::fs::remove_dir_all(dir).ok();
+}
+
+#[test]
+fn the_digits_are_a_set_of_their_own_built_by_the_letters_rule() {
+    let dir = temp_dir("targets-digits");
+    let out = dir.join("digits");
+    let o = robocraft(&[
+        "targets",
+        "--out",
+        out.to_str().unwrap(),
+        "--set",
+        "digits",
+        "--json",
+    ]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let index: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    let names: Vec<&str> = index["targets"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|t| t["name"].as_str().unwrap())
+        .collect();
+    assert_eq!(names, ["0", "1", "2", "3", "4", "5", "6", "7", "8", "9"]);
+    check_targets(&out, &index);
     std::fs::remove_dir_all(dir).ok();
 }
 

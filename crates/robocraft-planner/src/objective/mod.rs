@@ -86,6 +86,27 @@ pub trait Objective {
     }
 }
 
+/// The cost of each plan by the grip field: every grip of the plan moves the particles of `start`
+/// by the field's whole-grip motion, and the end state is scored against `target`.
+pub(crate) fn field_costs(
+    field: &GripField,
+    start: &[[f32; 3]],
+    target: &[[f32; 3]],
+    weights: CostWeights,
+    plans: &[Plan],
+) -> Result<Vec<f64>> {
+    plans
+        .par_iter()
+        .map_init(EmdWorkspace::new, |work, plan| {
+            let mut state = start.to_vec();
+            for grip in plan {
+                state = field.apply(grip, &state);
+            }
+            shape_cost(&state, target, weights, work)
+        })
+        .collect()
+}
+
 /// A dynamics model ready to plan with: its weights on an autodiff device (frozen: only the grip
 /// parameters get gradients) and without gradient tracking, and the tool particles.
 #[derive(Clone, Debug)]
@@ -444,20 +465,10 @@ impl Objective for ModelObjective<'_> {
     }
 
     fn screen(&mut self, plans: &[Plan]) -> Result<Option<Vec<f64>>> {
-        let Some(field) = self.model.field() else {
-            return Ok(None);
-        };
-        let costs = plans
-            .par_iter()
-            .map_init(EmdWorkspace::new, |work, plan| {
-                let mut state = self.start.clone();
-                for grip in plan {
-                    state = field.apply(grip, &state);
-                }
-                shape_cost(&state, &self.target, self.weights, work)
-            })
-            .collect::<Result<Vec<f64>>>()?;
-        Ok(Some(costs))
+        self.model
+            .field()
+            .map(|field| field_costs(field, &self.start, &self.target, self.weights, plans))
+            .transpose()
     }
 
     fn predict(&mut self, plan: &Plan) -> Result<Vec<[f32; 3]>> {

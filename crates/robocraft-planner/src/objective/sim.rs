@@ -1,21 +1,25 @@
 //! The MPM simulator as the model (the sim-in-the-loop baseline, no gradients).
 
+use robocraft_dynamics::GripField;
 use robocraft_geom::ops::farthest_point_sampling;
 use robocraft_geom::EmdWorkspace;
 use robocraft_sim::Simulator;
 
-use super::{shape_cost, CostWeights, Objective};
+use super::{field_costs, shape_cost, CostWeights, Objective};
 use crate::action::{grip_of, Plan};
 use crate::error::Result;
 
 /// The MPM simulator as the model: each plan is executed on a copy of the current simulation
-/// and its particles sampled down to the target's count.
+/// and its particles sampled down to the target's count. With a grip field, candidate plans are
+/// screened by it from those sampled particles before the simulator runs the best.
 pub struct SimObjective {
     sim: Simulator,
     target: Vec<[f32; 3]>,
     horizon: usize,
     weights: CostWeights,
     spent: f64,
+    /// The screening field and the current particles it moves (sampled to the target's count).
+    screen: Option<(GripField, Vec<[f32; 3]>)>,
 }
 
 impl SimObjective {
@@ -32,16 +36,30 @@ impl SimObjective {
             horizon,
             weights,
             spent: 0.0,
+            screen: None,
         }
+    }
+
+    /// Screens candidate plans by `field` ([`Objective::screen`]); `None` screens nothing.
+    pub fn with_field(mut self, field: Option<GripField>) -> Result<SimObjective> {
+        self.screen = match field {
+            Some(field) => Some((field, self.sampled(self.sim.mpm().positions())?)),
+            None => None,
+        };
+        Ok(self)
+    }
+
+    /// `all` sampled down to the target's count, as the target is.
+    fn sampled(&self, all: Vec<[f32; 3]>) -> Result<Vec<[f32; 3]>> {
+        let idx = farthest_point_sampling(&all, self.target.len(), 0)?;
+        Ok(idx.into_iter().map(|i| all[i]).collect())
     }
 
     fn run(&self, plan: &Plan) -> Result<Vec<[f32; 3]>> {
         let mut sim = self.sim.clone();
         let grips: Vec<_> = plan.iter().map(grip_of).collect();
         sim.run_grips(&grips, &mut |_| {})?;
-        let all = sim.mpm().positions();
-        let idx = farthest_point_sampling(&all, self.target.len(), 0)?;
-        Ok(idx.into_iter().map(|i| all[i]).collect())
+        self.sampled(sim.mpm().positions())
     }
 }
 
@@ -75,5 +93,12 @@ impl Objective for SimObjective {
 
     fn predict(&mut self, plan: &Plan) -> Result<Vec<[f32; 3]>> {
         self.run(plan)
+    }
+
+    fn screen(&mut self, plans: &[Plan]) -> Result<Option<Vec<f64>>> {
+        self.screen
+            .as_ref()
+            .map(|(field, start)| field_costs(field, start, &self.target, self.weights, plans))
+            .transpose()
     }
 }

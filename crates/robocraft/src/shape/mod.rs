@@ -160,6 +160,9 @@ pub(crate) struct Shaper {
     pub(crate) combine: Combine,
     pub(crate) planner: PlannerConfig,
     pub(crate) use_sim: bool,
+    /// The grip field that screens the simulator planner's candidates (`--planner sim`): the
+    /// first `--model` folder's, or the shipped model's.
+    pub(crate) sim_field: Option<GripField>,
     pub(crate) mpc: MpcConfig,
     pub(crate) observe: Observe,
     pub(crate) spacing: f64,
@@ -288,6 +291,18 @@ impl Shaper {
                 Ok(planning.with_field(field))
             })
             .collect::<Result<Vec<_>>>()?;
+        // The simulator plans without a model; without one to take a field from, it screens
+        // nothing.
+        let field_dir = settings
+            .model
+            .first()
+            .cloned()
+            .or_else(|| default_model().ok());
+        let sim_field = match field_dir.filter(|_| use_sim) {
+            Some(dir) => GripField::load(&dir)
+                .with_context(|| format!("loading the grip field of {}", dir.display()))?,
+            None => None,
+        };
         let mut action_space = match settings.action_space {
             ActionSpaceArg::Centred => ActionSpace::default(),
             ActionSpaceArg::Shaping => ActionSpace::shaping(),
@@ -340,6 +355,7 @@ impl Shaper {
             combine,
             planner,
             use_sim,
+            sim_field,
             mpc,
             observe,
             spacing,
@@ -400,7 +416,7 @@ impl Shaper {
             config: self.mpc.clone(),
             planner: self.planner.clone(),
             plan_with: match (self.models.as_slice(), self.use_sim) {
-                (_, true) => PlanWith::Simulator,
+                (_, true) => PlanWith::Simulator(self.sim_field.as_ref()),
                 // Only the random baseline comes without a model.
                 ([], false) => PlanWith::Nothing,
                 ([m], false) => PlanWith::Model(m),
