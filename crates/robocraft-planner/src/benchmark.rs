@@ -139,6 +139,14 @@ impl BenchmarkTables {
         }
     }
 
+    /// The summaries to tabulate, all targets' labelled `all`: the paper's five only where the
+    /// folder has one of them (a mean over none is no figure).
+    fn summaries<'a>(&'a self, all: &'a str) -> impl Iterator<Item = (&'a str, &'a Summary)> {
+        [(all, &self.all), ("C, E, Y, Z, heart", &self.paper_five)]
+            .into_iter()
+            .filter(|(_, s)| s.targets > 0)
+    }
+
     /// `results.md`: the share of the gap closed first, then each target. `title` heads it;
     /// `spacing` is the particle spacing, m.
     pub fn markdown(&self, title: &str, spacing: f64) -> String {
@@ -148,7 +156,7 @@ impl BenchmarkTables {
              sampling floor, below 0 worse than untouched), by CD and by EMD, and voxel IoU at 1 cm:\n\n\
              | targets | closed (CD) | closed (EMD) | IoU after | IoU before |\n|---|---|---|---|---|\n",
         );
-        for (label, s) in [("all", &self.all), ("C, E, Y, Z, heart", &self.paper_five)] {
+        for (label, s) in self.summaries("all") {
             md.push_str(&format!(
                 "| {label} ({}) | {} | {} | {} | {} |\n",
                 s.targets,
@@ -187,7 +195,7 @@ impl BenchmarkTables {
                 num(r.floor_emd_s),
             ));
         }
-        for (label, s) in [("mean", &self.all), ("C, E, Y, Z, heart", &self.paper_five)] {
+        for (label, s) in self.summaries("mean") {
             md.push_str(&format!(
                 "| **{label}** ({} targets) | | {} | {} | {} | {} | {} | {} | {} | {} | | | {} |\n",
                 s.targets,
@@ -314,6 +322,14 @@ mod tests {
         assert!(md.find("closed (CD)").unwrap() < md.find("| C | 2 |").unwrap());
         assert!(md.contains("| my_cloud | 2 | – | – |"), "{md}");
         assert!(Summary::of(&[]).closed_cd.0.is_nan());
+        // A folder without any of the paper's five has no row for them.
+        let digits =
+            BenchmarkTables::new(vec![row("7", Some(0.5), 1.5)]).markdown("Shaping", 0.0067);
+        assert!(
+            !digits.contains("heart") && !digits.contains("NaN"),
+            "{digits}"
+        );
+        assert!(digits.contains("| all (1) |"), "{digits}");
     }
 
     #[test]
