@@ -893,6 +893,58 @@ fn random_shooting_rolls_out_the_screens_best_candidates() {
     );
 }
 
+/// CEM's first population is the screen's best candidates; without a screen it samples from
+/// its initial Gaussian as it always did.
+#[test]
+fn cem_starts_from_the_screens_best_candidates() {
+    let b = bounds();
+    let config = |screen| PlannerConfig {
+        kind: PlannerKind::Cem,
+        budget: 32.0,
+        seed: 9,
+        screen,
+        ..PlannerConfig::default()
+    };
+    let plain = config(0).plan(&mut Bowl::new(optimum()), &b).unwrap();
+    let ignored = config(512).plan(&mut Bowl::new(optimum()), &b).unwrap();
+    assert_eq!(
+        ignored.plan, plain.plan,
+        "a screen the objective lacks changes nothing"
+    );
+    assert_eq!(ignored.screened, 0);
+
+    let mut exact = ScreenedBowl {
+        bowl: Bowl::new(optimum()),
+        exact: true,
+        screened: Vec::new(),
+    };
+    let out = config(512).plan(&mut exact, &b).unwrap();
+    assert_eq!(out.screened, 512);
+    assert!(out.spent <= 32.0 + 1e-9);
+    // 4 iterations of 8: the first 8 rolled out are the screen's best 8 of its 512.
+    let mut ranked: Vec<f64> = exact.screened.iter().map(|p| exact.bowl.cost(p)).collect();
+    ranked.sort_by(f64::total_cmp);
+    let mut first: Vec<f64> = exact.bowl.seen[..8]
+        .iter()
+        .map(|p| exact.bowl.cost(p))
+        .collect();
+    first.sort_by(f64::total_cmp);
+    for (a, b) in first.iter().zip(&ranked[..8]) {
+        assert!(
+            (a - b).abs() < 1e-12,
+            "{first:?} against {:?}",
+            &ranked[..8]
+        );
+    }
+    assert!(out.cost <= ranked[0] + 1e-12);
+    assert!(out.cost <= plain.cost, "{} > {}", out.cost, plain.cost);
+    for plan in &exact.bowl.seen {
+        for g in plan {
+            assert!(b.contains(g, 1e-6), "{g:?} outside the bounds");
+        }
+    }
+}
+
 /// A grip field fitted to a model's own predictions ranks other grips as the model does: the
 /// screen is a cheap stand-in for the rollouts it ranks for.
 #[test]

@@ -101,10 +101,11 @@ pub struct PlannerConfig {
     pub rs_share: f64,
     /// RS + L-BFGS: best samples refined.
     pub refine: usize,
-    /// RS and RS + L-BFGS: candidate plans ranked by the objective's cheap screen (the model
-    /// folder's grip field), of which the best are rolled out as the random shooting's samples.
-    /// 2048: about 1 s a plan on 2 cores, outside the budget. Fewer than the samples, or an
-    /// objective without a screen, draws the samples uniformly.
+    /// RS, RS + L-BFGS and CEM: candidate plans ranked by the objective's cheap screen (the
+    /// model folder's grip field), of which the best are rolled out as the random shooting's
+    /// samples or CEM's first population. 2048: about 1 s a plan on 2 cores, outside the
+    /// budget. Fewer than the samples, or an objective without a screen, draws the samples
+    /// uniformly (CEM: from its initial Gaussian).
     pub screen: usize,
 }
 
@@ -384,20 +385,42 @@ fn random_shooting(
             .map(|_| Bounds::sample_unit(search.grips, rng))
             .collect();
         let candidates: Vec<Vec<f32>> = us.iter().cloned().chain(more).collect();
-        let plans: Vec<Plan> = candidates
-            .iter()
-            .map(|u| search.bounds.plan_of(u))
-            .collect();
-        if let Some(rank) = search.objective.screen(&plans)? {
-            let mut order: Vec<usize> = (0..candidates.len()).collect();
-            order.sort_by(|&a, &b| rank[a].total_cmp(&rank[b]).then(a.cmp(&b)));
-            us = order[..n].iter().map(|&i| candidates[i].clone()).collect();
-            search.screened += candidates.len();
+        if let Some(best) = best_by_screen(search, candidates, n)? {
+            us = best;
         }
     }
     let costs = search.costs(&us)?;
     Ok(costs.into_iter().zip(us).collect())
 }
+
+/// The best `n` of `candidates` (points of the unit box) by the objective's screen, ties to the
+/// earlier; `None` where the objective has no screen.
+fn best_by_screen(
+    search: &mut Search<'_>,
+    candidates: Vec<Vec<f32>>,
+    n: usize,
+) -> Result<Option<Vec<Vec<f32>>>> {
+    let plans: Vec<Plan> = candidates
+        .iter()
+        .map(|u| search.bounds.plan_of(u))
+        .collect();
+    let Some(rank) = search.objective.screen(&plans)? else {
+        return Ok(None);
+    };
+    let mut order: Vec<usize> = (0..candidates.len()).collect();
+    order.sort_by(|&a, &b| rank[a].total_cmp(&rank[b]).then(a.cmp(&b)));
+    search.screened += candidates.len();
+    Ok(Some(
+        order[..n.min(order.len())]
+            .iter()
+            .map(|&i| candidates[i].clone())
+            .collect(),
+    ))
+}
+
+/// Stream of the generator that draws CEM's screened candidates, apart from its Gaussian
+/// draws, so that a CEM without a screen samples as it always did.
+const CEM_SCREEN_STREAM: u64 = 0x4345_4d53;
 
 fn gaussian(rng: &mut ChaCha8Rng) -> f64 {
     let u1: f64 = rng.random::<f64>().max(1e-300);
@@ -412,20 +435,36 @@ fn cem(search: &mut Search<'_>, config: &PlannerConfig, rng: &mut ChaCha8Rng) ->
         ((population as f64 * config.cem_elite_fraction).round() as usize).clamp(1, population);
     let mut mean = vec![0.5f64; dims];
     let mut std = vec![config.cem_initial_std; dims];
+    // With a screen, the first population is the screen's best of `screen` uniform plans.
+    let mut first = None;
+    if config.screen > population {
+        let mut draws = rng.clone();
+        draws.set_stream(CEM_SCREEN_STREAM);
+        let candidates = (0..config.screen)
+            .map(|_| Bounds::sample_unit(search.grips, &mut draws))
+            .collect();
+        first = best_by_screen(search, candidates, population)?;
+    }
     for _ in 0..config.cem_iterations {
         let n = population.min(search.forward_left());
         if n == 0 {
             break;
         }
-        let us: Vec<Vec<f32>> = (0..n)
-            .map(|_| {
-                let mut u: Vec<f32> = (0..dims)
-                    .map(|i| (mean[i] + std[i] * gaussian(rng)) as f32)
-                    .collect();
-                Bounds::project_unit(&mut u);
-                u
-            })
-            .collect();
+        let us: Vec<Vec<f32>> = match first.take() {
+            Some(mut screened) => {
+                screened.truncate(n);
+                screened
+            }
+            None => (0..n)
+                .map(|_| {
+                    let mut u: Vec<f32> = (0..dims)
+                        .map(|i| (mean[i] + std[i] * gaussian(rng)) as f32)
+                        .collect();
+                    Bounds::project_unit(&mut u);
+                    u
+                })
+                .collect(),
+        };
         let costs = search.costs(&us)?;
         let mut order: Vec<usize> = (0..n).collect();
         order.sort_by(|&a, &b| costs[a].total_cmp(&costs[b]));
