@@ -85,9 +85,9 @@ pub struct ShapeSettings {
     /// through burn; 8 simulations for the sim planner).
     #[arg(long)]
     pub budget: Option<f64>,
-    /// Candidate plans the model folder's grip field ranks before the random shooting rolls
-    /// the best of them out (`robocraft field`); 0, or a model folder without a field, samples
-    /// them uniformly.
+    /// Candidate plans the model folder's grip field ranks before the random shooting (or
+    /// CEM's first round, or the simulator planner) rolls the best of them out (`robocraft
+    /// field`); 0, or a model folder without a field, samples them uniformly.
     #[arg(long, default_value_t = PlannerConfig::default().screen)]
     pub screen: usize,
     /// Stop once the observed cost is under this many particle spacings (two samplings of one
