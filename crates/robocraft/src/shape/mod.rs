@@ -292,13 +292,17 @@ impl Shaper {
             })
             .collect::<Result<Vec<_>>>()?;
         // The simulator plans without a model; without one to take a field from, it screens
-        // nothing.
-        let field_dir = settings
-            .model
-            .first()
-            .cloned()
-            .or_else(|| default_model().ok());
-        let sim_field = match field_dir.filter(|_| use_sim) {
+        // nothing. Other planners never look for the shipped model here.
+        let field_dir = if use_sim {
+            settings
+                .model
+                .first()
+                .cloned()
+                .or_else(|| default_model().ok())
+        } else {
+            None
+        };
+        let sim_field = match field_dir {
             Some(dir) => GripField::load(&dir)
                 .with_context(|| format!("loading the grip field of {}", dir.display()))?,
             None => None,
