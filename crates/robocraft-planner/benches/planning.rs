@@ -12,7 +12,7 @@ use robocraft_dynamics::direct::Taping;
 use robocraft_dynamics::{load_model, GripField};
 use robocraft_planner::{
     ActionSpace, Bounds, CostWeights, ModelObjective, Objective, Plan, Planner, PlannerConfig,
-    PlannerKind, PlanningModel,
+    PlanningModel,
 };
 use robocraft_shapes::{build_target, TargetParams};
 use robocraft_sim::Scene;
@@ -167,7 +167,7 @@ fn main() {
             let outcome = planner.plan(&mut objective, &bounds).expect("plan");
             eprintln!(
                 "default plan ({}, budget {}, gradients by {path}): {:.1} s, cost {:.4} m",
-                PlannerKind::RsLbfgs.name(),
+                planner.kind.name(),
                 planner.budget,
                 outcome.seconds,
                 outcome.cost

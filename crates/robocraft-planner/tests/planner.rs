@@ -555,8 +555,9 @@ fn direct_plan_gradients_match_burn_over_two_grips() {
     }
 }
 
-/// One grip of the closed loop toward the `C` from the default block, planned with a budget of
-/// 4 rollouts through the fixture model; the gain rule and the wider search as given.
+/// One grip of the closed loop toward the `C` from the default block, planned by random shooting
+/// and L-BFGS with a budget of 4 rollouts through the fixture model; the gain rule and the wider
+/// search as given.
 fn one_grip_toward_c(model: &PlanningModel, min_gain: f64, wider_budget: f64) -> MpcResult {
     let target = robocraft_shapes::build_target("C", &robocraft_shapes::TargetParams::default())
         .unwrap()
@@ -570,6 +571,7 @@ fn one_grip_toward_c(model: &PlanningModel, min_gain: f64, wider_budget: f64) ->
             ..MpcConfig::default()
         },
         planner: PlannerConfig {
+            kind: PlannerKind::RsLbfgs,
             budget: 4.0,
             ..PlannerConfig::default()
         },

@@ -117,7 +117,7 @@ fn shape_runs_the_closed_loop_on_the_shipped_model() {
     let result: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(out_dir.join("result.json")).unwrap())
             .unwrap();
-    assert_eq!(result["planner"], "rs-lbfgs");
+    assert_eq!(result["planner"], "cem");
     assert_eq!(result["observe"], "perception");
     let space = &result["action_space"];
     assert!((space["center_reach"].as_f64().unwrap() - 0.004).abs() < 1e-6);

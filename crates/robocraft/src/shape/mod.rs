@@ -67,9 +67,10 @@ pub struct ShapeSettings {
     /// every model predicts it does).
     #[arg(long, value_enum, default_value_t = EnsembleArg::Mean)]
     pub ensemble: EnsembleArg,
-    /// Planner: rs-lbfgs (the paper's), rs, cem, gd, lbfgs, random (no model), or sim (random
-    /// shooting through the MPM simulator itself).
-    #[arg(long, value_enum, default_value_t = PlannerArg::RsLbfgs)]
+    /// Planner: cem (the cross-entropy method, its first round screened), rs-lbfgs (the
+    /// paper's), rs, gd, lbfgs, random (no model), or sim (random shooting through the MPM
+    /// simulator itself).
+    #[arg(long, value_enum, default_value_t = PlannerArg::Cem)]
     pub planner: PlannerArg,
     /// How the object is observed between grips: perception (cameras and the perception
     /// pipeline) or gt (the simulator's particles).
