@@ -19,6 +19,11 @@ pub struct GnnConfig {
     pub hidden: usize,
     /// Message-passing steps (the paper: 2).
     pub pstep: usize,
+    /// Layers of the relation encoder, each `hidden` wide with a ReLU, before the propagator's
+    /// relation-code term (the paper: 3). It runs once per relation, about 13 a particle, so it
+    /// is most of a step's arithmetic: one layer costs about a third of three.
+    #[serde(default = "three")]
+    pub relation_layers: usize,
     /// Object–object relations link particles closer than this, m. 12 mm (1.8 spacings) gives
     /// 12.2 neighbours a particle in the collected data of the 6 × 6 × 2.5 cm block (fewer at
     /// its faces, about 17 inside).
@@ -53,6 +58,10 @@ fn one() -> usize {
     1
 }
 
+fn three() -> usize {
+    3
+}
+
 impl Default for GnnConfig {
     fn default() -> Self {
         GnnConfig {
@@ -60,6 +69,7 @@ impl Default for GnnConfig {
             n_his: 4,
             hidden: 150,
             pstep: 2,
+            relation_layers: 3,
             neighbor_radius: 0.012,
             tool_radius: 0.012,
             motion_bound: 0.005,
@@ -98,9 +108,12 @@ impl GnnConfig {
             || self.n_his == 0
             || self.hidden == 0
             || self.pstep == 0
+            || self.relation_layers == 0
             || self.time_step == 0
         {
-            return bad("particles, n_his, hidden, pstep and time_step must be positive");
+            return bad(
+                "particles, n_his, hidden, pstep, relation_layers and time_step must be positive",
+            );
         }
         for (name, v) in [
             ("neighbor_radius", self.neighbor_radius),

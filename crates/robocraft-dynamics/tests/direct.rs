@@ -17,11 +17,14 @@ use common::*;
 /// one of the ~10⁷ pre-activations lies within rounding of zero and takes the other side of its
 /// ReLU in one of the two. That moves a tensor's gradient by up to 1e-3 of its norm (seen: 2e-5
 /// to 7e-4 over probe seeds). A missing or wrong term moves it by far more.
-fn direct_against_burn(object_history: bool) {
+fn direct_against_burn(object_history: bool, relation_layers: usize) {
     use robocraft_dynamics::direct::{burn_params, DirectModel, Taping};
     let device = Device::flex().autodiff();
     let mut model = lively_model(&device, 11);
     model.config.object_history = object_history;
+    model.config.relation_layers = relation_layers;
+    model.gnn = seeded_gnn(&model.config, &device, 11);
+    assert_eq!(model.gnn.relation_encoder.layers.len(), relation_layers);
     let config = model.config.clone();
     let (his, steps, b) = (config.n_his, 3, 2);
     let (_, points) = pinch();
@@ -106,8 +109,11 @@ fn direct_against_burn(object_history: bool) {
     // A forward-only rollout (a planner's screening) keeps no ReLU record at all.
     let forward = direct.rollout_taping(b, &past, &tool, steps, Taping::Nothing);
     assert_eq!(forward.predictions, tape.predictions);
+    // The relation encoder's activations are what the light tape drops: with one layer there
+    // is less of them to drop.
+    let saving = if relation_layers >= 3 { 3 } else { 2 };
     assert!(
-        light.bytes() * 3 < tape.bytes(),
+        light.bytes() * saving < tape.bytes(),
         "the input-only tape holds {} bytes against {}",
         light.bytes(),
         tape.bytes()
@@ -152,12 +158,17 @@ fn assert_close(name: &str, ours: &[f32], burn: &[f32]) {
 
 #[test]
 fn direct_rollout_matches_burn_in_values_and_gradients() {
-    direct_against_burn(false);
+    direct_against_burn(false, 3);
+}
+
+#[test]
+fn direct_rollout_matches_burn_with_a_one_layer_relation_encoder() {
+    direct_against_burn(false, 1);
 }
 
 #[test]
 fn direct_rollout_matches_burn_with_object_history() {
-    direct_against_burn(true);
+    direct_against_burn(true, 3);
 }
 
 #[test]

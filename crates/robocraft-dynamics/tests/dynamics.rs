@@ -274,6 +274,64 @@ fn saved_model_predicts_identically() {
 }
 
 #[test]
+fn the_relation_encoders_depth_is_saved_checked_and_defaults_to_the_papers() {
+    let device = Device::flex();
+    let mut gnn_config = GnnConfig::default();
+    gnn_config.relation_layers = 1;
+    let model = DynamicsModel::new(
+        seeded_gnn(&gnn_config, &device, 8),
+        gnn_config,
+        Default::default(),
+    );
+    assert_eq!(model.gnn.relation_encoder.layers.len(), 1);
+    let dir = tempfile::tempdir().unwrap();
+    let mut config = ModelConfig {
+        format: robocraft_dynamics::config::MODEL_FORMAT,
+        gnn: model.config.clone(),
+        normalization: model.normalization.clone(),
+        train: TrainConfig::default(),
+        fingers: fingers(),
+        provenance: Default::default(),
+    };
+    save_model(dir.path(), &model, &config).unwrap();
+    let (loaded, _) = load_model(dir.path(), &device).unwrap();
+    assert_eq!(loaded.gnn.relation_encoder.layers.len(), 1);
+    let object = block(4);
+    assert_eq!(
+        pinch_rollout_points(&model, &object),
+        pinch_rollout_points(&loaded, &object)
+    );
+
+    // Weights of one layer under a config that says three.
+    config.gnn.relation_layers = 3;
+    config.write(&dir.path().join("config.json")).unwrap();
+    let err = load_model(dir.path(), &device).unwrap_err().to_string();
+    assert!(err.contains("model.safetensors"), "{err}");
+
+    // A config written before the field existed reads as the paper's three layers.
+    let mut json: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.path().join("config.json")).unwrap())
+            .unwrap();
+    json["gnn"]
+        .as_object_mut()
+        .unwrap()
+        .remove("relation_layers");
+    std::fs::write(dir.path().join("config.json"), json.to_string()).unwrap();
+    let read = ModelConfig::read(&dir.path().join("config.json")).unwrap();
+    assert_eq!(read.gnn.relation_layers, 3);
+
+    json["gnn"]["relation_layers"] = 0.into();
+    std::fs::write(dir.path().join("config.json"), json.to_string()).unwrap();
+    let err = ModelConfig::read(&dir.path().join("config.json"))
+        .unwrap_err()
+        .to_string();
+    assert!(
+        err.contains("config.json") && err.contains("relation_layers"),
+        "{err}"
+    );
+}
+
+#[test]
 fn model_folder_errors_name_the_file() {
     let device = Device::flex();
     let model = model(&device, 7);

@@ -72,6 +72,10 @@ pub struct TrainArgs {
     /// Message-passing steps [default: 2, or the --init model's or resumed run's].
     #[arg(long)]
     pstep: Option<usize>,
+    /// Layers of the relation encoder [default: 3, the paper's, or the --init model's or
+    /// resumed run's].
+    #[arg(long)]
+    relation_layers: Option<usize>,
     /// Width of the network's hidden layers [default: 150, or the --init model's or resumed
     /// run's].
     #[arg(long)]
@@ -126,6 +130,7 @@ pub fn run_train(args: &TrainArgs) -> Result<()> {
         gnn: GnnConfig {
             pstep: args.pstep.unwrap_or(base.pstep),
             hidden: args.hidden.unwrap_or(base.hidden),
+            relation_layers: args.relation_layers.unwrap_or(base.relation_layers),
             time_step,
             motion_bound,
             ..base
