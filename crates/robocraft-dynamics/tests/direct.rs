@@ -254,3 +254,52 @@ fn direct_gradients_do_not_depend_on_the_thread_count() {
         );
     }
 }
+
+/// A forward-only prediction of a batch carries each graph through all its steps on one thread:
+/// the same states, to the bit, as the batch rolled out together (every row of a layer is the
+/// same dot products whatever the other rows are; a graph's relations are its own).
+#[test]
+fn graphwise_prediction_equals_the_batched_rollout_to_the_bit() {
+    use robocraft_dynamics::direct::{DirectModel, Taping};
+    let device = Device::flex();
+    let model = lively_model(&device, 12);
+    let config = model.config.clone();
+    let (his, steps, b) = (config.n_his, 4, 6);
+    let (_, points) = pinch();
+    let mut past = Vec::new();
+    let mut tool = Vec::new();
+    for g in 0..b {
+        let object = block(30 + g as u64);
+        for _ in 0..his {
+            past.extend_from_slice(&object);
+        }
+        // Graphs pinched at different places, one far off (gated still).
+        let shift = if g == b - 1 { 0.3 } else { 0.002 * g as f32 };
+        for frame in &points[20 - his + 1..20 + steps + 1] {
+            tool.extend(frame.iter().map(|p| [p[0] + shift, p[1] - shift, p[2]]));
+        }
+    }
+    let direct = DirectModel::from_model(&model);
+    let pool = rayon::ThreadPoolBuilder::new()
+        .num_threads(2)
+        .build()
+        .unwrap();
+    let (graphwise, together) = pool.install(|| {
+        (
+            direct.predict(b, &past, &tool, steps),
+            direct
+                .rollout_taping(b, &past, &tool, steps, Taping::Nothing)
+                .predictions,
+        )
+    });
+    assert_eq!(graphwise, together);
+    let n = past.len() / (b * his);
+    let moved = |g: usize| {
+        graphwise[steps - 1][g * n..(g + 1) * n]
+            .iter()
+            .zip(&past[(g * his + his - 1) * n..(g * his + his) * n])
+            .any(|(a, b)| a != b)
+    };
+    assert!((0..b - 1).all(moved), "every pinched graph moves");
+    assert!(!moved(b - 1), "the graph without contact is held still");
+}

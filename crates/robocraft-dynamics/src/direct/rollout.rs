@@ -2,6 +2,7 @@
 
 use burn::optim::GradientsParams;
 use burn::prelude::*;
+use rayon::prelude::*;
 
 use super::{DirectModel, HostGnn, StepTape, Taping};
 use crate::model::DynamicsModel;
@@ -48,8 +49,30 @@ impl DirectModel {
         tool: &[[f32; 3]],
         steps: usize,
     ) -> Vec<Vec<[f32; 3]>> {
-        self.rollout_taping(b, object_past, tool, steps, Taping::Nothing)
-            .predictions
+        let his = self.config.n_his;
+        if b < 2 * rayon::current_num_threads() {
+            return self
+                .rollout_taping(b, object_past, tool, steps, Taping::Nothing)
+                .predictions;
+        }
+        // Graphs do not interact, and a batch's graphs are predicted as each alone (to the bit):
+        // a thread carries whole graphs through every step, so each graph's buffers stay in its
+        // core's cache and the threads never wait on one another within a step.
+        let n = object_past.len() / (b * his);
+        let m = tool.len() / (b * (his + steps));
+        let alone: Vec<Vec<Vec<[f32; 3]>>> = (0..b)
+            .into_par_iter()
+            .map(|g| {
+                let past = &object_past[g * his * n..(g + 1) * his * n];
+                let frames = (his + steps) * m;
+                let tool = &tool[g * frames..(g + 1) * frames];
+                self.rollout_taping(1, past, tool, steps, Taping::Nothing)
+                    .predictions
+            })
+            .collect();
+        (0..steps)
+            .map(|k| alone.iter().flat_map(|a| a[k].iter().copied()).collect())
+            .collect()
     }
 
     /// [`rollout`](Self::rollout), keeping what `taping` asks for of each step: with
