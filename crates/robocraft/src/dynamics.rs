@@ -74,7 +74,7 @@ pub struct TrainArgs {
     pstep: Option<usize>,
     /// Layers of the relation encoder [default: 3, the paper's, or the --init model's or
     /// resumed run's].
-    #[arg(long)]
+    #[arg(long, value_name = "LAYERS")]
     relation_layers: Option<usize>,
     /// Width of the network's hidden layers [default: 150, or the --init model's or resumed
     /// run's].
