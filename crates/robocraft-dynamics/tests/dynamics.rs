@@ -276,8 +276,10 @@ fn saved_model_predicts_identically() {
 #[test]
 fn the_relation_encoders_depth_is_saved_checked_and_defaults_to_the_papers() {
     let device = Device::flex();
-    let mut gnn_config = GnnConfig::default();
-    gnn_config.relation_layers = 1;
+    let gnn_config = GnnConfig {
+        relation_layers: 1,
+        ..GnnConfig::default()
+    };
     let model = DynamicsModel::new(
         seeded_gnn(&gnn_config, &device, 8),
         gnn_config,
