@@ -120,6 +120,11 @@ impl ActionSpace {
     }
 }
 
+/// How far inside the walls [`Walls::project`] keeps an open finger, m: the simulator places
+/// the fingers through a rotation whose rounding would otherwise put one a few nanometres
+/// through a wall it only touches, and refuse the grip.
+pub const WALL_SLACK: f32 = 1e-5;
+
 /// The simulation domain's walls as they limit a grip's centre: the simulator refuses a grip
 /// whose open fingers cross them, and an object spread toward a wall would otherwise let a
 /// planner choose one.
@@ -152,11 +157,12 @@ impl Walls {
         }
     }
 
-    /// Moves the centre of `p` the least that keeps both open fingers inside, for its `rz`.
+    /// Moves the centre of `p` the least that keeps both open fingers inside, for its `rz`, with
+    /// [`WALL_SLACK`] to spare.
     pub fn project(&self, p: &mut GripParams) {
         let along = [p[RZ].cos().abs(), p[RZ].sin().abs()];
         for a in 0..2 {
-            let reach = self.offset * along[a] + self.radius;
+            let reach = self.offset * along[a] + self.radius + WALL_SLACK;
             let (l, h) = (self.lo[a] + reach, self.hi[a] - reach);
             p[a] = p[a].min(h).max(l.min(h));
         }

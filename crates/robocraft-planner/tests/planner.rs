@@ -249,6 +249,22 @@ fn action_space_bounds_follow_the_object_and_refuse_bad_ranges() {
     };
     assert!(refused(&open) > 0, "the test object must reach the walls");
     assert_eq!(refused(&walled), 0);
+    // Pressed against a wall at any of many turns, the fingers stay inside even where the
+    // simulator's pose arithmetic rounds differently from the projection's.
+    for k in 0..4000 {
+        for (i, j) in [
+            (0.0, 0.0),
+            (0.0, 1.0),
+            (1.0, 0.0),
+            (1.0, 1.0),
+            (0.5, 1.0),
+            (1.0, 0.5),
+        ] {
+            let u = [i, j, 0.0, k as f32 / 4000.0, 0.0];
+            let grip = grip_of(&walled.from_unit(&u));
+            assert!(grip.validate(0, &scene).is_ok(), "{grip:?} crosses a wall");
+        }
+    }
     let along_x = walled.from_unit(&[0.5, 0.7, 0.0, 0.0, 0.5]);
     assert_eq!(along_x, open.from_unit(&[0.5, 0.7, 0.0, 0.0, 0.5]));
     assert!(along_x[1] > 0.06, "{along_x:?}");
