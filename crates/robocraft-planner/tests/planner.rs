@@ -282,6 +282,22 @@ fn action_space_bounds_follow_the_object_and_refuse_bad_ranges() {
         ..PlannerConfig::default()
     };
     assert!(bad.validate().is_err());
+    assert!(CostWeights::default().validate().is_ok());
+    assert!(CostWeights { emd: 0.0, cd: 1.0 }.validate().is_ok());
+    for (weights, named) in [
+        (CostWeights { emd: -0.1, cd: 1.0 }, "emd"),
+        (
+            CostWeights {
+                emd: 0.9,
+                cd: f64::NAN,
+            },
+            "cd",
+        ),
+        (CostWeights { emd: 0.0, cd: 0.0 }, "both"),
+    ] {
+        let err = weights.validate().unwrap_err().to_string();
+        assert!(err.contains(named), "{err}");
+    }
 }
 
 /// The trained model the planner's thresholds were measured on (`tests/data/README.md`).

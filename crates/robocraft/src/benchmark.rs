@@ -12,9 +12,7 @@ use robocraft_geom::PARTICLES;
 use robocraft_planner::benchmark::{
     compare, comparison_markdown, BenchmarkTables, ComparisonRun, TargetRow, COMPARISON_SEEDS,
 };
-use robocraft_planner::{
-    CostWeights, ModelObjective, Objective, Planner, PlannerConfig, PlannerKind,
-};
+use robocraft_planner::{ModelObjective, Objective, Planner, PlannerConfig, PlannerKind};
 use robocraft_world::{Observe, World};
 
 use crate::shape::{write_json, PlannerArg, ShapeSettings, Shaper};
@@ -200,7 +198,7 @@ fn compare_planners(args: &BenchmarkArgs, shaper: &Shaper, names: &[String]) -> 
                     &start,
                     target.points(),
                     shaper.mpc.horizon,
-                    CostWeights::default(),
+                    shaper.mpc.weights,
                 )?;
                 let outcome = config.plan(&mut objective, &bounds)?;
                 let cost = if outcome.cost.is_finite() {

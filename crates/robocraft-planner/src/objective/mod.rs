@@ -42,6 +42,26 @@ impl Default for CostWeights {
     }
 }
 
+impl CostWeights {
+    /// Refuses weights that are negative, not finite, or both zero.
+    pub fn validate(&self) -> Result<()> {
+        for (name, w) in [("emd", self.emd), ("cd", self.cd)] {
+            if !(w.is_finite() && w >= 0.0) {
+                return Err(PlannerError::Config(format!(
+                    "cost weight {name} = {w} must be finite and not negative"
+                )));
+            }
+        }
+        if self.emd == 0.0 && self.cd == 0.0 {
+            return Err(PlannerError::Config(
+                "cost weights emd and cd are both 0: the planner would have nothing to lower"
+                    .into(),
+            ));
+        }
+        Ok(())
+    }
+}
+
 /// The cost of particles `points` against `target` (equal counts), m.
 pub fn shape_cost(
     points: &[[f32; 3]],

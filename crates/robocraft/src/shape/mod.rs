@@ -11,8 +11,8 @@ use robocraft_geom::io::write_atomic;
 use robocraft_geom::Points;
 use robocraft_geom::PARTICLES;
 use robocraft_planner::{
-    grip_of, ActionSpace, Combine, Environment, Mpc, MpcConfig, PlanWith, PlannerConfig,
-    PlannerKind, PlanningModel,
+    grip_of, ActionSpace, Combine, CostWeights, Environment, Mpc, MpcConfig, PlanWith,
+    PlannerConfig, PlannerKind, PlanningModel,
 };
 use robocraft_shapes::{resolve_target, sampling_floor, TargetParams, TargetSpec};
 use robocraft_sim::objects::particle_spacing;
@@ -103,6 +103,13 @@ pub struct ShapeSettings {
     /// stop only if that finds no gain either (1: stop at once).
     #[arg(long, default_value_t = MpcConfig::default().wider_budget)]
     pub wider_budget: f64,
+    /// Weight of the Earth Mover's distance in the shape cost the planner lowers (the paper's
+    /// 0.9). `--stop` is in the same weighted spacings.
+    #[arg(long, default_value_t = CostWeights::default().emd)]
+    pub emd_weight: f64,
+    /// Weight of the Chamfer distance in the shape cost (the paper's 0.1).
+    #[arg(long, default_value_t = CostWeights::default().cd)]
+    pub cd_weight: f64,
     /// Where grips may go: auto (the policy the model's training data was collected with,
     /// shaping where there is no model), centred (the paper's: centres within 1.5 cm of the
     /// centroid, gaps 1.5–4.5 cm) or shaping (centres anywhere over the footprint and 1 cm past
@@ -342,9 +349,15 @@ impl Shaper {
             stop_cost_spacings: settings.stop,
             min_gain: settings.min_gain,
             wider_budget: settings.wider_budget,
+            weights: CostWeights {
+                emd: settings.emd_weight,
+                cd: settings.cd_weight,
+            },
             action_space,
-            ..MpcConfig::default()
         };
+        mpc.weights
+            .validate()
+            .context("checking --emd-weight and --cd-weight")?;
         mpc.action_space
             .validate(scene.gripper.opening)
             .context("checking --center-reach")?;

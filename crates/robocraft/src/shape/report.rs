@@ -128,6 +128,8 @@ pub struct ShapeReport {
     /// The gain a plan had to promise, and the factor of the wider search before stopping.
     pub(crate) min_gain: f64,
     pub(crate) wider_budget: f64,
+    /// The shape cost the planner lowered.
+    pub(crate) weights: robocraft_planner::CostWeights,
     /// Where grips could go.
     pub(crate) action_space: ActionSpace,
     pub(crate) spacing: f64,
@@ -221,6 +223,7 @@ impl ShapeReport {
             horizon: shaper.mpc.horizon,
             min_gain: shaper.mpc.min_gain,
             wider_budget: shaper.mpc.wider_budget,
+            weights: shaper.mpc.weights,
             action_space: shaper.mpc.action_space.clone(),
             spacing: s,
             cd: f.cd,
