@@ -20,11 +20,15 @@ use crate::planners::{PlanOutcome, Planner, PlannerConfig};
 /// Mixed into the plan's seed for the wider search, so that it samples other plans.
 const WIDER_SEED: u64 = 0x5769_6465_7253_6561;
 
-/// Settings of the closed loop. `Default` is the paper's: a look-ahead of 2 grips, at most 5.
+/// Settings of the closed loop: at most 5 grips, as the paper's, each planned one grip ahead
+/// (the paper looks 2 ahead).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct MpcConfig {
-    /// Grips planned ahead each time.
+    /// Grips planned ahead each time. 1: with the shipped model a plan of one grip closes more
+    /// of the paper's five targets' gap than one of two (the paper's), over three planner seeds,
+    /// in two thirds of the time: the budget searches 5 dimensions instead of 10, and no
+    /// second grip's prediction error enters the choice of the first.
     pub horizon: usize,
     /// Grips executed at most.
     pub max_grips: usize,
@@ -50,7 +54,7 @@ pub struct MpcConfig {
 impl Default for MpcConfig {
     fn default() -> Self {
         MpcConfig {
-            horizon: 2,
+            horizon: 1,
             max_grips: 5,
             stop_cost_spacings: 0.75,
             min_gain: 0.01,

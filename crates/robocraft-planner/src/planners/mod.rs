@@ -76,8 +76,9 @@ pub struct PlannerConfig {
     /// Which planner.
     pub kind: PlannerKind,
     /// Rollouts each plan may spend (a gradient evaluation counts as the objective's
-    /// `gradient_cost`). 256: about 10 s a plan by CEM with the shipped model on 2 cores, 12 s
-    /// by RS + L-BFGS (the paper's planner spends 320 × 3 simulations and L-BFGS).
+    /// `gradient_cost`). 256: with the shipped model on 2 cores, a few seconds a plan of one grip
+    /// by CEM and about 10 s a plan of two (BENCHMARKS.md); the paper's planner spends 320 × 3
+    /// simulations and L-BFGS.
     pub budget: f64,
     /// Seed; a plan is a deterministic function of it and the inputs.
     pub seed: u64,

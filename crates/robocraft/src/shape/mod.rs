@@ -79,7 +79,7 @@ pub struct ShapeSettings {
     /// Grips executed at most.
     #[arg(long, default_value_t = 5)]
     pub max_grips: usize,
-    /// Grips planned ahead (default 2; 1 for the sim planner).
+    /// Grips planned ahead [default: 1; the paper's is 2].
     #[arg(long)]
     pub horizon: Option<usize>,
     /// Rollouts each plan may spend (default 256, a gradient counting 2.5 by the host path and 4
@@ -344,7 +344,7 @@ impl Shaper {
             .validate()
             .context("checking the planner settings")?;
         let mpc = MpcConfig {
-            horizon: settings.horizon.unwrap_or(if use_sim { 1 } else { 2 }),
+            horizon: settings.horizon.unwrap_or(MpcConfig::default().horizon),
             max_grips: settings.max_grips,
             stop_cost_spacings: settings.stop,
             min_gain: settings.min_gain,
