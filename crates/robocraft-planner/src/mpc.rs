@@ -169,6 +169,7 @@ impl Mpc<'_> {
                 self.config.wider_budget
             )));
         }
+        self.config.weights.validate()?;
         self.config
             .action_space
             .validate(world.scene().gripper.opening)?;
