@@ -121,6 +121,10 @@ fn pm(v: (f64, f64)) -> String {
     format!("{:.3} ± {:.3}", v.0, v.1)
 }
 
+fn finite(v: f64) -> Option<f64> {
+    v.is_finite().then_some(v)
+}
+
 fn num(v: Option<f64>) -> String {
     v.map_or("–".into(), |v| format!("{v:.3}"))
 }
@@ -209,6 +213,180 @@ impl BenchmarkTables {
                 pm(s.initial_emd_s),
                 pm(s.plan_seconds)
             ));
+        }
+        md
+    }
+}
+
+/// Across planner seeds, the mean and standard deviation of each seed's mean over a set of
+/// targets: the spread a single run cannot show.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct SeedSpread {
+    /// Targets in each seed's mean.
+    pub targets: usize,
+    /// `closed` by CD.
+    pub closed_cd: (f64, f64),
+    /// `closed` by EMD.
+    pub closed_emd: (f64, f64),
+    /// Voxel IoU after the grips.
+    pub iou: (f64, f64),
+    /// Mean planning time a grip, s.
+    pub plan_seconds: (f64, f64),
+}
+
+impl SeedSpread {
+    fn of(summaries: &[&Summary]) -> SeedSpread {
+        let col =
+            |f: fn(&Summary) -> f64| mean_std(&summaries.iter().map(|s| f(s)).collect::<Vec<_>>());
+        SeedSpread {
+            targets: summaries.first().map_or(0, |s| s.targets),
+            closed_cd: col(|s| s.closed_cd.0),
+            closed_emd: col(|s| s.closed_emd.0),
+            iou: col(|s| s.iou.0),
+            plan_seconds: col(|s| s.plan_seconds.0),
+        }
+    }
+}
+
+/// One benchmark run with each of several planner seeds, over the targets every seed shaped.
+#[derive(Clone, Debug, Serialize)]
+pub struct SeedTables {
+    /// The planner seeds, in run order.
+    pub seeds: Vec<u64>,
+    /// The targets shaped under every seed, the first seed's order: the ones summarised.
+    pub targets: Vec<String>,
+    /// Targets some seed has not shaped (yet), left out of every figure.
+    pub incomplete: Vec<String>,
+    /// Each seed's tables over `targets`, in `seeds`' order.
+    pub per_seed: Vec<BenchmarkTables>,
+    /// Over all of `targets`.
+    pub all: SeedSpread,
+    /// Over the paper's five among them (none: no figure).
+    pub paper_five: SeedSpread,
+}
+
+impl SeedTables {
+    /// The tables of `runs`: each seed with the rows of the targets it shaped.
+    pub fn new(runs: Vec<(u64, Vec<TargetRow>)>) -> SeedTables {
+        let has = |rows: &[TargetRow], name: &str| rows.iter().any(|r| r.target == name);
+        let mut targets = Vec::new();
+        let mut incomplete = Vec::new();
+        for (_, rows) in &runs {
+            for r in rows {
+                let name = &r.target;
+                if targets.contains(name) || incomplete.contains(name) {
+                    continue;
+                }
+                if runs.iter().all(|(_, rows)| has(rows, name)) {
+                    targets.push(name.clone());
+                } else {
+                    incomplete.push(name.clone());
+                }
+            }
+        }
+        let seeds: Vec<u64> = runs.iter().map(|(s, _)| *s).collect();
+        let per_seed: Vec<BenchmarkTables> = runs
+            .into_iter()
+            .map(|(_, rows)| {
+                // Every seed's rows in one order, so the per-target table lines them up.
+                let kept: Vec<TargetRow> = targets
+                    .iter()
+                    .filter_map(|t| rows.iter().find(|r| &r.target == t).cloned())
+                    .collect();
+                BenchmarkTables::new(kept)
+            })
+            .collect();
+        let all: Vec<&Summary> = per_seed.iter().map(|t| &t.all).collect();
+        let five: Vec<&Summary> = per_seed.iter().map(|t| &t.paper_five).collect();
+        SeedTables {
+            seeds,
+            targets,
+            incomplete,
+            all: SeedSpread::of(&all),
+            paper_five: SeedSpread::of(&five),
+            per_seed,
+        }
+    }
+
+    /// `results.md` of the seeds: the set means across seeds first, each seed's beside them,
+    /// then each target's `closed` by seed. `title` heads it.
+    pub fn markdown(&self, title: &str) -> String {
+        let seeds = self
+            .seeds
+            .iter()
+            .map(|s| s.to_string())
+            .collect::<Vec<_>>()
+            .join(", ");
+        let mut md = format!("# {title}\n\n");
+        md.push_str(&format!(
+            "Planner seeds {seeds}, each a whole benchmark in its own folder (`seed-S/`). `closed` \
+             (0 untouched, 1 at the target's sampling floor), by CD and by EMD, and voxel IoU at \
+             1 cm: each seed's mean over the targets, then the mean ± standard deviation of those \
+             means across seeds.\n\n| targets | closed (CD) | closed (EMD) | IoU after | plan \
+             s/grip | each seed, CD / EMD |\n|---|---|---|---|---|---|\n"
+        ));
+        let sets = [
+            (
+                "all",
+                &self.all,
+                self.per_seed.iter().map(|t| &t.all).collect::<Vec<_>>(),
+            ),
+            (
+                "C, E, Y, Z, heart",
+                &self.paper_five,
+                self.per_seed.iter().map(|t| &t.paper_five).collect(),
+            ),
+        ];
+        for (label, spread, each) in sets {
+            if spread.targets == 0 {
+                continue;
+            }
+            let each = each
+                .iter()
+                .map(|s| {
+                    format!(
+                        "{} / {}",
+                        num(finite(s.closed_cd.0)),
+                        num(finite(s.closed_emd.0))
+                    )
+                })
+                .collect::<Vec<_>>()
+                .join("; ");
+            md.push_str(&format!(
+                "| {label} ({}) | {} | {} | {} | {} | {each} |\n",
+                spread.targets,
+                pm(spread.closed_cd),
+                pm(spread.closed_emd),
+                pm(spread.iou),
+                pm(spread.plan_seconds),
+            ));
+        }
+        if !self.incomplete.is_empty() {
+            md.push_str(&format!(
+                "\nLeft out, not shaped under every seed: {}.\n",
+                self.incomplete.join(", ")
+            ));
+        }
+        let heads: String = self.seeds.iter().map(|s| format!(" seed {s} |")).collect();
+        let rule = "---|".repeat(self.seeds.len());
+        md.push_str(&format!(
+            "\nPer target, `closed` by CD then by EMD under each seed, and their mean:\n\n| target \
+             |{heads} mean (CD) |{heads} mean (EMD) |\n|---|{rule}---|{rule}---|\n"
+        ));
+        for (i, target) in self.targets.iter().enumerate() {
+            let rows: Vec<&TargetRow> = self.per_seed.iter().map(|t| &t.targets[i]).collect();
+            let mut line = format!("| {target} |");
+            for pick in [|r: &TargetRow| r.closed_cd, |r: &TargetRow| r.closed_emd] {
+                let values: Vec<Option<f64>> = rows.iter().map(|r| pick(r)).collect();
+                for v in &values {
+                    line.push_str(&format!(" {} |", num(*v)));
+                }
+                let known: Vec<f64> = values.iter().flatten().copied().collect();
+                let mean = (!known.is_empty()).then(|| mean_std(&known).0);
+                line.push_str(&format!(" {} |", num(mean)));
+            }
+            md.push_str(&line);
+            md.push('\n');
         }
         md
     }
@@ -330,6 +508,53 @@ mod tests {
             "{digits}"
         );
         assert!(digits.contains("| all (1) |"), "{digits}");
+    }
+
+    #[test]
+    fn seeds_are_averaged_over_the_targets_every_seed_shaped() {
+        let seeds = SeedTables::new(vec![
+            (0, vec![row("C", Some(0.2), 1.5), row("A", Some(0.4), 1.9)]),
+            // Another order, and one target the first seed lacks.
+            (
+                1,
+                vec![
+                    row("A", Some(0.6), 1.9),
+                    row("B", Some(0.9), 1.0),
+                    row("C", Some(0.4), 1.5),
+                ],
+            ),
+        ]);
+        assert_eq!(seeds.seeds, vec![0, 1]);
+        assert_eq!(seeds.targets, vec!["C".to_string(), "A".to_string()]);
+        assert_eq!(seeds.incomplete, vec!["B".to_string()]);
+        // Seed means 0.3 and 0.5: their mean 0.4, their spread 0.1.
+        assert!((seeds.all.closed_cd.0 - 0.4).abs() < 1e-12);
+        assert!((seeds.all.closed_cd.1 - 0.1).abs() < 1e-12);
+        assert_eq!(seeds.all.targets, 2);
+        // The paper's five among them is the C alone: 0.2 and 0.4.
+        assert_eq!(seeds.paper_five.targets, 1);
+        assert!((seeds.paper_five.closed_emd.0 - 0.3).abs() < 1e-12);
+        assert!((seeds.paper_five.closed_emd.1 - 0.1).abs() < 1e-12);
+        let md = seeds.markdown("Seeds");
+        assert!(md.contains("| all (2) | 0.400 ± 0.100 |"), "{md}");
+        assert!(md.contains("0.300 / 0.300; 0.500 / 0.500"), "{md}");
+        assert!(
+            md.contains("Left out, not shaped under every seed: B."),
+            "{md}"
+        );
+        // Per target, seed columns in seed order, then the mean; CD first, then EMD.
+        assert!(
+            md.contains("| A | 0.400 | 0.600 | 0.500 | 0.400 | 0.600 | 0.500 |"),
+            "{md}"
+        );
+        // A set with none of the paper's five has no row for them and no NaN.
+        let digits = SeedTables::new(vec![
+            (3, vec![row("7", Some(0.5), 1.5)]),
+            (4, vec![row("7", None, 1.5)]),
+        ]);
+        let md = digits.markdown("Digits");
+        assert!(!md.contains("heart") && !md.contains("NaN"), "{md}");
+        assert!(md.contains("| 7 | 0.500 | – | 0.500 |"), "{md}");
     }
 
     #[test]

@@ -10,7 +10,8 @@ use robocraft_geom::io::write_atomic;
 use robocraft_geom::Points;
 use robocraft_geom::PARTICLES;
 use robocraft_planner::benchmark::{
-    compare, comparison_markdown, BenchmarkTables, ComparisonRun, TargetRow, COMPARISON_SEEDS,
+    compare, comparison_markdown, BenchmarkTables, ComparisonRun, SeedTables, TargetRow,
+    COMPARISON_SEEDS,
 };
 use robocraft_planner::{ModelObjective, Objective, Planner, PlannerConfig, PlannerKind};
 use robocraft_world::{Observe, World};
@@ -35,6 +36,11 @@ pub struct BenchmarkArgs {
     /// each plan from the initial object toward every target at the same budget, three seeds.
     #[arg(long, value_enum, value_delimiter = ',')]
     pub planners: Vec<PlannerArg>,
+    /// Repeat the whole benchmark with each of these planner seeds (comma-separated, e.g.
+    /// 0,1,2; instead of --seed), each in `seed-S/` under --out, and tabulate the mean and
+    /// spread across seeds in --out's results.md and results.json.
+    #[arg(long, value_delimiter = ',')]
+    pub seeds: Vec<u64>,
     /// Only targets i with i % N = I (I/N), so shards on many machines fill one folder.
     #[arg(long, default_value = "0/1")]
     pub shard: robocraft_data::collect::Shard,
@@ -48,12 +54,36 @@ pub struct BenchmarkArgs {
 /// Runs `robocraft benchmark`.
 pub fn run_benchmark(args: &BenchmarkArgs) -> Result<()> {
     let names = parse_names(&args.targets, args.set)?;
+    if !args.seeds.is_empty() {
+        return run_seeds(args, &names);
+    }
+    let shaper = Shaper::new(&args.settings)?;
     std::fs::create_dir_all(&args.out)
         .with_context(|| format!("creating {}", args.out.display()))?;
-    let shaper = Shaper::new(&args.settings)?;
     if !args.planners.is_empty() {
         return compare_planners(args, &shaper, &names);
     }
+    let (_, results) = shape_set(args, &shaper, &names, &args.out)?;
+    if args.json {
+        println!("{results}");
+    } else {
+        eprintln!(
+            "wrote {} and results.md",
+            args.out.join("results.json").display()
+        );
+    }
+    Ok(())
+}
+
+/// Every target of this shard shaped into `out` (those already there skipped), then the
+/// folder's tables, results.json, results.md and contact sheet over whatever it holds.
+fn shape_set(
+    args: &BenchmarkArgs,
+    shaper: &Shaper,
+    names: &[String],
+    out: &Path,
+) -> Result<(BenchmarkTables, serde_json::Value)> {
+    std::fs::create_dir_all(out).with_context(|| format!("creating {}", out.display()))?;
     let mine: Vec<&String> = names
         .iter()
         .enumerate()
@@ -62,7 +92,7 @@ pub fn run_benchmark(args: &BenchmarkArgs) -> Result<()> {
         .collect();
     let total = Instant::now();
     for (k, name) in mine.iter().enumerate() {
-        let dir = args.out.join(name.as_str());
+        let dir = out.join(name.as_str());
         if dir.join("result.json").is_file() {
             tracing::info!(target = %name, "already shaped; skipped");
             continue;
@@ -83,8 +113,8 @@ pub fn run_benchmark(args: &BenchmarkArgs) -> Result<()> {
     }
     // The tables cover every target shaped in this folder, whichever shard shaped it.
     let mut rows: Vec<TargetRow> = Vec::new();
-    for name in &names {
-        let path = args.out.join(name).join("result.json");
+    for name in names {
+        let path = out.join(name).join("result.json");
         if let Ok(text) = std::fs::read_to_string(&path) {
             let row: TargetRow = serde_json::from_str(&text)
                 .with_context(|| format!("reading {}", path.display()))?;
@@ -101,26 +131,69 @@ pub fn run_benchmark(args: &BenchmarkArgs) -> Result<()> {
         "paper_five": tables.paper_five,
         "targets": tables.targets,
     });
+    write_json(&out.join("results.json"), &results)?;
+    let md = tables.markdown(&title(args, shaper), shaper.spacing);
+    write_atomic(&out.join("results.md"), md.as_bytes())
+        .with_context(|| format!("writing {}", out.join("results.md").display()))?;
+    results_sheet(out, &tables.targets)?;
+    Ok((tables, results))
+}
+
+fn title(args: &BenchmarkArgs, shaper: &Shaper) -> String {
+    format!(
+        "Shaping benchmark: planner {}, observe {}, budget {} rollouts",
+        shaper.planner_name(),
+        args.settings.observe.name(),
+        shaper.planner.budget
+    )
+}
+
+/// `--seeds`: the benchmark once per planner seed, each in `seed-S/`, and the spread across
+/// them in --out.
+fn run_seeds(args: &BenchmarkArgs, names: &[String]) -> Result<()> {
+    if !args.planners.is_empty() {
+        bail!("--seeds repeats the benchmark; the optimiser comparison (--planners) has its own seeds");
+    }
+    let mut unique = args.seeds.clone();
+    unique.sort_unstable();
+    unique.dedup();
+    if unique.len() != args.seeds.len() {
+        bail!("--seeds names a seed twice: {:?}", args.seeds);
+    }
+    // Every seed's settings are checked before anything is written.
+    let shapers: Vec<(u64, Shaper)> = args
+        .seeds
+        .iter()
+        .map(|&seed| {
+            let settings = ShapeSettings {
+                seed,
+                ..args.settings.clone()
+            };
+            Ok((seed, Shaper::new(&settings)?))
+        })
+        .collect::<Result<_>>()?;
+    let heading = title(args, &shapers[0].1);
+    let total = Instant::now();
+    let mut runs = Vec::new();
+    for (k, (seed, shaper)) in shapers.iter().enumerate() {
+        eprintln!("seed {seed} ({}/{})", k + 1, shapers.len());
+        let dir = args.out.join(format!("seed-{seed}"));
+        let (tables, _) = shape_set(args, shaper, names, &dir)?;
+        runs.push((*seed, tables.targets));
+    }
+    let seeds = SeedTables::new(runs);
+    let results = serde_json::json!({
+        "seconds": total.elapsed().as_secs_f64(),
+        "seeds": seeds,
+    });
     write_json(&args.out.join("results.json"), &results)?;
-    let md = tables.markdown(
-        &format!(
-            "Shaping benchmark: planner {}, observe {}, budget {} rollouts",
-            shaper.planner_name(),
-            args.settings.observe.name(),
-            shaper.planner.budget
-        ),
-        shaper.spacing,
-    );
+    let md = seeds.markdown(&format!("{heading}, {} planner seeds", args.seeds.len()));
     write_atomic(&args.out.join("results.md"), md.as_bytes())
         .with_context(|| format!("writing {}", args.out.join("results.md").display()))?;
-    results_sheet(&args.out, &tables.targets)?;
     if args.json {
         println!("{results}");
     } else {
-        eprintln!(
-            "wrote {} and results.md",
-            args.out.join("results.json").display()
-        );
+        eprint!("{md}");
     }
     Ok(())
 }

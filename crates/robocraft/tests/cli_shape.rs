@@ -168,6 +168,70 @@ fn shape_runs_the_closed_loop_on_the_shipped_model() {
 }
 
 #[test]
+fn benchmark_repeats_itself_per_planner_seed_and_tabulates_the_spread() {
+    let dir = temp_dir("benchmark-seeds").join("out");
+    let run = |extra: &[&str]| {
+        let mut argv = vec![
+            "benchmark",
+            "--out",
+            dir.to_str().unwrap(),
+            "--targets",
+            "heart",
+            "--planner",
+            "random",
+            "--observe",
+            "gt",
+            "--max-grips",
+            "1",
+        ];
+        argv.extend_from_slice(extra);
+        robocraft(&argv)
+    };
+    // A seed named twice, or seeds beside the optimiser comparison, is refused before any write.
+    let out = run(&["--seeds", "1,1"]);
+    assert_eq!(out.status.code(), Some(1));
+    assert!(
+        stderr(&out).contains("names a seed twice"),
+        "{}",
+        stderr(&out)
+    );
+    let out = run(&["--seeds", "0,1", "--planners", "rs"]);
+    assert_eq!(out.status.code(), Some(1));
+    assert!(stderr(&out).contains("--planners"), "{}", stderr(&out));
+    assert!(!dir.exists());
+
+    let out = run(&["--seeds", "0,1", "--json"]);
+    assert!(out.status.success(), "{}", stderr(&out));
+    let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    let seeds = &v["seeds"];
+    assert_eq!(seeds["seeds"], serde_json::json!([0, 1]));
+    assert_eq!(seeds["targets"], serde_json::json!(["heart"]));
+    // Each seed is a whole benchmark folder of its own, and the seeds planned differently.
+    let closed: Vec<f64> = [0, 1]
+        .iter()
+        .map(|s| {
+            let path = dir.join(format!("seed-{s}/heart/result.json"));
+            let row: serde_json::Value =
+                serde_json::from_str(&std::fs::read_to_string(&path).unwrap()).unwrap();
+            assert_eq!(row["seed"], *s, "{row}");
+            row["closed_cd"].as_f64().unwrap()
+        })
+        .collect();
+    assert!(dir.join("seed-1/results.md").is_file());
+    assert_ne!(closed[0], closed[1]);
+    let mean = seeds["all"]["closed_cd"][0].as_f64().unwrap();
+    assert!((mean - (closed[0] + closed[1]) / 2.0).abs() < 1e-12, "{v}");
+    let spread = seeds["all"]["closed_cd"][1].as_f64().unwrap();
+    assert!(
+        (spread - (closed[0] - closed[1]).abs() / 2.0).abs() < 1e-12,
+        "{v}"
+    );
+    let md = std::fs::read_to_string(dir.join("results.md")).unwrap();
+    assert!(md.contains("2 planner seeds"), "{md}");
+    assert!(md.contains("| heart |"), "{md}");
+}
+
+#[test]
 fn benchmark_tabulates_targets_and_compares_planners() {
     let dir = temp_dir("benchmark");
     let out = robocraft(&[

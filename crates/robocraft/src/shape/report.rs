@@ -122,6 +122,8 @@ pub struct ShapeReport {
     #[serde(skip_serializing_if = "Option::is_none")]
     pub(crate) ensemble: Option<Combine>,
     pub(crate) budget: f64,
+    /// The planner's seed.
+    pub(crate) seed: u64,
     /// Candidate plans the grip field ranked before each plan's random shooting (0: none).
     pub(crate) screen: usize,
     pub(crate) horizon: usize,
@@ -215,6 +217,7 @@ impl ShapeReport {
             }),
             ensemble: (shaper.models.len() > 1).then_some(shaper.combine),
             budget: shaper.planner.budget,
+            seed: shaper.planner.seed,
             screen: if shaper.models.iter().any(|m| m.field().is_some()) {
                 shaper.planner.screen
             } else {
