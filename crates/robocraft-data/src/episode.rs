@@ -142,6 +142,56 @@ impl Episode {
         out
     }
 
+    /// Each grip's first and last frame as a rollout sees it: from the state before the grip.
+    /// That is its recorded start frame where it has one (the first grip), else the previous
+    /// grip's last frame (a later grip's fingers travel unrecorded between the grips).
+    pub fn grip_spans(&self) -> Vec<(usize, usize)> {
+        self.grip_frames()
+            .into_iter()
+            .map(|(first, last)| {
+                let before = first > 0 && self.meta.frames[first].phase != GripPhase::Start;
+                (if before { first - 1 } else { first }, last)
+            })
+            .collect()
+    }
+
+    /// The tracked particles after grip `grip` withdrew and the material settled (its row of
+    /// `gt_full.npy`): the state the closed loop observes before the next grip. `None` without
+    /// simulated particles.
+    pub fn settled(&self, grip: usize) -> Option<Vec<[f32; 3]>> {
+        let n = self.meta.particles * 3;
+        let row = self.gt_full.get(grip * n..(grip + 1) * n)?;
+        if !self.has_ground_truth() {
+            return None;
+        }
+        Some(
+            self.meta
+                .tracked
+                .iter()
+                .map(|&i| [row[3 * i], row[3 * i + 1], row[3 * i + 2]])
+                .collect(),
+        )
+    }
+
+    /// The tracked particles before the first grip's fingers came down (frame 0 is recorded
+    /// once they are down, so a finger that lands on the object has already pushed it): the
+    /// scene's object as the simulator builds it. `None` without simulated particles.
+    pub fn initial(&self) -> Result<Option<Vec<[f32; 3]>>, DataError> {
+        if !self.has_ground_truth() {
+            return Ok(None);
+        }
+        let sim = robocraft_sim::Simulator::new(&self.meta.scene)?;
+        let all = sim.mpm().positions();
+        if all.len() != self.meta.particles {
+            return Err(DataError::Config(format!(
+                "the scene builds {} particles, but the episode simulated {}",
+                all.len(),
+                self.meta.particles
+            )));
+        }
+        Ok(Some(self.meta.tracked.iter().map(|&i| all[i]).collect()))
+    }
+
     /// The tracked particles of frame `t`.
     pub fn frame(&self, t: usize) -> &[f32] {
         let n = self.tracked() * 3;

@@ -6,13 +6,25 @@ use std::path::{Path, PathBuf};
 use burn::prelude::*;
 use robocraft_data::{Dataset, Episode};
 use robocraft_geom::io::read_npy;
-use robocraft_sim::FingerSpec;
+use robocraft_sim::{FingerSpec, GripPhase, GripperTrajectory};
 
 use crate::config::{GnnConfig, Normalization, Source};
 use crate::error::{DynamicsError, Result};
 use crate::tools::ToolPoints;
 
-/// One episode's particles and tool particles, per frame.
+/// Where a row of [`EpisodeArrays`] takes its particles from.
+enum Row {
+    /// A recorded frame.
+    Frame(usize),
+    /// A state the recording holds elsewhere (the object before the first grip, a grip's
+    /// settled end), simulator particles only.
+    State(Vec<[f32; 3]>),
+}
+
+/// One episode's particles and tool particles, per frame, each grip's 41 frames as the planner
+/// rolls it out: from the state before it (the fingers at the grip's start) to the state after
+/// it. With the simulator's particles those are the object before the first grip and each
+/// grip's settled end; with perceived ones, the recorded frames around the grip.
 #[derive(Clone, Debug)]
 pub struct EpisodeArrays {
     /// Episode folder name.
@@ -36,7 +48,7 @@ pub struct EpisodeArrays {
 }
 
 impl EpisodeArrays {
-    /// Frames.
+    /// Frames, each grip's start included.
     pub fn frames(&self) -> usize {
         self.grip_start.len()
     }
@@ -102,27 +114,91 @@ impl EpisodeArrays {
         let object = points(&object);
         let tracked =
             (!episode.gt.is_empty() && episode.tracked() == n).then(|| points(&episode.gt));
-        let mut tool = Vec::with_capacity(frames * tools.len());
-        for f in &episode.meta.frames {
-            tool.extend(tools.place(&f.tools)?);
+        // Each grip as the planner rolls it out: from the state the closed loop observes before
+        // it, the fingers at the grip's start, to the state it observes after it. With the
+        // simulator's particles that is the scene's object before the first grip's fingers
+        // came down, and after each grip its settled state (`gt_full.npy`, once the fingers
+        // withdrew); both differ from the recorded frames wherever a finger landed on the
+        // object or pulled at it leaving. A grip after the first records no start frame (the
+        // fingers travel unrecorded between grips): it gets one.
+        let meta = &episode.meta;
+        let gt = source == Source::Gt;
+        let initial = if gt {
+            episode.initial().map_err(|e| DynamicsError::File {
+                path: dir.to_path_buf(),
+                reason: format!("the object before the first grip: {e}"),
+            })?
+        } else {
+            None
+        };
+        // (object frame or given state, finger poses) per row.
+        let mut rows: Vec<(Row, Vec<[f32; 3]>)> = Vec::with_capacity(frames + meta.grips.len());
+        let mut grip_start = Vec::with_capacity(frames + meta.grips.len());
+        let mut grip_end = Vec::with_capacity(frames + meta.grips.len());
+        let runs = episode.grip_frames();
+        for (k, &(first, last)) in runs.iter().enumerate() {
+            let begin = rows.len();
+            let frame = &meta.frames[first];
+            let mut next = first;
+            if frame.phase == GripPhase::Start {
+                let state = initial.clone().filter(|_| first == 0);
+                rows.push((
+                    state.map_or(Row::Frame(first), Row::State),
+                    tools.place(&frame.tools)?,
+                ));
+                next = first + 1;
+            } else if let (Some(grip), true) = (meta.grips.get(frame.grip), first > 0) {
+                let before = if gt && k > 0 {
+                    episode.settled(k - 1)
+                } else {
+                    None
+                };
+                let start = GripperTrajectory::new(grip, &meta.scene)
+                    .poses_at(0.0)
+                    .map(|p| p.to_array7());
+                rows.push((
+                    before.map_or(Row::Frame(first - 1), Row::State),
+                    tools.place(&start)?,
+                ));
+            }
+            for t in next..=last {
+                let after = if gt && t == last {
+                    episode.settled(k)
+                } else {
+                    None
+                };
+                rows.push((
+                    after.map_or(Row::Frame(t), Row::State),
+                    tools.place(&meta.frames[t].tools)?,
+                ));
+            }
+            grip_start.resize(rows.len(), begin);
+            grip_end.resize(rows.len(), rows.len() - 1);
         }
-        let mut grip_start = vec![0; frames];
-        let mut grip_end = vec![0; frames];
-        for (first, last) in episode.grip_frames() {
-            grip_start[first..=last].fill(first);
-            grip_end[first..=last].fill(last);
-        }
+        let pick = |all: &[[f32; 3]]| -> Vec<[f32; 3]> {
+            let mut out = Vec::with_capacity(rows.len() * n);
+            for (row, _) in &rows {
+                match row {
+                    Row::Frame(t) => out.extend_from_slice(&all[t * n..(t + 1) * n]),
+                    Row::State(state) => out.extend_from_slice(state),
+                }
+            }
+            out
+        };
         Ok(EpisodeArrays {
             name: dir
                 .file_name()
                 .map_or_else(|| dir.display().to_string(), |s| s.to_string_lossy().into()),
-            object,
-            tool,
+            object: pick(&object),
+            tracked: tracked.as_deref().map(pick),
+            tool: rows
+                .iter()
+                .flat_map(|(_, tool)| tool.iter().copied())
+                .collect(),
             grip_start,
             grip_end,
             n,
             m: tools.len(),
-            tracked,
         })
     }
 }

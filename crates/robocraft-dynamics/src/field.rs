@@ -456,8 +456,8 @@ type ObservedGrip = ([f32; 5], Vec<[f32; 3]>, Vec<[f32; 3]>);
 type GripVisitor<'a> = dyn FnMut(&[f32; 5], &[[f32; 3]], &[[f32; 3]]) -> Result<()> + 'a;
 
 /// Calls `visit` with every grip of the episodes with simulator particles in `dataset`: its
-/// parameters and the tracked particles at its start (the previous grip's last frame, or the
-/// episode's first) and at its last frame. Returns the episodes visited.
+/// parameters and the tracked particles before it (the object before the first grip, or the
+/// previous grip's settled end) and after it (its settled end). Returns the episodes visited.
 fn each_grip(dataset: &Dataset, visit: &mut GripVisitor<'_>) -> Result<usize> {
     let mut episodes = 0;
     for (episode, dir) in dataset.episodes.iter().zip(&dataset.dirs) {
@@ -480,9 +480,14 @@ fn each_grip(dataset: &Dataset, visit: &mut GripVisitor<'_>) -> Result<usize> {
                 runs.len()
             )));
         }
-        let mut start = points(0);
-        for (grip, &(_, last)) in episode.meta.grips.iter().zip(&runs) {
-            let end = points(last);
+        // The states the closed loop observes: the object before the first grip's fingers came
+        // down, and each grip's settled end.
+        let initial = episode
+            .initial()
+            .map_err(|e| DynamicsError::Data(format!("{}: {e}", dir.display())))?;
+        let mut start = initial.unwrap_or_else(|| points(0));
+        for (k, (grip, &(_, last))) in episode.meta.grips.iter().zip(&runs).enumerate() {
+            let end = episode.settled(k).unwrap_or_else(|| points(last));
             let params = [grip.x, grip.y, grip.z, grip.rz, grip.d];
             visit(&params, &start, &end)
                 .map_err(|e| DynamicsError::Data(format!("{}: {e}", dir.display())))?;

@@ -1,8 +1,10 @@
 //! Open-loop evaluation: the still baseline, the motion explained, longer model steps.
 
 use burn::prelude::*;
+use robocraft_data::{record_episode, Episode, GripSource, RecordSpec};
 use robocraft_dynamics::config::Source;
 use robocraft_dynamics::GnnConfig;
+use robocraft_sim::{Grip, GripperTrajectory, Scene};
 
 mod common;
 use common::*;
@@ -175,4 +177,93 @@ fn a_model_with_a_longer_time_step_steps_over_frames() {
     let kept = kept.into_data().try_to_vec::<f32>().unwrap();
     assert_eq!(kept[3..6], [12.0, 13.0, 14.0]);
     assert_eq!(kept[30..33], [120.0, 121.0, 122.0]);
+}
+
+#[test]
+fn every_grip_starts_from_the_state_before_it_as_the_planner_rolls_it_out() {
+    let dir = tempfile::tempdir().unwrap();
+    let mut scene = Scene::default();
+    scene.object.particles = 1500;
+    let grips = [
+        Grip::new(0.0, 0.0, 0.002, 0.3, 0.03),
+        Grip::new(0.01, -0.005, 0.002, 1.7, 0.025),
+    ];
+    let spec = RecordSpec {
+        scene: &scene,
+        grips: GripSource::Fixed(&grips),
+        seed: None,
+        episode: Some(0),
+        tracked: 300,
+    };
+    let ep: Episode = record_episode(&spec, &mut |_| Ok(())).unwrap();
+    let ep_dir = dir.path().join("episode_0000");
+    ep.write(&ep_dir).unwrap();
+    let runs = ep.grip_frames();
+    assert_eq!(
+        runs,
+        vec![(0, 40), (41, 80)],
+        "the second grip records no start frame"
+    );
+
+    let config = GnnConfig {
+        time_step: 4,
+        ..GnnConfig::default()
+    };
+    let data =
+        robocraft_dynamics::DynamicsData::open(&[dir.path().to_path_buf()], Source::Gt, &config)
+            .unwrap();
+    let arrays = &data.episodes[0];
+    // Both grips span 41 frames: the second from the first's last state.
+    assert_eq!(arrays.frames(), 82);
+    assert_eq!((arrays.grip_start[40], arrays.grip_end[40]), (0, 40));
+    assert_eq!((arrays.grip_start[41], arrays.grip_end[41]), (41, 81));
+    let recorded = |t: usize| -> Vec<[f32; 3]> {
+        ep.frame(t)
+            .chunks_exact(3)
+            .map(|c| [c[0], c[1], c[2]])
+            .collect()
+    };
+    // The first grip starts from the object before its fingers came down: they landed clear
+    // of it here, so that is the recorded first frame to the bit.
+    assert_eq!(
+        arrays.object_at(0),
+        ep.initial().unwrap().unwrap().as_slice()
+    );
+    assert_eq!(arrays.object_at(0), recorded(0).as_slice());
+    // Each grip ends where the loop observes it, settled after the fingers withdrew, and the
+    // next starts there.
+    let settled = |k: usize| ep.settled(k).unwrap();
+    assert_eq!(arrays.object_at(40), settled(0).as_slice());
+    assert_eq!(arrays.object_at(41), settled(0).as_slice());
+    assert_ne!(arrays.object_at(40), recorded(40).as_slice());
+    assert_eq!(arrays.object_at(39), recorded(39).as_slice());
+    assert_eq!(arrays.object_at(42), recorded(41).as_slice());
+    assert_eq!(arrays.object_at(81), settled(1).as_slice());
+    assert!(ep.settled(2).is_none());
+    // The inserted start places the fingers where the grip's trajectory starts: for the first
+    // grip, whose start is recorded, that is the recorded start.
+    let tools = robocraft_dynamics::ToolPoints::new(&config, &scene.fingers);
+    let start = |g: &Grip| {
+        let poses = GripperTrajectory::new(g, &scene).poses_at(0.0);
+        tools.place(&poses.map(|p| p.to_array7())).unwrap()
+    };
+    let close = |a: &[[f32; 3]], b: &[[f32; 3]]| {
+        a.iter()
+            .zip(b)
+            .all(|(p, q)| (0..3).all(|i| (p[i] - q[i]).abs() < 1e-5))
+    };
+    assert!(close(&start(&grips[0]), arrays.tool_at(0)));
+    assert!(close(&start(&grips[1]), arrays.tool_at(41)));
+    // One closing frame later the fingers are where the recording has them.
+    assert!(close(
+        &tools.place(&ep.meta.frames[41].tools).unwrap(),
+        arrays.tool_at(42)
+    ));
+    // Whole-grip samples: one a grip, each from its start.
+    assert_eq!(data.samples(&[0], 10, 4), vec![(0, 0), (0, 41)]);
+    // The evaluation scores both grips at their last frame, 40 frames on.
+    let still = still_model(config, &Device::flex());
+    let report = robocraft_dynamics::evaluate(&still, &data, &[0], &mut |_| {}).unwrap();
+    assert_eq!(report.per_grip.len(), 2);
+    assert!(report.per_grip.iter().all(|g| g.step == 40), "{report:?}");
 }

@@ -107,7 +107,8 @@ impl PerceivedFloor {
 }
 
 /// The motion floor of the perceived frames (`perceived.npy`) of the episodes in `dirs`, every
-/// `step` frames of each grip, as `eval-perception` scores it.
+/// `step` frames of each grip from the state before it (as `eval` rolls a model out), as
+/// `eval-perception` scores it.
 pub(crate) fn motion_floor(dirs: &[&Path], step: usize) -> Result<PerceivedFloor> {
     let (mut floor, mut work, mut spacing) = (MotionFloor::default(), EmdWorkspace::new(), None);
     for dir in dirs {
@@ -119,7 +120,7 @@ pub(crate) fn motion_floor(dirs: &[&Path], step: usize) -> Result<PerceivedFloor
             spacing = Some(object_spacing(&ep)?);
         }
         floor
-            .add_episode(&perceived, &truth, &ep.grip_frames(), step, &mut work)
+            .add_episode(&perceived, &truth, &ep.grip_spans(), step, &mut work)
             .with_context(|| format!("{}: the motion floor", path.display()))?;
     }
     Ok(PerceivedFloor {
