@@ -8,7 +8,7 @@ use crate::data::DynamicsData;
 use crate::error::Result;
 use crate::model::DynamicsModel;
 
-/// Mean metrics at one horizon (frames after the grip's first frame).
+/// Mean metrics at one horizon (frames after the state before the grip).
 #[derive(Clone, Debug, Serialize)]
 pub struct HorizonRow {
     /// Frames predicted ahead: a multiple of the model's `time_step`.
@@ -49,7 +49,7 @@ pub struct GripScore {
     pub step: usize,
     /// EMD of the prediction to the observed particles, m.
     pub emd: f64,
-    /// EMD of the grip's first frame held still to them, m: the motion to explain.
+    /// EMD of the state before the grip held still to them, m: the motion to explain.
     pub still_emd: f64,
     /// `1 − emd / still_emd`: 1 for the true motion, 0 for none, below 0 for a prediction worse
     /// than holding still; `None` where the grip moved nothing (`still_emd` 0).
@@ -83,7 +83,7 @@ pub struct EvalReport {
     pub grips: usize,
     /// Object particle spacing, m (the unit of the `_s` figures).
     pub spacing: f64,
-    /// The same scores for a model that predicts no motion (each grip's first frame held still):
+    /// The same scores for a model that predicts no motion (the state before each grip held still):
     /// CD, EMD, HD means, m. What learning has to beat.
     pub still: [f64; 3],
     /// `still`'s HD in the two directed parts of `hd_parts`, m.
@@ -125,7 +125,7 @@ pub fn evaluate(
 }
 
 /// [`evaluate`] for any predictor: `predict(episode, first_frame, steps)` gives the object's
-/// particles after each of `steps` steps of `stride` frames from a grip's first frame.
+/// particles after each of `steps` steps of `stride` frames from the state before a grip.
 pub fn evaluate_predictions(
     data: &DynamicsData,
     episodes: &[usize],

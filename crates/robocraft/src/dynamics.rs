@@ -486,7 +486,7 @@ pub fn run_eval(args: &EvalArgs) -> Result<()> {
             report.hd_parts[1] / s
         );
         eprintln!(
-            "  no motion at all (the grip's first frame held): CD {:.3}, EMD {:.3}, HD {:.3} ({:.3} + {:.3}) spacings",
+            "  no motion at all (the state before the grip held): CD {:.3}, EMD {:.3}, HD {:.3} ({:.3} + {:.3}) spacings",
             report.still[0] / s,
             report.still[1] / s,
             report.still[2] / s,
