@@ -207,8 +207,11 @@ fn train_then_eval_on_a_tiny_collection() {
     assert!(pictures.join("metrics.json").exists());
     // Scored against the simulator's particles there is no perception to set a floor.
     assert!(v["motion_floor"].is_null(), "{v}");
-    // Perceived frames that equal the true particles: the model scores as against them, and the
-    // motion floor (each grip's first frame carried along the true motion) is zero, to rounding.
+    // Perceived frames that equal the true particles: the motion floor (each grip's first frame
+    // carried along the true motion) is zero, to rounding. The scores are the recorded frames':
+    // perceived data has no state from before a grip's fingers came down or after they
+    // withdrew, which the simulator's view starts and ends each grip with, so they differ
+    // from the scores against the simulator's particles above.
     for e in std::fs::read_dir(&data).unwrap() {
         let ep = e.unwrap().path();
         if ep.join("gt.npy").is_file() {
@@ -226,8 +229,10 @@ fn train_then_eval_on_a_tiny_collection() {
         "--json",
     ]));
     let p: serde_json::Value = serde_json::from_str(out.trim()).unwrap();
+    assert_eq!((&p["grips"], &p["frames"]), (&v["grips"], &v["frames"]));
     for k in ["cd", "emd", "hd"] {
-        assert_eq!(p[k], v[k], "{k}: {p} against {v}");
+        assert!(p[k].as_f64().unwrap() > 0.0, "{k}: {p}");
+        assert_ne!(p[k], v[k], "{k}: {p} against {v}");
         let floor = p["motion_floor"][format!("{k}_s")].as_f64().unwrap();
         assert!((0.0..1e-5).contains(&floor), "{k}: {}", p["motion_floor"]);
     }
