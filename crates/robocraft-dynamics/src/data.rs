@@ -6,7 +6,7 @@ use std::path::{Path, PathBuf};
 use burn::prelude::*;
 use robocraft_data::{Dataset, Episode};
 use robocraft_geom::io::read_npy;
-use robocraft_sim::{FingerSpec, GripPhase, GripperTrajectory};
+use robocraft_sim::{FingerSpec, GripperTrajectory};
 
 use crate::config::{GnnConfig, Normalization, Source};
 use crate::error::{DynamicsError, Result};
@@ -136,19 +136,22 @@ impl EpisodeArrays {
         let mut grip_start = Vec::with_capacity(frames + meta.grips.len());
         let mut grip_end = Vec::with_capacity(frames + meta.grips.len());
         let runs = episode.grip_frames();
-        for (k, &(first, last)) in runs.iter().enumerate() {
+        for (k, (&(first, last), &(before, _))) in
+            runs.iter().zip(&episode.grip_spans()).enumerate()
+        {
             let begin = rows.len();
             let frame = &meta.frames[first];
             let mut next = first;
-            if frame.phase == GripPhase::Start {
+            if before == first {
+                // The grip's start is recorded.
                 let state = initial.clone().filter(|_| first == 0);
                 rows.push((
                     state.map_or(Row::Frame(first), Row::State),
                     tools.place(&frame.tools)?,
                 ));
                 next = first + 1;
-            } else if let (Some(grip), true) = (meta.grips.get(frame.grip), first > 0) {
-                let before = if gt && k > 0 {
+            } else if let Some(grip) = meta.grips.get(frame.grip) {
+                let settled = if gt && k > 0 {
                     episode.settled(k - 1)
                 } else {
                     None
@@ -157,7 +160,7 @@ impl EpisodeArrays {
                     .poses_at(0.0)
                     .map(|p| p.to_array7());
                 rows.push((
-                    before.map_or(Row::Frame(first - 1), Row::State),
+                    settled.map_or(Row::Frame(before), Row::State),
                     tools.place(&start)?,
                 ));
             }

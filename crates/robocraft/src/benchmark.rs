@@ -160,26 +160,18 @@ fn run_seeds(args: &BenchmarkArgs, names: &[String]) -> Result<()> {
     if unique.len() != args.seeds.len() {
         bail!("--seeds names a seed twice: {:?}", args.seeds);
     }
-    // Every seed's settings are checked before anything is written.
-    let shapers: Vec<(u64, Shaper)> = args
-        .seeds
-        .iter()
-        .map(|&seed| {
-            let settings = ShapeSettings {
-                seed,
-                ..args.settings.clone()
-            };
-            Ok((seed, Shaper::new(&settings)?))
-        })
-        .collect::<Result<_>>()?;
-    let heading = title(args, &shapers[0].1);
+    // One shaper, its settings checked before anything is written; only the planner's seed
+    // changes from run to run.
+    let mut shaper = Shaper::new(&args.settings)?;
+    let heading = title(args, &shaper);
     let total = Instant::now();
     let mut runs = Vec::new();
-    for (k, (seed, shaper)) in shapers.iter().enumerate() {
-        eprintln!("seed {seed} ({}/{})", k + 1, shapers.len());
+    for (k, &seed) in args.seeds.iter().enumerate() {
+        shaper.planner.seed = seed;
+        eprintln!("seed {seed} ({}/{})", k + 1, args.seeds.len());
         let dir = args.out.join(format!("seed-{seed}"));
-        let (tables, _) = shape_set(args, shaper, names, &dir)?;
-        runs.push((*seed, tables.targets));
+        let (tables, _) = shape_set(args, &shaper, names, &dir)?;
+        runs.push((seed, tables.targets));
     }
     let seeds = SeedTables::new(runs);
     let results = serde_json::json!({

@@ -167,26 +167,30 @@ fn shape_runs_the_closed_loop_on_the_shipped_model() {
     }
 }
 
+/// `benchmark` of the heart into `out`, one grip of the model-free planner, observed as the
+/// simulator's particles, with `extra` arguments.
+fn random_heart_benchmark(out: &std::path::Path, extra: &[&str]) -> std::process::Output {
+    let mut argv = vec![
+        "benchmark",
+        "--out",
+        out.to_str().unwrap(),
+        "--targets",
+        "heart",
+        "--planner",
+        "random",
+        "--observe",
+        "gt",
+        "--max-grips",
+        "1",
+    ];
+    argv.extend_from_slice(extra);
+    robocraft(&argv)
+}
+
 #[test]
 fn benchmark_repeats_itself_per_planner_seed_and_tabulates_the_spread() {
     let dir = temp_dir("benchmark-seeds").join("out");
-    let run = |extra: &[&str]| {
-        let mut argv = vec![
-            "benchmark",
-            "--out",
-            dir.to_str().unwrap(),
-            "--targets",
-            "heart",
-            "--planner",
-            "random",
-            "--observe",
-            "gt",
-            "--max-grips",
-            "1",
-        ];
-        argv.extend_from_slice(extra);
-        robocraft(&argv)
-    };
+    let run = |extra: &[&str]| random_heart_benchmark(&dir, extra);
     // A seed named twice, or seeds beside the optimiser comparison, is refused before any write.
     let out = run(&["--seeds", "1,1"]);
     assert_eq!(out.status.code(), Some(1));
@@ -234,20 +238,7 @@ fn benchmark_repeats_itself_per_planner_seed_and_tabulates_the_spread() {
 #[test]
 fn benchmark_tabulates_targets_and_compares_planners() {
     let dir = temp_dir("benchmark");
-    let out = robocraft(&[
-        "benchmark",
-        "--out",
-        dir.to_str().unwrap(),
-        "--targets",
-        "heart",
-        "--planner",
-        "random",
-        "--observe",
-        "gt",
-        "--max-grips",
-        "1",
-        "--json",
-    ]);
+    let out = random_heart_benchmark(&dir, &["--json"]);
     assert!(out.status.success(), "{}", stderr(&out));
     let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
     assert_eq!(v["all"]["targets"], 1);
