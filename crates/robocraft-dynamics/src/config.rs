@@ -333,6 +333,10 @@ pub struct Provenance {
     /// The command that trained the model, as typed (`robocraft train …`), where known.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub command: Option<String>,
+    /// The initial model's own provenance (`train --init`), so that a chain of fine-tunes
+    /// records how every stage was trained.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub init_provenance: Option<Box<Provenance>>,
 }
 
 /// How one data root was collected (from its `collect.json`).

@@ -120,6 +120,12 @@ fn fine_tuning_starts_from_the_initial_model() {
         config.provenance.init.as_deref(),
         Some(first.display().to_string().as_str())
     );
+    // The stage it started from is recorded whole, so a chain of fine-tunes can be retraced.
+    assert_eq!(
+        config.provenance.init_provenance.as_deref(),
+        Some(&initial.provenance)
+    );
+    assert_eq!(initial.provenance.init_provenance, None);
     // The statistics come from the initial model, not from the data.
     let mut edited = initial.clone();
     edited.normalization.displacement_std = [1.25e-4; 3];

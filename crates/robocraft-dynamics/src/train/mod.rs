@@ -227,6 +227,9 @@ pub fn train(run: &TrainRun, hook: &mut dyn FnMut(TrainEvent)) -> Result<TrainSt
                 .map(|p| p.display().to_string()),
             collections: collections(&run.data)?,
             command: run.command.clone(),
+            init_provenance: init
+                .as_ref()
+                .map(|(_, config)| Box::new(config.provenance.clone())),
         },
     };
 
