@@ -1,7 +1,8 @@
-//! Planning speed: rollouts of the shipped model (or the model folder in `ROBOCRAFT_MODEL`)
-//! through whole grips, forward and with gradients (by the direct path and by burn's autodiff),
-//! and one default plan. Prints JSON; `forward_rollouts_per_s` is whole one-grip forward rollouts
-//! a second at the largest batch. `cargo bench -p robocraft-planner [-- PART]`.
+//! Planning speed: rollouts of the shipped model (or the model folder in `ROBOCRAFT_MODEL`, read
+//! from the repository root) through whole grips, forward and with gradients (by the direct path
+//! and by burn's autodiff), and one default plan. Prints JSON; `forward_rollouts_per_s` is whole
+//! one-grip forward rollouts a second at the largest batch.
+//! `cargo bench -p robocraft-planner [-- PART]`.
 
 use std::path::Path;
 use std::time::Instant;
@@ -32,10 +33,11 @@ fn main() {
         libc::mallopt(libc::M_TRIM_THRESHOLD, i32::MAX);
         libc::mallopt(libc::M_TOP_PAD, 256 << 20);
     }
-    let dir = std::env::var_os("ROBOCRAFT_MODEL").map_or_else(
-        || Path::new(env!("CARGO_MANIFEST_DIR")).join("../../models/default"),
-        std::path::PathBuf::from,
-    );
+    // `cargo bench` runs in the package's folder, so a relative folder is read from the
+    // repository root, where the README's commands are typed.
+    let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("../..");
+    let dir = std::env::var_os("ROBOCRAFT_MODEL")
+        .map_or_else(|| root.join("models/default"), |d| root.join(d));
     let device = Device::flex().autodiff();
     let (model, config) = load_model(&dir, &device).expect("the model folder");
     eprintln!(
