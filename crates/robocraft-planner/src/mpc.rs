@@ -20,7 +20,7 @@ use crate::planners::{PlanOutcome, Planner, PlannerConfig};
 /// Mixed into the plan's seed for the wider search, so that it samples other plans.
 const WIDER_SEED: u64 = 0x5769_6465_7253_6561;
 
-/// Settings of the closed loop: at most 5 grips, as the paper's, each planned one grip ahead
+/// Settings of the closed loop: at most 10 grips (the paper's 5), each planned one grip ahead
 /// (the paper looks 2 ahead).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
@@ -30,7 +30,8 @@ pub struct MpcConfig {
     /// in two thirds of the time: the budget searches 5 dimensions instead of 10, and no
     /// second grip's prediction error enters the choice of the first.
     pub horizon: usize,
-    /// Grips executed at most.
+    /// Grips executed at most. 10, with the rise rule: over the 31 targets the grips past the
+    /// fifth close more of the gap than they lose (BENCHMARKS.md); the paper's is 5.
     pub max_grips: usize,
     /// Stop once the observed cost is under this many particle spacings. Two independent
     /// 300-particle samplings of one target shape already score 0.63 (0.9·EMD 0.59 + 0.1·CD
@@ -42,6 +43,12 @@ pub struct MpcConfig {
     /// benchmark, 1 % skipped a third of the grips, and the scores came out a little better
     /// (BENCHMARKS.md).
     pub min_gain: f64,
+    /// Stop once a grip raised the observed cost by more than this fraction of the cost
+    /// before it: the model mispredicted this object there, and the next plan would come from
+    /// the same model. `None` grips on regardless. Over the 31 targets in up to 10 grips, 2 %
+    /// kept the gain the paper's five make past their fifth grip and cut the loss of the
+    /// letters that later grips spoiled (BENCHMARKS.md).
+    pub stop_rise: Option<f64>,
     /// Before the gain rule stops the loop, plan once more with this many times the budget
     /// (and another seed), and stop only if that plan gains no more; 1 stops at once.
     pub wider_budget: f64,
@@ -55,9 +62,10 @@ impl Default for MpcConfig {
     fn default() -> Self {
         MpcConfig {
             horizon: 1,
-            max_grips: 5,
+            max_grips: 10,
             stop_cost_spacings: 0.75,
             min_gain: 0.01,
+            stop_rise: Some(0.02),
             wider_budget: 4.0,
             weights: CostWeights::default(),
             action_space: ActionSpace::default(),
@@ -163,6 +171,14 @@ impl Mpc<'_> {
                 self.config.min_gain
             )));
         }
+        if let Some(rise) = self.config.stop_rise {
+            if !(rise >= 0.0 && rise.is_finite()) {
+                return Err(PlannerError::Config(format!(
+                    "stop_rise: the rise that stops the loop is a fraction of the cost, at \
+                     least 0, not {rise}"
+                )));
+            }
+        }
         if !(self.config.wider_budget >= 1.0 && self.config.wider_budget.is_finite()) {
             return Err(PlannerError::Config(format!(
                 "wider_budget: the wider search's factor of the budget is at least 1, not {}",
@@ -184,7 +200,7 @@ impl Mpc<'_> {
             )));
         }
         let initial_scores = Scores::of(&initial, target)?;
-        let mut steps = Vec::new();
+        let mut steps: Vec<MpcStep> = Vec::new();
         let mut work = EmdWorkspace::new();
         let mut stopped = format!("{} grips done", self.config.max_grips);
         for g in 0..self.config.max_grips {
@@ -196,6 +212,19 @@ impl Mpc<'_> {
                     self.config.stop_cost_spacings
                 );
                 break;
+            }
+            if let (Some(rise), Some(last)) = (self.config.stop_rise, steps.last()) {
+                let before = last.observed_cost;
+                if now > (1.0 + rise) * before {
+                    stopped = format!(
+                        "grip {g} raised the observed cost from {:.3} to {:.3} spacings, more \
+                         than {} %",
+                        before / self.spacing,
+                        now / self.spacing,
+                        100.0 * rise
+                    );
+                    break;
+                }
             }
             let horizon = self.config.horizon.min(self.config.max_grips - g);
             let mut bounds = self.config.action_space.bounds(&observed)?;

@@ -757,11 +757,12 @@ fn a_model_whose_time_step_does_not_divide_a_grip_is_refused() {
     assert!(PlanningModel::new(model, &config, Scene::default().gripper).is_ok());
 }
 
-/// An environment that is not a simulation: it records the grips it is sent and shows a fixed
-/// object, as a rig between two of its frames would.
+/// An environment that is not a simulation: it records the grips it is sent and shows an
+/// object that each grip moves by `drift` (m), as a rig between two of its frames would.
 struct Rig {
     scene: Scene,
     seen: Vec<[f32; 3]>,
+    drift: [f32; 3],
     executed: Vec<robocraft_sim::Grip>,
 }
 
@@ -771,6 +772,11 @@ impl robocraft_planner::Environment for Rig {
     }
     fn execute(&mut self, grip: &robocraft_sim::Grip) -> Result<()> {
         self.executed.push(*grip);
+        for p in &mut self.seen {
+            for (c, d) in p.iter_mut().zip(self.drift) {
+                *c += d;
+            }
+        }
         Ok(())
     }
     fn observe(&mut self) -> Result<Vec<[f32; 3]>> {
@@ -784,6 +790,62 @@ impl robocraft_planner::Environment for Rig {
     }
 }
 
+/// A grip that moves the object away from the target raises the observed cost, and the rise
+/// rule stops the loop there; with the rule off it grips on, and a negative rise is refused.
+#[test]
+fn the_loop_stops_once_a_grip_raised_the_observed_cost() {
+    let scene = Scene::default();
+    let start = block_particles(&Simulator::new(&scene).unwrap());
+    let target: robocraft_geom::Points = start.iter().map(|p| [p[0] + 0.01, p[1], p[2]]).collect();
+    let spacing = (0.06f64 * 0.06 * 0.025 / 300.0).cbrt();
+    let run = |stop_rise: Option<f64>| {
+        let mut rig = Rig {
+            scene: scene.clone(),
+            seen: start.clone(),
+            drift: [-0.01, 0.0, 0.0],
+            executed: Vec::new(),
+        };
+        let mpc = Mpc {
+            config: MpcConfig {
+                max_grips: 3,
+                min_gain: 0.0,
+                stop_rise,
+                ..MpcConfig::default()
+            },
+            planner: PlannerConfig {
+                kind: PlannerKind::Random,
+                ..PlannerConfig::default()
+            },
+            plan_with: PlanWith::Nothing,
+            spacing,
+        };
+        let result = mpc.run(&mut rig, &target, &mut |_| {});
+        (result, rig.executed.len())
+    };
+    let (stopped, executed) = run(Some(0.02));
+    let stopped = stopped.unwrap();
+    assert_eq!(
+        (stopped.steps.len(), executed),
+        (1, 1),
+        "{}",
+        stopped.stopped
+    );
+    assert!(
+        stopped
+            .stopped
+            .starts_with("grip 1 raised the observed cost"),
+        "{}",
+        stopped.stopped
+    );
+    let (on, executed) = run(None);
+    let on = on.unwrap();
+    assert_eq!((on.steps.len(), executed), (3, 3), "{}", on.stopped);
+    // Each grip moved the object 1 cm further from the target.
+    assert!(on.steps[1].observed_cost > 1.02 * on.steps[0].observed_cost);
+    let err = run(Some(-0.1)).0.unwrap_err().to_string();
+    assert!(err.contains("stop_rise"), "{err}");
+}
+
 #[test]
 fn the_loop_acts_on_any_environment_and_scores_what_it_sees_where_no_truth_is_known() {
     let scene = Scene::default();
@@ -793,6 +855,7 @@ fn the_loop_acts_on_any_environment_and_scores_what_it_sees_where_no_truth_is_kn
     let mut rig = Rig {
         scene: scene.clone(),
         seen: start.clone(),
+        drift: [0.0; 3],
         executed: Vec::new(),
     };
     let mpc = Mpc {

@@ -119,6 +119,7 @@ fn shape_runs_the_closed_loop_on_the_shipped_model() {
             .unwrap();
     assert_eq!(result["planner"], "cem");
     assert_eq!(result["observe"], "perception");
+    assert_eq!(result["stop_rise"], 0.02);
     let space = &result["action_space"];
     assert!((space["center_reach"].as_f64().unwrap() - 0.004).abs() < 1e-6);
     assert!(space["d"][0].as_f64().unwrap() > 0.0, "{space}");
@@ -202,6 +203,10 @@ fn benchmark_repeats_itself_per_planner_seed_and_tabulates_the_spread() {
     let out = run(&["--seeds", "0,1", "--planners", "rs"]);
     assert_eq!(out.status.code(), Some(1));
     assert!(stderr(&out).contains("--planners"), "{}", stderr(&out));
+    // So is a rise of the cost under 0.
+    let out = run(&["--stop-rise=-0.1"]);
+    assert!(!out.status.success());
+    assert!(stderr(&out).contains("--stop-rise"), "{}", stderr(&out));
     assert!(!dir.exists());
 
     let out = run(&["--seeds", "0,1", "--json"]);

@@ -76,8 +76,8 @@ pub struct ShapeSettings {
     /// pipeline) or gt (the simulator's particles).
     #[arg(long, value_enum, default_value_t = ObserveArg::Perception)]
     pub observe: ObserveArg,
-    /// Grips executed at most.
-    #[arg(long, default_value_t = 5)]
+    /// Grips executed at most (the paper's is 5).
+    #[arg(long, default_value_t = MpcConfig::default().max_grips)]
     pub max_grips: usize,
     /// Grips planned ahead [default: 1; the paper's is 2].
     #[arg(long)]
@@ -99,6 +99,10 @@ pub struct ShapeSettings {
     /// (0: always grip, as the paper does).
     #[arg(long, default_value_t = MpcConfig::default().min_gain)]
     pub min_gain: f64,
+    /// Stop once a grip raised the observed cost by more than this fraction of the cost before
+    /// it (off: grip on regardless).
+    #[arg(long, default_value = "0.02", value_parser = parse_stop_rise)]
+    pub stop_rise: StopRise,
     /// Before `--min-gain` stops the loop, plan once more with this many times the budget, and
     /// stop only if that finds no gain either (1: stop at once).
     #[arg(long, default_value_t = MpcConfig::default().wider_budget)]
@@ -267,6 +271,22 @@ pub enum EnsembleArg {
     Worst,
 }
 
+/// `--stop-rise`: a fraction of the cost, or off.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct StopRise(pub Option<f64>);
+
+fn parse_stop_rise(text: &str) -> std::result::Result<StopRise, String> {
+    if text == "off" {
+        return Ok(StopRise(None));
+    }
+    match text.parse::<f64>() {
+        Ok(rise) if rise >= 0.0 && rise.is_finite() => Ok(StopRise(Some(rise))),
+        _ => Err(format!(
+            "`{text}` is neither `off` nor a fraction of the cost of at least 0"
+        )),
+    }
+}
+
 impl Shaper {
     pub(crate) fn new(settings: &ShapeSettings) -> Result<Shaper> {
         let scene = Scene::resolve(&settings.scene)
@@ -348,6 +368,7 @@ impl Shaper {
             max_grips: settings.max_grips,
             stop_cost_spacings: settings.stop,
             min_gain: settings.min_gain,
+            stop_rise: settings.stop_rise.0,
             wider_budget: settings.wider_budget,
             weights: CostWeights {
                 emd: settings.emd_weight,

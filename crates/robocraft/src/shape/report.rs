@@ -129,6 +129,8 @@ pub struct ShapeReport {
     pub(crate) horizon: usize,
     /// The gain a plan had to promise, and the factor of the wider search before stopping.
     pub(crate) min_gain: f64,
+    /// The rise of the observed cost that stopped the loop (`None`: off).
+    pub(crate) stop_rise: Option<f64>,
     pub(crate) wider_budget: f64,
     /// The shape cost the planner lowered.
     pub(crate) weights: robocraft_planner::CostWeights,
@@ -225,6 +227,7 @@ impl ShapeReport {
             },
             horizon: shaper.mpc.horizon,
             min_gain: shaper.mpc.min_gain,
+            stop_rise: shaper.mpc.stop_rise,
             wider_budget: shaper.mpc.wider_budget,
             weights: shaper.mpc.weights,
             action_space: shaper.mpc.action_space.clone(),
