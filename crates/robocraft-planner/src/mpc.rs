@@ -30,8 +30,9 @@ pub struct MpcConfig {
     /// in two thirds of the time: the budget searches 5 dimensions instead of 10, and no
     /// second grip's prediction error enters the choice of the first.
     pub horizon: usize,
-    /// Grips executed at most. 10, with the rise rule: over the 31 targets the grips past the
-    /// fifth close more of the gap than they lose (BENCHMARKS.md); the paper's is 5.
+    /// Grips executed at most: 10, where the paper's is 5. Over the 31 targets the grips past
+    /// the fifth close more of the gap than they lose, and on the paper's five much more
+    /// (BENCHMARKS.md).
     pub max_grips: usize,
     /// Stop once the observed cost is under this many particle spacings. Two independent
     /// 300-particle samplings of one target shape already score 0.63 (0.9·EMD 0.59 + 0.1·CD
@@ -43,11 +44,12 @@ pub struct MpcConfig {
     /// benchmark, 1 % skipped a third of the grips, and the scores came out a little better
     /// (BENCHMARKS.md).
     pub min_gain: f64,
-    /// Stop once a grip raised the observed cost by more than this fraction of the cost
-    /// before it: the model mispredicted this object there, and the next plan would come from
-    /// the same model. `None` grips on regardless. Over the 31 targets in up to 10 grips, 2 %
-    /// kept the gain the paper's five make past their fifth grip and cut the loss of the
-    /// letters that later grips spoiled (BENCHMARKS.md).
+    /// Stop once a grip raised the observed cost by more than this fraction of the cost before
+    /// it: the model mispredicted this object there, and the next plan would come from the
+    /// same model. `None` (the default) grips on regardless: on five benchmark runs of up to
+    /// 10 grips, 2 % moved the share of the gap closed by at most 0.03, down more often than
+    /// up (BENCHMARKS.md); on a rig, where a spoiled object costs more than a grip, it is a
+    /// guard.
     pub stop_rise: Option<f64>,
     /// Before the gain rule stops the loop, plan once more with this many times the budget
     /// (and another seed), and stop only if that plan gains no more; 1 stops at once.
@@ -65,7 +67,7 @@ impl Default for MpcConfig {
             max_grips: 10,
             stop_cost_spacings: 0.75,
             min_gain: 0.01,
-            stop_rise: Some(0.02),
+            stop_rise: None,
             wider_budget: 4.0,
             weights: CostWeights::default(),
             action_space: ActionSpace::default(),

@@ -119,7 +119,7 @@ fn shape_runs_the_closed_loop_on_the_shipped_model() {
             .unwrap();
     assert_eq!(result["planner"], "cem");
     assert_eq!(result["observe"], "perception");
-    assert_eq!(result["stop_rise"], 0.02);
+    assert!(result["stop_rise"].is_null(), "{}", result["stop_rise"]);
     let space = &result["action_space"];
     assert!((space["center_reach"].as_f64().unwrap() - 0.004).abs() < 1e-6);
     assert!(space["d"][0].as_f64().unwrap() > 0.0, "{space}");

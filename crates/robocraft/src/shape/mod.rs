@@ -100,8 +100,8 @@ pub struct ShapeSettings {
     #[arg(long, default_value_t = MpcConfig::default().min_gain)]
     pub min_gain: f64,
     /// Stop once a grip raised the observed cost by more than this fraction of the cost before
-    /// it (off: grip on regardless).
-    #[arg(long, default_value = "0.02", value_parser = parse_stop_rise)]
+    /// it, e.g. 0.02 (off: grip on regardless).
+    #[arg(long, default_value = "off", value_parser = parse_stop_rise)]
     pub stop_rise: StopRise,
     /// Before `--min-gain` stops the loop, plan once more with this many times the budget, and
     /// stop only if that finds no gain either (1: stop at once).
