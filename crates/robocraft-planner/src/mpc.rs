@@ -46,7 +46,7 @@ pub struct MpcConfig {
     pub min_gain: f64,
     /// Stop once a grip raised the observed cost by more than this fraction of the cost before
     /// it: the model mispredicted this object there, and the next plan would come from the
-    /// same model. `None` (the default) grips on regardless: on five benchmark runs of up to
+    /// same model. `None` (the default) grips on regardless: on the benchmark runs of up to
     /// 10 grips, 2 % moved the share of the gap closed by at most 0.03, down more often than
     /// up (BENCHMARKS.md); on a rig, where a spoiled object costs more than a grip, it is a
     /// guard.
