@@ -311,6 +311,11 @@ fn fixture_model() -> PlanningModel {
     PlanningModel::new(model, &config, Scene::default().gripper).expect("a planning model")
 }
 
+/// The default block's particle spacing at 300 particles, m.
+fn block_spacing() -> f64 {
+    (0.06f64 * 0.06 * 0.025 / 300.0).cbrt()
+}
+
 fn block_particles(sim: &Simulator) -> Vec<[f32; 3]> {
     let all = sim.mpm().positions();
     let idx = farthest_point_sampling(&all, 300, 0).unwrap();
@@ -436,7 +441,7 @@ fn planning_through_the_model_recovers_a_known_grip() {
     let model = fixture_model();
     let mut maker = ModelObjective::new(&model, &start, &start, 1, CostWeights::default()).unwrap();
     let target = maker.predict(&vec![KNOWN]).unwrap();
-    let spacing = (0.06f64 * 0.06 * 0.025 / 300.0).cbrt();
+    let spacing = block_spacing();
 
     let bounds = ActionSpace::default().bounds(&start).unwrap();
     let mut objective =
@@ -608,7 +613,7 @@ fn one_grip_toward_c(model: &PlanningModel, min_gain: f64, wider_budget: f64) ->
             ..PlannerConfig::default()
         },
         plan_with: PlanWith::Model(model),
-        spacing: (0.06f64 * 0.06 * 0.025 / 300.0).cbrt(),
+        spacing: block_spacing(),
     };
     let mut world = World::new(&Scene::default(), Observe::Gt, 300, 0).unwrap();
     mpc.run(&mut world, &target, &mut |_| {}).unwrap()
@@ -623,7 +628,7 @@ fn refusal(model: &PlanningModel, config: MpcConfig) -> String {
         config,
         planner: PlannerConfig::default(),
         plan_with: PlanWith::Model(model),
-        spacing: (0.06f64 * 0.06 * 0.025 / 300.0).cbrt(),
+        spacing: block_spacing(),
     };
     let mut world = World::new(&Scene::default(), Observe::Gt, 300, 0).unwrap();
     mpc.run(&mut world, &target, &mut |_| {})
@@ -790,35 +795,46 @@ impl robocraft_planner::Environment for Rig {
     }
 }
 
+/// A rig showing the default block that each grip moves by `drift` (m), the block, and a
+/// target: the block moved 1 cm along x.
+fn block_rig(drift: [f32; 3]) -> (Rig, Vec<[f32; 3]>, robocraft_geom::Points) {
+    let scene = Scene::default();
+    let start = block_particles(&Simulator::new(&scene).unwrap());
+    let target = start.iter().map(|p| [p[0] + 0.01, p[1], p[2]]).collect();
+    let rig = Rig {
+        scene,
+        seen: start.clone(),
+        drift,
+        executed: Vec::new(),
+    };
+    (rig, start, target)
+}
+
+/// The closed loop of uniform random grips (no model) under `config`.
+fn random_grip_loop(config: MpcConfig) -> Mpc<'static> {
+    Mpc {
+        config,
+        planner: PlannerConfig {
+            kind: PlannerKind::Random,
+            ..PlannerConfig::default()
+        },
+        plan_with: PlanWith::Nothing,
+        spacing: block_spacing(),
+    }
+}
+
 /// A grip that moves the object away from the target raises the observed cost, and the rise
 /// rule stops the loop there; with the rule off it grips on, and a negative rise is refused.
 #[test]
 fn the_loop_stops_once_a_grip_raised_the_observed_cost() {
-    let scene = Scene::default();
-    let start = block_particles(&Simulator::new(&scene).unwrap());
-    let target: robocraft_geom::Points = start.iter().map(|p| [p[0] + 0.01, p[1], p[2]]).collect();
-    let spacing = (0.06f64 * 0.06 * 0.025 / 300.0).cbrt();
     let run = |stop_rise: Option<f64>| {
-        let mut rig = Rig {
-            scene: scene.clone(),
-            seen: start.clone(),
-            drift: [-0.01, 0.0, 0.0],
-            executed: Vec::new(),
-        };
-        let mpc = Mpc {
-            config: MpcConfig {
-                max_grips: 3,
-                min_gain: 0.0,
-                stop_rise,
-                ..MpcConfig::default()
-            },
-            planner: PlannerConfig {
-                kind: PlannerKind::Random,
-                ..PlannerConfig::default()
-            },
-            plan_with: PlanWith::Nothing,
-            spacing,
-        };
+        let (mut rig, _, target) = block_rig([-0.01, 0.0, 0.0]);
+        let mpc = random_grip_loop(MpcConfig {
+            max_grips: 3,
+            min_gain: 0.0,
+            stop_rise,
+            ..MpcConfig::default()
+        });
         let result = mpc.run(&mut rig, &target, &mut |_| {});
         (result, rig.executed.len())
     };
@@ -848,29 +864,12 @@ fn the_loop_stops_once_a_grip_raised_the_observed_cost() {
 
 #[test]
 fn the_loop_acts_on_any_environment_and_scores_what_it_sees_where_no_truth_is_known() {
-    let scene = Scene::default();
-    let start = block_particles(&Simulator::new(&scene).unwrap());
-    let target: robocraft_geom::Points = start.iter().map(|p| [p[0] + 0.01, p[1], p[2]]).collect();
-    let spacing = (0.06f64 * 0.06 * 0.025 / 300.0).cbrt();
-    let mut rig = Rig {
-        scene: scene.clone(),
-        seen: start.clone(),
-        drift: [0.0; 3],
-        executed: Vec::new(),
-    };
-    let mpc = Mpc {
-        config: MpcConfig {
-            max_grips: 2,
-            min_gain: 0.0,
-            ..MpcConfig::default()
-        },
-        planner: PlannerConfig {
-            kind: PlannerKind::Random,
-            ..PlannerConfig::default()
-        },
-        plan_with: PlanWith::Nothing,
-        spacing,
-    };
+    let (mut rig, start, target) = block_rig([0.0; 3]);
+    let mpc = random_grip_loop(MpcConfig {
+        max_grips: 2,
+        min_gain: 0.0,
+        ..MpcConfig::default()
+    });
     let result = mpc.run(&mut rig, &target, &mut |_| {}).unwrap();
     assert_eq!(result.steps.len(), 2, "{}", result.stopped);
     assert_eq!(rig.executed.len(), 2);
