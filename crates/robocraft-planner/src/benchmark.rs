@@ -31,6 +31,9 @@ pub struct TargetRow {
     pub initial_cd_s: f64,
     /// The untouched object's EMD.
     pub initial_emd_s: f64,
+    /// The untouched object's HD, where recorded.
+    #[serde(default)]
+    pub initial_hd_s: Option<f64>,
     /// The target's sampling floor (CD), where known.
     #[serde(default)]
     pub floor_cd_s: Option<f64>,
@@ -51,6 +54,103 @@ pub struct TargetRow {
     pub initial_iou: Option<f64>,
     /// Planning time of each grip, s.
     pub plan_seconds: Vec<f64>,
+}
+
+/// One executed grip's scores as a run's `result.json` records them (`per_grip`), in
+/// particle spacings: what a cut of the run reads.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct GripScores {
+    /// The observed cost the grip was planned from.
+    pub observed_cost_s: f64,
+    /// CD of the true particles after the grip.
+    pub cd_s: f64,
+    /// EMD after the grip.
+    pub emd_s: f64,
+    /// HD after the grip.
+    pub hd_s: f64,
+    /// Planning time, s.
+    pub plan_seconds: f64,
+}
+
+/// Where a finished run is cut to read what it would have scored had it stopped earlier. The
+/// loop decides each grip from what it has seen so far, so with a one-grip horizon a run cut
+/// after `k` grips is the run of at most `k` grips, and a run cut by a rise is the run with
+/// that `stop_rise`.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Cut {
+    /// After at most this many grips.
+    Grips(usize),
+    /// Before the first grip whose observed cost exceeds (1 + this) times the cost the
+    /// previous grip was planned from (`MpcConfig::stop_rise`).
+    Rise(f64),
+    /// Before the first grip planned from an observed cost under this many spacings
+    /// (`MpcConfig::stop_cost_spacings`); a run made under a higher one is not lengthened.
+    Cost(f64),
+}
+
+impl Cut {
+    /// Grips a run of `per_grip` keeps.
+    pub fn keeps(&self, per_grip: &[GripScores]) -> usize {
+        match *self {
+            Cut::Grips(k) => k.min(per_grip.len()),
+            Cut::Rise(rise) => (1..per_grip.len())
+                .find(|&g| {
+                    per_grip[g].observed_cost_s > (1.0 + rise) * per_grip[g - 1].observed_cost_s
+                })
+                .unwrap_or(per_grip.len()),
+            Cut::Cost(stop) => per_grip
+                .iter()
+                .position(|g| g.observed_cost_s < stop)
+                .unwrap_or(per_grip.len()),
+        }
+    }
+
+    /// The words for a heading.
+    pub fn describe(&self) -> String {
+        match *self {
+            Cut::Grips(1) => "cut after its first grip".into(),
+            Cut::Grips(k) => format!("cut after at most {k} grips"),
+            Cut::Rise(rise) => format!(
+                "cut where the observed cost rose more than {} %",
+                100.0 * rise
+            ),
+            Cut::Cost(stop) => format!("cut where the observed cost fell under {stop} spacings"),
+        }
+    }
+}
+
+impl TargetRow {
+    /// This run's row had it stopped after its first `keep` grips, whose scores `per_grip`
+    /// holds; `iou` is the voxel IoU of the state after them.
+    /// A cut to no grip reads as the untouched object.
+    pub fn cut(&self, per_grip: &[GripScores], keep: usize, iou: Option<f64>) -> TargetRow {
+        let keep = keep.min(per_grip.len());
+        let (cd_s, emd_s, hd_s) = match keep.checked_sub(1).map(|i| &per_grip[i]) {
+            Some(g) => (g.cd_s, g.emd_s, g.hd_s),
+            None if self.grips == 0 => (self.cd_s, self.emd_s, self.hd_s),
+            None => (
+                self.initial_cd_s,
+                self.initial_emd_s,
+                self.initial_hd_s.unwrap_or(f64::NAN),
+            ),
+        };
+        let closed = |untouched: f64, end: f64, floor: Option<f64>| {
+            floor.and_then(|fl| robocraft_geom::metrics::gap_closed(untouched, end, fl))
+        };
+        TargetRow {
+            target: self.target.clone(),
+            grips: keep,
+            cd_s,
+            emd_s,
+            hd_s,
+            closed_cd: closed(self.initial_cd_s, cd_s, self.floor_cd_s),
+            closed_emd: closed(self.initial_emd_s, emd_s, self.floor_emd_s),
+            iou,
+            plan_seconds: per_grip[..keep].iter().map(|g| g.plan_seconds).collect(),
+            ..self.clone()
+        }
+    }
 }
 
 /// Means and standard deviations over a set of targets.
@@ -473,6 +573,7 @@ mod tests {
             hd_s: 4.0,
             initial_cd_s: 2.0,
             initial_emd_s: 1.5,
+            initial_hd_s: Some(4.5),
             floor_cd_s: closed.map(|_| 1.0),
             floor_emd_s: closed.map(|_| 0.6),
             closed_cd: closed,
@@ -555,6 +656,68 @@ mod tests {
         let md = digits.markdown("Digits");
         assert!(!md.contains("heart") && !md.contains("NaN"), "{md}");
         assert!(md.contains("| 7 | 0.500 | – | 0.500 |"), "{md}");
+    }
+
+    fn grip(observed_cost_s: f64, cd_s: f64) -> GripScores {
+        GripScores {
+            observed_cost_s,
+            cd_s,
+            emd_s: cd_s - 0.5,
+            hd_s: 3.0,
+            plan_seconds: cd_s,
+        }
+    }
+
+    #[test]
+    fn a_cut_keeps_the_grips_before_it_and_scores_the_state_they_left() {
+        // Observed costs 2.0, 1.9, 1.95 (a 2.6 % rise), 1.7 before the four grips.
+        let per_grip = [
+            grip(2.0, 1.9),
+            grip(1.9, 1.95),
+            grip(1.95, 1.7),
+            grip(1.7, 1.6),
+        ];
+        assert_eq!(Cut::Grips(2).keeps(&per_grip), 2);
+        assert_eq!(Cut::Grips(9).keeps(&per_grip), 4);
+        // The rise before the third grip stops a rule of 2 %, not one of 3 %.
+        assert_eq!(Cut::Rise(0.02).keeps(&per_grip), 2);
+        assert_eq!(Cut::Rise(0.03).keeps(&per_grip), 4);
+        assert_eq!(Cut::Rise(0.0).keeps(&[]), 0);
+        // A stop cost of 1.92 spacings ends the run before the grip planned from 1.9.
+        assert_eq!(Cut::Cost(1.92).keeps(&per_grip), 1);
+        assert_eq!(Cut::Cost(1.8).keeps(&per_grip), 3);
+        assert_eq!(Cut::Cost(1.0).keeps(&per_grip), 4);
+        assert_eq!(Cut::Cost(9.0).keeps(&per_grip), 0);
+
+        let mut full = row("C", Some(0.0), 1.6);
+        full.grips = 4;
+        full.initial_cd_s = 2.0;
+        full.floor_cd_s = Some(1.0);
+        full.initial_emd_s = 1.5;
+        full.floor_emd_s = Some(0.5);
+        let cut = full.cut(&per_grip, 2, Some(0.6));
+        assert_eq!(
+            (cut.grips, cut.cd_s, cut.emd_s, cut.hd_s),
+            (2, 1.95, 1.45, 3.0)
+        );
+        // CD 2.0 → 1.95 of the gap to 1.0; EMD 1.5 → 1.45 of the gap to 0.5.
+        assert!((cut.closed_cd.unwrap() - 0.05).abs() < 1e-12);
+        assert!((cut.closed_emd.unwrap() - 0.05).abs() < 1e-12);
+        assert_eq!((cut.iou, cut.initial_iou), (Some(0.6), Some(0.4)));
+        assert_eq!(cut.plan_seconds, vec![1.9, 1.95]);
+        // Cut at its last grip, a run scores as it ended.
+        let whole = full.cut(&per_grip, 4, full.iou);
+        assert_eq!((whole.grips, whole.cd_s), (4, 1.6));
+        assert!((whole.closed_cd.unwrap() - 0.4).abs() < 1e-12);
+        // A run that never gripped stays as it is; a cut to no grip is the untouched object.
+        let mut none = row("O", Some(0.0), 2.0);
+        none.grips = 0;
+        none.emd_s = none.initial_emd_s;
+        none.plan_seconds.clear();
+        assert_eq!(none.cut(&[], 0, none.iou), none);
+        let untouched = full.cut(&per_grip, 0, Some(0.4));
+        assert_eq!((untouched.cd_s, untouched.closed_cd), (2.0, Some(0.0)));
+        assert_eq!(untouched.hd_s, 4.5);
     }
 
     #[test]

@@ -7,16 +7,17 @@ use std::time::Instant;
 use anyhow::{bail, Context, Result};
 use clap::Args;
 use robocraft_geom::io::write_atomic;
+use robocraft_geom::metrics::voxel_iou;
 use robocraft_geom::Points;
 use robocraft_geom::PARTICLES;
 use robocraft_planner::benchmark::{
-    compare, comparison_markdown, BenchmarkTables, ComparisonRun, SeedTables, TargetRow,
-    COMPARISON_SEEDS,
+    compare, comparison_markdown, BenchmarkTables, ComparisonRun, Cut, GripScores, SeedTables,
+    TargetRow, COMPARISON_SEEDS,
 };
 use robocraft_planner::{ModelObjective, Objective, Planner, PlannerConfig, PlannerKind};
 use robocraft_world::{Observe, World};
 
-use crate::shape::{write_json, PlannerArg, ShapeSettings, Shaper};
+use crate::shape::{write_json, PlannerArg, ShapeSettings, Shaper, IOU_CELL};
 use crate::targets::{contact_sheet, parse_names, SheetItem, TargetSet};
 
 /// Arguments of `robocraft benchmark`.
@@ -46,6 +47,21 @@ pub struct BenchmarkArgs {
     pub shard: robocraft_data::collect::Shard,
     #[command(flatten)]
     pub settings: ShapeSettings,
+    /// Shape nothing: tabulate the runs already in --out (each seed's folder with --seeds) as
+    /// if each had stopped after at most K grips, into results-first-K-grips.md and .json. With
+    /// one grip planned ahead (the default) that is the benchmark at --max-grips K.
+    #[arg(long, value_name = "K", conflicts_with_all = ["cut_rise", "cut_stop"])]
+    pub cut_grips: Option<usize>,
+    /// Shape nothing: tabulate the runs already in --out as if each had stopped once a grip
+    /// raised the observed cost by more than this fraction (what --stop-rise does), into
+    /// results-rise-X.md and .json.
+    #[arg(long, value_name = "FRACTION", conflicts_with = "cut_stop")]
+    pub cut_rise: Option<f64>,
+    /// Shape nothing: tabulate the runs already in --out as if each had stopped before the
+    /// first grip planned from an observed cost under this many spacings (what --stop does;
+    /// runs made under a higher --stop are not lengthened), into results-stop-X.md and .json.
+    #[arg(long, value_name = "SPACINGS")]
+    pub cut_stop: Option<f64>,
     /// Print results.json on stdout.
     #[arg(long)]
     pub json: bool,
@@ -54,6 +70,9 @@ pub struct BenchmarkArgs {
 /// Runs `robocraft benchmark`.
 pub fn run_benchmark(args: &BenchmarkArgs) -> Result<()> {
     let names = parse_names(&args.targets, args.set)?;
+    if let Some(cut) = cut_of(args)? {
+        return tabulate_cut(args, &names, cut);
+    }
     if !args.seeds.is_empty() {
         return run_seeds(args, &names);
     }
@@ -188,6 +207,145 @@ fn run_seeds(args: &BenchmarkArgs, names: &[String]) -> Result<()> {
         eprint!("{md}");
     }
     Ok(())
+}
+
+/// The cut `--cut-grips`, `--cut-rise` or `--cut-stop` asks for, checked.
+fn cut_of(args: &BenchmarkArgs) -> Result<Option<Cut>> {
+    match (args.cut_grips, args.cut_rise, args.cut_stop) {
+        (Some(0), _, _) => bail!("--cut-grips 0 keeps no grip; cut after at least 1"),
+        (Some(k), _, _) => Ok(Some(Cut::Grips(k))),
+        (None, Some(r), _) if !(r >= 0.0 && r.is_finite()) => {
+            bail!("--cut-rise {r}: the rise is a fraction of the cost, at least 0")
+        }
+        (None, Some(r), _) => Ok(Some(Cut::Rise(r))),
+        (None, None, Some(c)) if !(c >= 0.0 && c.is_finite()) => {
+            bail!("--cut-stop {c}: the stop cost is a number of spacings, at least 0")
+        }
+        (None, None, Some(c)) => Ok(Some(Cut::Cost(c))),
+        (None, None, None) => Ok(None),
+    }
+}
+
+/// `--cut-grips`, `--cut-rise`, `--cut-stop`: the runs already in --out (or its `seed-S/` folders), each
+/// cut where `cut` says, tabulated beside the full results.
+fn tabulate_cut(args: &BenchmarkArgs, names: &[String], cut: Cut) -> Result<()> {
+    if !args.planners.is_empty() {
+        bail!("--cut-grips, --cut-rise and --cut-stop tabulate shaping runs, not the optimiser comparison (--planners)");
+    }
+    let stem = match cut {
+        Cut::Grips(k) => format!("results-first-{k}-grips"),
+        Cut::Rise(r) => format!("results-rise-{r}"),
+        Cut::Cost(c) => format!("results-stop-{c}"),
+    };
+    let folders: Vec<(Option<u64>, PathBuf)> = if args.seeds.is_empty() {
+        vec![(None, args.out.clone())]
+    } else {
+        args.seeds
+            .iter()
+            .map(|&s| (Some(s), args.out.join(format!("seed-{s}"))))
+            .collect()
+    };
+    let mut runs = Vec::new();
+    let mut spacing = None;
+    let mut setting = String::new();
+    for (seed, dir) in &folders {
+        let mut rows = Vec::new();
+        for name in names {
+            let target_dir = dir.join(name);
+            let path = target_dir.join("result.json");
+            if !path.is_file() {
+                continue;
+            }
+            let text = std::fs::read_to_string(&path)
+                .with_context(|| format!("reading {}", path.display()))?;
+            let run: CutSource = serde_json::from_str(&text)
+                .with_context(|| format!("reading {} as a shaping result", path.display()))?;
+            if run.per_grip.len() != run.row.grips {
+                bail!(
+                    "{}: {} grips but {} per-grip records; it cannot be cut",
+                    path.display(),
+                    run.row.grips,
+                    run.per_grip.len()
+                );
+            }
+            if run.horizon > 1 {
+                tracing::warn!(
+                    file = %path.display(),
+                    horizon = run.horizon,
+                    "planned more than one grip ahead: the cut's last grip looked past the cut"
+                );
+            }
+            spacing.get_or_insert(run.spacing);
+            if setting.is_empty() {
+                setting = format!("planner {}, budget {} rollouts", run.planner, run.budget);
+            }
+            let keep = cut.keeps(&run.per_grip);
+            let iou = cut_iou(&target_dir, keep)?;
+            rows.push(run.row.cut(&run.per_grip, keep, Some(iou)));
+        }
+        if rows.is_empty() {
+            bail!(
+                "{} holds no shaping result of the targets asked for; run the benchmark first",
+                dir.display()
+            );
+        }
+        runs.push((*seed, rows));
+    }
+    let title = format!("Shaping benchmark, {setting}, {}", cut.describe());
+    let (results, md) = if args.seeds.is_empty() {
+        let rows = runs.pop().map(|(_, rows)| rows).unwrap_or_default();
+        let tables = BenchmarkTables::new(rows);
+        let md = tables.markdown(&title, spacing.unwrap_or(f64::NAN));
+        let json = serde_json::json!({
+            "cut": cut, "all": tables.all, "paper_five": tables.paper_five, "targets": tables.targets,
+        });
+        (json, md)
+    } else {
+        let runs = runs
+            .into_iter()
+            .map(|(seed, rows)| (seed.unwrap_or_default(), rows))
+            .collect();
+        let seeds = SeedTables::new(runs);
+        let md = seeds.markdown(&format!("{title}, {} planner seeds", args.seeds.len()));
+        (serde_json::json!({"cut": cut, "seeds": seeds}), md)
+    };
+    write_json(&args.out.join(format!("{stem}.json")), &results)?;
+    let md_path = args.out.join(format!("{stem}.md"));
+    write_atomic(&md_path, md.as_bytes())
+        .with_context(|| format!("writing {}", md_path.display()))?;
+    if args.json {
+        println!("{results}");
+    } else {
+        eprint!("{md}");
+    }
+    Ok(())
+}
+
+/// The fields of a target's `result.json` a cut reads.
+#[derive(serde::Deserialize)]
+struct CutSource {
+    #[serde(flatten)]
+    row: TargetRow,
+    #[serde(default)]
+    per_grip: Vec<GripScores>,
+    horizon: usize,
+    spacing: f64,
+    planner: String,
+    budget: f64,
+}
+
+/// Voxel IoU of a run's state after `keep` grips against its target.
+fn cut_iou(dir: &Path, keep: usize) -> Result<f64> {
+    let read = |file: String| -> Result<Points> {
+        let path = dir.join(&file);
+        Points::read(&path).with_context(|| format!("reading {}", path.display()))
+    };
+    let state = match keep {
+        0 => read("initial.npy".into())?,
+        k => read(format!("grip_{k}.npy"))?,
+    };
+    let target = read("target.npy".into())?;
+    Ok(voxel_iou(&state, &target, IOU_CELL)?)
 }
 
 /// `contact_sheet.png`: every shaped target's final particles over its target, from the top,

@@ -171,6 +171,12 @@ fn shape_runs_the_closed_loop_on_the_shipped_model() {
 /// `benchmark` of the heart into `out`, one grip of the model-free planner, observed as the
 /// simulator's particles, with `extra` arguments.
 fn random_heart_benchmark(out: &std::path::Path, extra: &[&str]) -> std::process::Output {
+    random_heart_grips(out, 1, extra)
+}
+
+/// The same, with at most `grips` grips.
+fn random_heart_grips(out: &std::path::Path, grips: usize, extra: &[&str]) -> std::process::Output {
+    let grips = grips.to_string();
     let mut argv = vec![
         "benchmark",
         "--out",
@@ -182,7 +188,7 @@ fn random_heart_benchmark(out: &std::path::Path, extra: &[&str]) -> std::process
         "--observe",
         "gt",
         "--max-grips",
-        "1",
+        &grips,
     ];
     argv.extend_from_slice(extra);
     robocraft(&argv)
@@ -238,6 +244,96 @@ fn benchmark_repeats_itself_per_planner_seed_and_tabulates_the_spread() {
     let md = std::fs::read_to_string(dir.join("results.md")).unwrap();
     assert!(md.contains("2 planner seeds"), "{md}");
     assert!(md.contains("| heart |"), "{md}");
+}
+
+#[test]
+fn a_benchmark_cut_after_k_grips_reads_as_the_benchmark_of_k_grips() {
+    let dir = temp_dir("benchmark-cut");
+    let (two, one) = (dir.join("two"), dir.join("one"));
+    let out = random_heart_grips(&two, 2, &[]);
+    assert!(out.status.success(), "{}", stderr(&out));
+    let out = random_heart_benchmark(&one, &[]);
+    assert!(out.status.success(), "{}", stderr(&out));
+    let cut = |extra: &[&str]| {
+        let mut argv = vec![
+            "benchmark",
+            "--out",
+            two.to_str().unwrap(),
+            "--targets",
+            "heart",
+        ];
+        argv.extend_from_slice(extra);
+        robocraft(&argv)
+    };
+    // A cut to no grip, a negative rise, or a folder never benchmarked is refused.
+    let out = cut(&["--cut-grips", "0"]);
+    assert_eq!(out.status.code(), Some(1));
+    assert!(stderr(&out).contains("--cut-grips 0"), "{}", stderr(&out));
+    let out = cut(&["--cut-rise=-0.5"]);
+    assert_eq!(out.status.code(), Some(1));
+    assert!(stderr(&out).contains("--cut-rise"), "{}", stderr(&out));
+    let empty = dir.join("empty");
+    std::fs::create_dir_all(&empty).unwrap();
+    let out = robocraft(&[
+        "benchmark",
+        "--out",
+        empty.to_str().unwrap(),
+        "--cut-grips",
+        "1",
+    ]);
+    assert_eq!(out.status.code(), Some(1));
+    assert!(
+        stderr(&out).contains("no shaping result"),
+        "{}",
+        stderr(&out)
+    );
+
+    // The two-grip run cut after one grip scores as the one-grip run: the loop is
+    // deterministic and plans each grip from what it has seen.
+    let out = cut(&["--cut-grips", "1", "--json"]);
+    assert!(out.status.success(), "{}", stderr(&out));
+    let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    let read = |path: std::path::PathBuf| -> serde_json::Value {
+        serde_json::from_str(&std::fs::read_to_string(path).unwrap()).unwrap()
+    };
+    let row = &v["targets"][0];
+    let whole = read(one.join("heart/result.json"));
+    let longer = read(two.join("heart/result.json"));
+    assert_eq!(longer["grips"], 2);
+    assert_eq!(row["grips"], 1);
+    for field in ["cd_s", "emd_s", "hd_s", "iou", "initial_iou"] {
+        assert_eq!(row[field], whole[field], "{field}: {row} against {whole}");
+    }
+    // The shares, from distances in spacings rather than metres, to rounding.
+    for field in ["closed_cd", "closed_emd"] {
+        let (a, b) = (row[field].as_f64().unwrap(), whole[field].as_f64().unwrap());
+        assert!((a - b).abs() < 1e-12, "{field}: {a} against {b}");
+    }
+    assert_ne!(longer["cd_s"], whole["cd_s"]);
+    let md = std::fs::read_to_string(two.join("results-first-1-grips.md")).unwrap();
+    assert!(md.contains("cut after its first grip"), "{md}");
+    // The full results stay as they were.
+    assert_eq!(read(two.join("results.json"))["targets"][0]["grips"], 2);
+    // A rise no grip reaches keeps the whole run.
+    let out = cut(&["--cut-rise", "100", "--json"]);
+    assert!(out.status.success(), "{}", stderr(&out));
+    let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    assert_eq!(v["targets"][0]["cd_s"], longer["cd_s"]);
+    assert!(two.join("results-rise-100.json").is_file());
+    // A stop cost over the untouched object's observed cost keeps no grip.
+    let out = cut(&["--cut-stop", "100", "--json"]);
+    assert!(out.status.success(), "{}", stderr(&out));
+    let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    let row = &v["targets"][0];
+    assert_eq!(
+        (&row["grips"], &row["cd_s"]),
+        (&0.into(), &longer["initial_cd_s"])
+    );
+    assert_eq!(row["iou"], longer["initial_iou"]);
+    assert_eq!(row["hd_s"], longer["initial_hd_s"]);
+    let out = cut(&["--cut-stop", "nan"]);
+    assert_eq!(out.status.code(), Some(1));
+    assert!(stderr(&out).contains("--cut-stop"), "{}", stderr(&out));
 }
 
 #[test]

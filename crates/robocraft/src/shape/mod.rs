@@ -22,8 +22,8 @@ use serde::Serialize;
 
 mod report;
 
-pub(crate) use report::ShapeReport;
 use report::{write_step, Picture};
+pub(crate) use report::{ShapeReport, IOU_CELL};
 
 use crate::targets::params_for_scene;
 

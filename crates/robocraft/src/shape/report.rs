@@ -106,7 +106,7 @@ pub(super) struct GripRecord {
 }
 
 /// The voxel size of the IoU reading, m (RoboCook's 1 cm).
-const IOU_CELL: f32 = 0.01;
+pub(crate) const IOU_CELL: f32 = 0.01;
 
 /// result.json, and the line `--json` prints.
 #[derive(Serialize, Clone)]
@@ -140,6 +140,8 @@ pub struct ShapeReport {
     pub(crate) cd: f64,
     pub(crate) emd: f64,
     pub(crate) hd: f64,
+    /// The untouched object's HD, spacings (written once, as the row's `initial_hd_s`).
+    #[serde(skip)]
     pub(crate) initial_hd_s: f64,
     pub(crate) stopped: String,
     #[serde(skip_serializing_if = "Vec::is_empty")]
@@ -196,6 +198,7 @@ impl ShapeReport {
                 hd_s: f.hd / s,
                 initial_cd_s: i.cd,
                 initial_emd_s: i.emd,
+                initial_hd_s: Some(i.hd),
                 floor_cd_s: floor.map(|fl| fl.cd / s),
                 floor_emd_s: floor.map(|fl| fl.emd / s),
                 closed_cd: closed(result.initial_scores.cd, f.cd, floor.map(|fl| fl.cd)),
