@@ -275,6 +275,16 @@ fn tabulate_cut(args: &BenchmarkArgs, names: &[String], cut: Cut) -> Result<()> 
                     "planned more than one grip ahead: the cut's last grip looked past the cut"
                 );
             }
+            if let (Cut::Cost(cut), Some(stop)) = (cut, run.stop) {
+                if cut < stop {
+                    tracing::warn!(
+                        file = %path.display(),
+                        stop,
+                        "made under a higher --stop: where that stopped the run, the cut does not \
+                         lengthen it"
+                    );
+                }
+            }
             spacing.get_or_insert(run.spacing);
             if setting.is_empty() {
                 setting = format!("planner {}, budget {} rollouts", run.planner, run.budget);
@@ -329,6 +339,9 @@ struct CutSource {
     #[serde(default)]
     per_grip: Vec<GripScores>,
     horizon: usize,
+    /// `--stop`, where the run recorded it.
+    #[serde(default)]
+    stop: Option<f64>,
     spacing: f64,
     planner: String,
     budget: f64,

@@ -120,6 +120,8 @@ fn shape_runs_the_closed_loop_on_the_shipped_model() {
     assert_eq!(result["planner"], "cem");
     assert_eq!(result["observe"], "perception");
     assert!(result["stop_rise"].is_null(), "{}", result["stop_rise"]);
+    let stop = robocraft_planner::MpcConfig::default().stop_cost_spacings;
+    assert_eq!(result["stop"].as_f64(), Some(stop), "{}", result["stop"]);
     let space = &result["action_space"];
     assert!((space["center_reach"].as_f64().unwrap() - 0.004).abs() < 1e-6);
     assert!(space["d"][0].as_f64().unwrap() > 0.0, "{space}");

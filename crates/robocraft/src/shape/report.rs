@@ -127,6 +127,8 @@ pub struct ShapeReport {
     /// Candidate plans the grip field ranked before each plan's random shooting (0: none).
     pub(crate) screen: usize,
     pub(crate) horizon: usize,
+    /// The observed cost under which the loop stopped, spacings (`--stop`).
+    pub(crate) stop: f64,
     /// The gain a plan had to promise, and the factor of the wider search before stopping.
     pub(crate) min_gain: f64,
     /// The rise of the observed cost that stopped the loop (`None`: off).
@@ -229,6 +231,7 @@ impl ShapeReport {
                 0
             },
             horizon: shaper.mpc.horizon,
+            stop: shaper.mpc.stop_cost_spacings,
             min_gain: shaper.mpc.min_gain,
             stop_rise: shaper.mpc.stop_rise,
             wider_budget: shaper.mpc.wider_budget,
