@@ -36,7 +36,9 @@ pub struct MpcConfig {
     pub max_grips: usize,
     /// Stop once the observed cost is under this many particle spacings. Two independent
     /// 300-particle samplings of one target shape already score 0.63 (0.9·EMD 0.59 + 0.1·CD
-    /// 1.02, the mean over the 31 targets), so a threshold under that never stops.
+    /// 1.02, the mean over the 31 targets), so a threshold under that never stops. Lower
+    /// thresholds, down to none, close more of the gap by EMD and less by CD, on the 31 and
+    /// on held-out glyphs alike (BENCHMARKS.md).
     pub stop_cost_spacings: f64,
     /// Grip only when the best plan's predicted cost is at least this fraction under the
     /// observed cost; 0 turns the rule off (the loop always grips, as the paper's does). The
