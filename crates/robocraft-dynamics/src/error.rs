@@ -22,6 +22,9 @@ pub enum DynamicsError {
     /// Reading an episode failed.
     #[error(transparent)]
     Episode(#[from] robocraft_data::DataError),
+    /// The simulator refused a scene, a state or a grip.
+    #[error(transparent)]
+    Sim(#[from] robocraft_sim::SimError),
     /// A geometry operation failed.
     #[error(transparent)]
     Geom(#[from] robocraft_geom::GeomError),

@@ -12,6 +12,7 @@
 //! - [`direct`]: the same network's forward and backward on host buffers, for fast training.
 //! - [`engine`]: which of the two runs forward rollouts, chosen once per set of weights.
 //! - [`loss`]: CD, EMD and HD as differentiable losses.
+//! - [`resim`]: the simulator rebuilt before each grip from a state, the physics reference.
 //! - [`field`]: a grip-level displacement field, the planner's cheap screen of candidate grips.
 //! - [`data`], [`train`](mod@train), [`eval`], [`store`]: samples, training, evaluation, model folders.
 #![warn(missing_docs)]
@@ -26,6 +27,7 @@ pub mod field;
 pub mod graph;
 pub mod loss;
 pub mod model;
+pub mod resim;
 pub mod store;
 pub mod tools;
 pub mod train;
@@ -37,6 +39,7 @@ pub use error::{DynamicsError, Result};
 pub use eval::{evaluate, evaluate_predictions, EvalReport, GripScore};
 pub use field::{FieldGrid, GripField};
 pub use model::{from_points, to_points, DynamicsModel, Gnn};
+pub use resim::{Reseed, Resimulator};
 pub use store::{load_model, save_model};
 pub use tools::{every_time_step, grip_tool_trajectory, ToolPoints};
 pub use train::{train, TrainEvent, TrainRun, TrainState};

@@ -215,12 +215,7 @@ fn fill_balls(cloud: &Points, target: usize) -> Result<FilledObject> {
     let tree = KdTree::build(cloud)?;
     let mut nn: Vec<f32> = cloud
         .iter()
-        .map(|p| {
-            tree.knn(p, 2)
-                .get(1)
-                .map(|&(_, d2)| d2.sqrt())
-                .unwrap_or(0.0)
-        })
+        .map(|p| tree.knn(p, 2).get(1).map_or(0.0, |&(_, d)| d))
         .collect();
     nn.sort_by(|a, b| a.total_cmp(b));
     let radius = 1.5 * nn[nn.len() / 2];
@@ -231,8 +226,128 @@ fn fill_balls(cloud: &Points, target: usize) -> Result<FilledObject> {
     }
     // The table bounds every object from below.
     lo[2] = lo[2].max(0.0);
-    let r2 = radius * radius;
-    Ok(lattice_fill(lo, hi, target, &|p| tree.nearest(p).1 <= r2))
+    Ok(lattice_fill(lo, hi, target, &|p| {
+        tree.nearest(p).1 <= radius
+    }))
+}
+
+/// A solid of `volume` m³ rebuilt around `points` (an object seen as a sparse sample of its
+/// material, e.g. the 300 particles perception gives): the lattice points, spaced for
+/// `target` particles, where the points' density (a Gaussian kernel as wide as their median
+/// spacing) is highest, as many as fill `volume`. Where the true solid's volume is known
+/// (plasticine keeps it), the density's level set then sits where the material ends: a
+/// union of balls around the points would instead bulge out by its radius at the surface and
+/// leave voids between them inside. The table bounds the solid from below, and the points'
+/// mirror images under it stand for the material the table cuts off the kernel.
+pub fn fill_around(points: &[[f32; 3]], volume: f32, target: usize) -> Result<FilledObject> {
+    let bad =
+        |reason: String| SimError::Scene(format!("rebuilding a solid around points: {reason}"));
+    if points.len() < 4 {
+        return Err(bad(format!(
+            "{} points cannot enclose a solid (need at least 4)",
+            points.len()
+        )));
+    }
+    if points.iter().flatten().any(|v| !v.is_finite()) {
+        return Err(bad("a point is not finite".into()));
+    }
+    if !(volume.is_finite() && volume > 0.0) || target == 0 {
+        return Err(bad(format!(
+            "volume {volume} m³ and {target} particles: both must be positive"
+        )));
+    }
+    let tree = KdTree::build(points)?;
+    let mut nn: Vec<f32> = points
+        .iter()
+        .map(|p| tree.knn(p, 2).get(1).map_or(0.0, |&(_, d)| d))
+        .collect();
+    nn.sort_by(|a, b| a.total_cmp(b));
+    let h = nn[nn.len() / 2].max(1e-6);
+    let mut mirrored = points.to_vec();
+    mirrored.extend(points.iter().map(|p| [p[0], p[1], -p[2]]));
+    let s = (volume / target as f32).cbrt();
+    // The level set lies within about a kernel width of the points.
+    let margin = 2.0 * h + 2.0 * s;
+    let (mut lo, mut hi) = robocraft_geom::points::bounds(points).expect("non-empty");
+    for a in 0..3 {
+        lo[a] -= margin;
+        hi[a] += margin;
+    }
+    lo[2] = lo[2].max(0.0);
+    let n = [0, 1, 2].map(|a| (((hi[a] - lo[a]) / s).ceil() as usize).max(1));
+    let inv = 1.0 / (2.0 * h * h);
+    let reach = 3.0 * h;
+    let at = |i: usize, j: usize, k: usize| -> [f32; 3] {
+        [
+            lo[0] + (i as f32 + 0.5) * s,
+            lo[1] + (j as f32 + 0.5) * s,
+            lo[2] + (k as f32 + 0.5) * s,
+        ]
+    };
+    // Each point's kernel splatted onto the lattice points within three widths of it.
+    let mut field = vec![0.0f32; n[0] * n[1] * n[2]];
+    for q in &mirrored {
+        let span = |a: usize| -> (usize, usize) {
+            let first = ((q[a] - reach - lo[a]) / s - 0.5).ceil().max(0.0) as usize;
+            let last = ((q[a] + reach - lo[a]) / s - 0.5).floor();
+            (first, (last.max(-1.0) + 1.0).min(n[a] as f32) as usize)
+        };
+        let (xs, ys, zs) = (span(0), span(1), span(2));
+        for i in xs.0..xs.1 {
+            for j in ys.0..ys.1 {
+                for k in zs.0..zs.1 {
+                    let p = at(i, j, k);
+                    let d2: f32 = (0..3).map(|a| (p[a] - q[a]) * (p[a] - q[a])).sum();
+                    if d2 < reach * reach {
+                        field[(i * n[1] + j) * n[2] + k] += (-d2 * inv).exp();
+                    }
+                }
+            }
+        }
+    }
+    let density = |p: &[f32; 3]| -> f32 {
+        mirrored
+            .iter()
+            .map(|q| (0..3).map(|a| (p[a] - q[a]) * (p[a] - q[a])).sum::<f32>())
+            .filter(|&d2| d2 < reach * reach)
+            .map(|d2| (-d2 * inv).exp())
+            .sum()
+    };
+    let mut lattice = Vec::with_capacity(field.len());
+    for i in 0..n[0] {
+        for j in 0..n[1] {
+            for k in 0..n[2] {
+                lattice.push((field[(i * n[1] + j) * n[2] + k], at(i, j, k)));
+            }
+        }
+    }
+    if lattice.len() <= target {
+        return Err(bad(format!(
+            "{volume} m³ needs more room than {} lattice points around the points give",
+            lattice.len()
+        )));
+    }
+    // Densest first; ties keep the lattice order (a stable sort), so the fill is deterministic.
+    lattice.sort_by(|a, b| b.0.total_cmp(&a.0));
+    let level = lattice[target - 1].0;
+    if level <= 1e-3 {
+        return Err(bad(format!(
+            "{} points are too few or too far apart to enclose {volume} m³",
+            points.len()
+        )));
+    }
+    let kept: Vec<[f32; 3]> = lattice[..target].iter().map(|&(_, p)| p).collect();
+    let mut positions = kept.clone();
+    jitter(&mut positions, [s; 3]);
+    for (p, k) in positions.iter_mut().zip(&kept) {
+        if p[2] < 0.0 || density(p) < level {
+            *p = *k;
+        }
+    }
+    Ok(FilledObject {
+        positions,
+        particle_volume: volume / target as f32,
+    })
 }
 
 #[cfg(test)]
@@ -339,6 +454,12 @@ mod tests {
             .filter(|p| p[0] > 0.02 && p[1] > 0.02)
             .count();
         assert_eq!(in_notch, 0);
+        // The balls' radius is 1.5 × the samples' 2 mm spacing: nothing lies farther out.
+        let (lo, hi) = robocraft_geom::points::bounds(&f.positions).unwrap();
+        assert!(
+            lo[0] >= -0.0030001 && hi[0] <= 0.038 + 0.0030001,
+            "{lo:?} {hi:?}"
+        );
         assert!(
             (f.positions.len() as f32 / 3000.0 - 1.0).abs() < 0.15,
             "{}",

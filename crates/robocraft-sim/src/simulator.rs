@@ -51,11 +51,28 @@ impl Simulator {
     pub fn new(scene: &Scene) -> Result<Simulator> {
         scene.validate()?;
         let object = fill_object(&scene.object.shape, scene.object.particles)?;
+        Simulator::with_particles(scene, &object.positions, object.particle_volume)
+    }
+
+    /// The scene with its object replaced by material points at `positions`, each of
+    /// `particle_volume` m³, at rest and unstrained: an object rebuilt from an observation
+    /// (see [`crate::objects::fill_around`]) or from a recorded state.
+    pub fn with_particles(
+        scene: &Scene,
+        positions: &[[f32; 3]],
+        particle_volume: f32,
+    ) -> Result<Simulator> {
+        scene.validate()?;
+        if positions.is_empty() || !(particle_volume.is_finite() && particle_volume > 0.0) {
+            return Err(SimError::Scene(format!(
+                "{} particles of {particle_volume} m³ are no object",
+                positions.len()
+            )));
+        }
         let (lo, hi) = scene.domain.interior();
-        if let Some(p) = object
-            .positions
+        if let Some(p) = positions
             .iter()
-            .find(|p| (0..3).any(|a| p[a] < lo[a] || p[a] > hi[a]))
+            .find(|p| (0..3).any(|a| !(p[a] >= lo[a] && p[a] <= hi[a])))
         {
             return Err(SimError::Scene(format!(
                 "the object reaches {p:?} m, outside the domain's interior [{lo:?}, {hi:?}] m"
@@ -64,8 +81,8 @@ impl Simulator {
         let mpm = Mpm::new(
             scene.material.clone(),
             scene.domain.grid_spec(),
-            &object.positions,
-            object.particle_volume,
+            positions,
+            particle_volume,
         );
         Ok(Simulator {
             table: scene.table_contact(),

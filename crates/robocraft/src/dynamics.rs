@@ -9,7 +9,7 @@ use robocraft_dynamics::burn::prelude::Device;
 use robocraft_dynamics::config::Source;
 use robocraft_dynamics::train::{read_state, EpochRecord};
 use robocraft_dynamics::{
-    evaluate, load_model, train, DynamicsData, FieldGrid, GnnConfig, GripField, LossKind,
+    evaluate, load_model, train, DynamicsData, FieldGrid, GnnConfig, GripField, LossKind, Reseed,
     TrainConfig, TrainEvent, TrainRun,
 };
 
@@ -18,6 +18,10 @@ use crate::plot::TopSide;
 
 fn parse_loss(s: &str) -> Result<LossKind, String> {
     LossKind::parse(s).ok_or_else(|| format!("`{s}` is not a loss (cd, emd, mixed, hd, tracked)"))
+}
+
+fn parse_reseed(s: &str) -> Result<Reseed, String> {
+    s.parse()
 }
 
 fn parse_source(s: &str) -> Result<Source, String> {
@@ -295,9 +299,15 @@ fn loss_picture(out: &Path, log: &[EpochRecord]) -> Result<()> {
 /// Arguments of `robocraft eval`.
 #[derive(Args)]
 pub struct EvalArgs {
-    /// Model folder.
-    #[arg(long)]
-    model: PathBuf,
+    /// Model folder (with --resimulate, optional: it gives the split and the time step).
+    #[arg(long, required_unless_present = "resimulate")]
+    model: Option<PathBuf>,
+    /// Score the simulator itself instead of a model, rebuilt before each grip: full (every
+    /// simulated particle where the recording left it, at rest) or observed (a solid of the
+    /// object's volume around the tracked particles a model sees). What physics explains from
+    /// that state; --on gt only.
+    #[arg(long, value_parser = parse_reseed)]
+    resimulate: Option<Reseed>,
     /// Data root or episode folder.
     #[arg(long)]
     data: PathBuf,
@@ -307,7 +317,8 @@ pub struct EvalArgs {
     /// Particles to compare with: gt or perceived (default: what the model trained on).
     #[arg(long = "on", value_parser = parse_source)]
     source: Option<Source>,
-    /// Folder for the pictures (default: MODEL/eval_<split>).
+    /// Folder for the pictures (default: MODEL/eval_<split>, with --resimulate
+    /// MODEL/resimulate_<full|observed>_<split>; required without --model).
     #[arg(long)]
     out: Option<PathBuf>,
     /// Print the metrics as JSON.
@@ -318,23 +329,46 @@ pub struct EvalArgs {
 /// Runs `robocraft eval`.
 pub fn run_eval(args: &EvalArgs) -> Result<()> {
     let device = Device::flex();
-    let (model, config) = load_model(&args.model, &device)
-        .with_context(|| format!("opening the model {}", args.model.display()))?;
-    let source = args.source.unwrap_or(config.train.source);
-    let data = DynamicsData::open(std::slice::from_ref(&args.data), source, &config.gnn)
+    let loaded = match &args.model {
+        Some(dir) => Some(
+            load_model(dir, &device)
+                .with_context(|| format!("opening the model {}", dir.display()))?,
+        ),
+        None => None,
+    };
+    let config = loaded.as_ref().map(|(_, c)| c);
+    let source = match (args.source, config) {
+        (Some(s), _) => s,
+        (None, Some(c)) if args.resimulate.is_none() => c.train.source,
+        (None, _) => Source::Gt,
+    };
+    if args.resimulate.is_some() && source != Source::Gt {
+        bail!("--resimulate scores against the simulator's particles: use --on gt");
+    }
+    let gnn = config.map_or_else(GnnConfig::default, |c| c.gnn.clone());
+    let data = DynamicsData::open(std::slice::from_ref(&args.data), source, &gnn)
         .with_context(|| format!("reading {}", args.data.display()))?;
-    if data.fingers != config.fingers {
-        bail!(
-            "{}: the episodes' fingers differ from those the model was trained with",
-            args.data.display()
-        );
+    if let Some(c) = config {
+        if args.resimulate.is_none() && data.fingers != c.fingers {
+            bail!(
+                "{}: the episodes' fingers differ from those the model was trained with",
+                args.data.display()
+            );
+        }
     }
     let names = data.names();
+    let provenance = |pick: fn(&robocraft_dynamics::ModelConfig) -> &Vec<String>| match config {
+        Some(c) => Ok(Some(pick(c))),
+        None => Err(anyhow::anyhow!(
+            "--split {}: a split is the model's; give --model or use --split all",
+            args.split
+        )),
+    };
     let wanted: Option<&Vec<String>> = match args.split.as_str() {
         "all" => None,
-        "train" => Some(&config.provenance.train),
-        "valid" => Some(&config.provenance.valid),
-        "test" => Some(&config.provenance.test),
+        "train" => provenance(|c| &c.provenance.train)?,
+        "valid" => provenance(|c| &c.provenance.valid)?,
+        "test" => provenance(|c| &c.provenance.test)?,
         other => bail!("--split {other}: expected all, train, valid or test"),
     };
     let episodes: Vec<usize> = (0..names.len())
@@ -356,21 +390,36 @@ pub fn run_eval(args: &EvalArgs) -> Result<()> {
     if args.json {
         bar.set_draw_target(indicatif::ProgressDrawTarget::hidden());
     }
-    let report = evaluate(&model, &data, &episodes, &mut |done| {
-        bar.set_position(done as u64)
-    })?;
+    let report = match (args.resimulate, &loaded) {
+        (Some(reseed), _) => {
+            // The time step of the model beside it, else the shipped model's keyframe of 4.
+            let stride = config.map_or(4, |c| c.gnn.time_step.max(1));
+            robocraft_dynamics::resim::evaluate(&data, &episodes, reseed, stride, &mut |done| {
+                bar.set_position(done as u64)
+            })?
+        }
+        (None, Some((model, _))) => evaluate(model, &data, &episodes, &mut |done| {
+            bar.set_position(done as u64)
+        })?,
+        (None, None) => unreachable!("clap requires --model without --resimulate"),
+    };
     bar.finish_and_clear();
-    let out = args
-        .out
-        .clone()
-        .unwrap_or_else(|| args.model.join(format!("eval_{}", args.split)));
+    let out = match (&args.out, &args.model) {
+        (Some(out), _) => out.clone(),
+        (None, Some(model)) => model.join(match args.resimulate {
+            Some(Reseed::Full) => format!("resimulate_full_{}", args.split),
+            Some(Reseed::Observed) => format!("resimulate_observed_{}", args.split),
+            None => format!("eval_{}", args.split),
+        }),
+        (None, None) => bail!("--resimulate without --model needs --out for its pictures"),
+    };
     std::fs::create_dir_all(&out).with_context(|| format!("creating {}", out.display()))?;
     let s = report.spacing;
     // Against perceived frames, part of any model's error belongs to the frames: what the
     // grip's first frame carried along the true motion scores (`eval-perception`).
     let floor = if source == Source::Perceived {
         let dirs: Vec<&Path> = episodes.iter().map(|&e| data.dirs[e].as_path()).collect();
-        match crate::episodes::motion_floor(&dirs, config.gnn.time_step.max(1)) {
+        match crate::episodes::motion_floor(&dirs, gnn.time_step.max(1)) {
             Ok(f) => Some(f),
             Err(e) => {
                 tracing::warn!("no motion floor beside the model's scores: {e:#}");
@@ -445,7 +494,7 @@ pub fn run_eval(args: &EvalArgs) -> Result<()> {
             "hd_parts": {"predicted": report.still_hd_parts[0], "observed": report.still_hd_parts[1]},
         },
         "spacing": s, "frames": report.frames, "episodes": report.episodes, "grips": report.grips,
-        "split": args.split, "on": source,
+        "split": args.split, "on": source, "resimulate": args.resimulate,
         "motion_floor": floor.as_ref().map(|f| f.json()),
         "motion_explained": report.motion_explained,
         "motion_explained_median": report.motion_explained_median,

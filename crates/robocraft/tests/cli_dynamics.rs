@@ -279,3 +279,93 @@ fn train_then_eval_on_a_tiny_collection() {
     fails_with(&out, &["grip_field.npy"]);
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+#[test]
+fn eval_resimulates_the_grips_from_everything_or_from_what_a_model_sees() {
+    let dir = temp_dir("resimulate");
+    let data = dir.join("data");
+    let d = data.to_str().unwrap();
+    ok(&robocraft(&[
+        "collect",
+        "--episodes",
+        "1",
+        "--grips-per-episode",
+        "2",
+        "--particles",
+        "1500",
+        "--out",
+        d,
+        "--json",
+    ]));
+    let run = |reseed: &str| -> serde_json::Value {
+        let out = dir.join(reseed);
+        let o = out.to_str().unwrap();
+        let json = ok(&robocraft(&[
+            "eval",
+            "--resimulate",
+            reseed,
+            "--data",
+            d,
+            "--out",
+            o,
+            "--json",
+        ]));
+        let report: serde_json::Value = serde_json::from_str(json.trim()).unwrap();
+        let written: serde_json::Value =
+            serde_json::from_str(&std::fs::read_to_string(out.join("metrics.json")).unwrap())
+                .unwrap();
+        assert_eq!(written["resimulate"], reseed);
+        assert!(out.join("error_horizon.png").exists());
+        report
+    };
+    let full = run("full");
+    assert_eq!(full["grips"], 2);
+    assert_eq!(full["on"], "gt");
+    // Scored every fourth of the 40 frames, the shipped model's keyframe.
+    assert_eq!(full["horizon"].as_array().unwrap().len(), 10);
+    // The first grip starts from the scene's own object: the recording again, exactly.
+    assert_eq!(full["per_grip"][0]["explained"].as_f64(), Some(1.0));
+    let observed = run("observed");
+    let (f, o) = (
+        full["motion_explained"].as_f64().unwrap(),
+        observed["motion_explained"].as_f64().unwrap(),
+    );
+    assert!(o > 0.0 && o < f && f > 0.9, "observed {o}, full {f}");
+
+    fails_with(
+        &robocraft(&[
+            "eval",
+            "--resimulate",
+            "full",
+            "--data",
+            d,
+            "--on",
+            "perceived",
+        ]),
+        &["--on gt"],
+    );
+    fails_with(
+        &robocraft(&["eval", "--resimulate", "full", "--data", d]),
+        &["--out"],
+    );
+    fails_with(
+        &robocraft(&[
+            "eval",
+            "--resimulate",
+            "full",
+            "--data",
+            d,
+            "--split",
+            "test",
+            "--out",
+            d,
+        ]),
+        &["--split test", "--model"],
+    );
+    let out = robocraft(&["eval", "--resimulate", "halfway", "--data", d]);
+    assert_eq!(out.status.code(), Some(2), "{out:?}");
+    assert!(String::from_utf8_lossy(&out.stderr).contains("full or observed"));
+    let out = robocraft(&["eval", "--data", d]);
+    assert_eq!(out.status.code(), Some(2), "{out:?}");
+    assert!(String::from_utf8_lossy(&out.stderr).contains("--model"));
+}
