@@ -39,7 +39,7 @@ pub use error::{DynamicsError, Result};
 pub use eval::{evaluate, evaluate_predictions, EvalReport, GripScore};
 pub use field::{FieldGrid, GripField};
 pub use model::{from_points, to_points, DynamicsModel, Gnn};
-pub use resim::{Reseed, Resimulator};
+pub use resim::{Rebuilt, Reseed, Resimulator};
 pub use store::{load_model, save_model};
 pub use tools::{every_time_step, grip_tool_trajectory, ToolPoints};
 pub use train::{train, TrainEvent, TrainRun, TrainState};

@@ -61,8 +61,7 @@ impl Resimulator {
                     .into(),
             ));
         }
-        let scene = &episode.meta.scene;
-        let volume = fill_object(&scene.object.shape, scene.object.particles)?.volume();
+        let volume = Rebuilt::volume_of(&episode.meta.scene)?;
         Ok(Resimulator {
             episode,
             reseed,
@@ -112,13 +111,8 @@ impl Resimulator {
                 )
             }
             Reseed::Observed => {
-                let solid = fill_around(before, self.volume, scene.object.particles)?;
-                let tree = robocraft_geom::KdTree::build(&solid.positions)?;
-                let follow = before.iter().map(|p| tree.nearest(p).0).collect();
-                (
-                    Simulator::with_particles(scene, &solid.positions, solid.particle_volume)?,
-                    follow,
-                )
+                let rebuilt = Rebuilt::around(scene, before, self.volume)?;
+                (rebuilt.sim, rebuilt.follow)
             }
         };
         let start: Vec<[f32; 3]> = {
@@ -166,6 +160,54 @@ impl Resimulator {
                 DynamicsError::Data(format!("gt_full.npy has no settled state of grip {grip}"))
             })?;
         Ok(row.chunks_exact(3).map(|c| [c[0], c[1], c[2]]).collect())
+    }
+}
+
+/// A simulator whose object is rebuilt around observed particles ([`fill_around`], at rest),
+/// each observed particle following the rebuilt material point nearest it: physics as the model
+/// of an object seen only as a sparse sample.
+#[derive(Clone)]
+pub struct Rebuilt {
+    sim: Simulator,
+    follow: Vec<usize>,
+    observed: Vec<[f32; 3]>,
+}
+
+impl Rebuilt {
+    /// The scene's object, of `volume` m³ and the scene's particle count, rebuilt around
+    /// `observed`.
+    pub fn around(
+        scene: &robocraft_sim::Scene,
+        observed: &[[f32; 3]],
+        volume: f32,
+    ) -> Result<Rebuilt> {
+        let solid = fill_around(observed, volume, scene.object.particles)?;
+        let tree = robocraft_geom::KdTree::build(&solid.positions)?;
+        let follow = observed.iter().map(|p| tree.nearest(p).0).collect();
+        Ok(Rebuilt {
+            sim: Simulator::with_particles(scene, &solid.positions, solid.particle_volume)?,
+            follow,
+            observed: observed.to_vec(),
+        })
+    }
+
+    /// The scene object's volume, m³, as the simulator fills it: what a rebuilt object keeps.
+    pub fn volume_of(scene: &robocraft_sim::Scene) -> Result<f32> {
+        Ok(fill_object(&scene.object.shape, scene.object.particles)?.volume())
+    }
+
+    /// The observed particles after `grips`, run on a copy of the rebuilt simulation.
+    pub fn after(&self, grips: &[robocraft_sim::Grip]) -> Result<Vec<[f32; 3]>> {
+        let start = self.sim.mpm().positions();
+        let mut sim = self.sim.clone();
+        sim.run_grips(grips, &mut |_| {})?;
+        let end = sim.mpm().positions();
+        Ok(self
+            .follow
+            .iter()
+            .zip(&self.observed)
+            .map(|(&i, b)| [0, 1, 2].map(|a| b[a] + (end[i][a] - start[i][a])))
+            .collect())
     }
 }
 

@@ -18,7 +18,7 @@ pub mod planners;
 pub use action::{grip_of, ActionSpace, Bounds, GripParams, Plan, Walls};
 pub use environment::Environment;
 pub use error::{PlannerError, Result};
-pub use mpc::{Mpc, MpcConfig, MpcResult, MpcStep, PlanWith, Scores};
+pub use mpc::{Mpc, MpcConfig, MpcResult, MpcStep, PlanWith, Scores, Verified};
 pub use objective::{
     shape_cost, Combine, CostWeights, EnsembleObjective, ModelObjective, Objective, PlanningModel,
     SimObjective,

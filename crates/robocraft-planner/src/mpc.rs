@@ -11,6 +11,8 @@ use serde::{Deserialize, Serialize};
 use crate::action::{grip_of, ActionSpace, Bounds, GripParams, Plan, Walls};
 use crate::environment::Environment;
 use crate::error::{PlannerError, Result};
+use robocraft_dynamics::Rebuilt;
+
 use crate::objective::{
     shape_cost, Combine, CostWeights, EnsembleObjective, ModelObjective, Objective, PlanningModel,
     SimObjective,
@@ -56,6 +58,12 @@ pub struct MpcConfig {
     /// Before the gain rule stops the loop, plan once more with this many times the budget
     /// (and another seed), and stop only if that plan gains no more; 1 stops at once.
     pub wider_budget: f64,
+    /// Finalists the learned model's planner hands to physics: the simulator, rebuilt around
+    /// the observed particles ([`Rebuilt`]), runs each one's first grip, and the one it leaves
+    /// nearest the target is executed. 0 or 1 executes the model's best (the default);
+    /// about 4 s of simulation a finalist on 2 cores. The finalists lie apart
+    /// ([`crate::planners::FINALIST_SEPARATION`]).
+    pub verify: usize,
     /// The shape cost.
     pub weights: CostWeights,
     /// Where grips may go.
@@ -71,6 +79,7 @@ impl Default for MpcConfig {
             min_gain: 0.01,
             stop_rise: None,
             wider_budget: 4.0,
+            verify: 0,
             weights: CostWeights::default(),
             action_space: ActionSpace::default(),
         }
@@ -104,8 +113,25 @@ pub struct MpcStep {
     /// Candidate plans its screen ranked besides (not counted in `spent`).
     #[serde(default)]
     pub screened: usize,
+    /// With [`MpcConfig::verify`]: the finalists' costs after their first grip in the
+    /// simulator rebuilt around the observation, m, in the planner's order (its best first),
+    /// and which was executed. `predicted` is then that simulator's prediction.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub verified: Option<Verified>,
     /// Execution and observation time, s.
     pub execute_seconds: f64,
+}
+
+/// Which of the planner's finalists physics chose ([`MpcStep::verified`]).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Verified {
+    /// Each finalist's cost after its first grip in the rebuilt simulator, m, the planner's
+    /// best first.
+    pub costs: Vec<f64>,
+    /// Each finalist's cost under the planning model, m.
+    pub model_costs: Vec<f64>,
+    /// The finalist executed.
+    pub chosen: usize,
 }
 
 /// The closed loop's record.
@@ -233,8 +259,15 @@ impl Mpc<'_> {
             let horizon = self.config.horizon.min(self.config.max_grips - g);
             let mut bounds = self.config.action_space.bounds(&observed)?;
             bounds.walls = Some(Walls::of(world.scene()));
+            let verify = self.config.verify > 1
+                && !matches!(self.plan_with, PlanWith::Simulator(_) | PlanWith::Nothing);
             let planner = PlannerConfig {
                 seed: self.planner.seed.wrapping_add(g as u64),
+                finalists: if verify {
+                    self.config.verify
+                } else {
+                    self.planner.finalists
+                },
                 ..self.planner.clone()
             };
             let t0 = Instant::now();
@@ -266,6 +299,37 @@ impl Mpc<'_> {
                 }
                 outcome.spent = spent;
                 outcome.screened = screened;
+            }
+            let mut verified = None;
+            if verify && !no_gain(&outcome) && outcome.finalists.len() > 1 {
+                let scene = world.scene();
+                let rebuilt = Rebuilt::around(scene, &observed, Rebuilt::volume_of(scene)?)?;
+                let mut costs = Vec::with_capacity(outcome.finalists.len());
+                let mut best: Option<(f64, usize, Vec<[f32; 3]>)> = None;
+                for (i, (plan, _)) in outcome.finalists.iter().enumerate() {
+                    let after = rebuilt.after(&[grip_of(&plan[0])])?;
+                    let cost = shape_cost(&after, target, self.config.weights, &mut work)?;
+                    costs.push(cost);
+                    if best.as_ref().is_none_or(|b| cost < b.0) {
+                        best = Some((cost, i, after));
+                    }
+                }
+                let (cost, chosen, after) = best.expect("two finalists or more");
+                tracing::info!(
+                    grip = g,
+                    chosen,
+                    cost_spacings = cost / self.spacing,
+                    "physics chose among {} finalists",
+                    costs.len()
+                );
+                let model_costs = outcome.finalists.iter().map(|f| f.1).collect();
+                (outcome.plan, outcome.cost) = outcome.finalists[chosen].clone();
+                predicted = after;
+                verified = Some(Verified {
+                    costs,
+                    model_costs,
+                    chosen,
+                });
             }
             let plan_seconds = t0.elapsed().as_secs_f64();
             let grip = outcome.plan[0];
@@ -304,6 +368,7 @@ impl Mpc<'_> {
                 plan_seconds,
                 spent: outcome.spent,
                 screened: outcome.screened,
+                verified,
                 execute_seconds: t1.elapsed().as_secs_f64(),
             };
             hook(&step);

@@ -245,3 +245,63 @@ fn the_loop_acts_on_any_environment_and_scores_what_it_sees_where_no_truth_is_kn
         .to_string();
     assert!(err.contains("simulated environment"), "{err}");
 }
+
+/// With `verify`, the simulator rebuilt around the observed particles chooses among the
+/// planner's finalists: the one it leaves nearest the target is executed, its model cost is
+/// the step's, and its prediction of the grip is nearer the true outcome than the object held
+/// still. Without a model there is nothing to verify.
+#[test]
+fn physics_chooses_among_the_planners_finalists() {
+    let model = fixture_model();
+    let target = robocraft_shapes::build_target("C", &robocraft_shapes::TargetParams::default())
+        .unwrap()
+        .points;
+    let config = MpcConfig {
+        max_grips: 1,
+        min_gain: 0.0,
+        verify: 3,
+        ..MpcConfig::default()
+    };
+    let mpc = Mpc {
+        config: config.clone(),
+        planner: PlannerConfig {
+            kind: PlannerKind::Rs,
+            budget: 8.0,
+            ..PlannerConfig::default()
+        },
+        plan_with: PlanWith::Model(&model),
+        spacing: block_spacing(),
+    };
+    let mut world = World::new(&Scene::default(), Observe::Gt, 300, 0).unwrap();
+    let before = robocraft_planner::Environment::observe(&mut world).unwrap();
+    let result = mpc.run(&mut world, &target, &mut |_| {}).unwrap();
+    let step = &result.steps[0];
+    let verified = step.verified.as_ref().expect("verified");
+    assert_eq!(verified.costs.len(), 3);
+    assert_eq!(verified.model_costs.len(), 3);
+    let best = verified
+        .costs
+        .iter()
+        .enumerate()
+        .min_by(|a, b| a.1.total_cmp(b.1))
+        .unwrap()
+        .0;
+    assert_eq!(verified.chosen, best);
+    assert_eq!(step.planned_cost, verified.model_costs[best]);
+    assert!(verified.model_costs.windows(2).all(|w| w[0] <= w[1]));
+    let emd = |a: &[[f32; 3]], b: &[[f32; 3]]| robocraft_geom::emd(a, b).unwrap().distance;
+    assert!(
+        emd(&step.predicted, &step.truth) < emd(&before, &step.truth),
+        "the rebuilt simulator's prediction is no nearer the outcome than holding still"
+    );
+
+    let (mut rig, _, target) = block_rig([0.0; 3]);
+    let result = random_grip_loop(MpcConfig {
+        max_grips: 1,
+        min_gain: 0.0,
+        ..config
+    })
+    .run(&mut rig, &target, &mut |_| {})
+    .unwrap();
+    assert!(result.steps[0].verified.is_none());
+}

@@ -840,3 +840,54 @@ fn a_grip_field_fitted_to_the_model_ranks_grips_as_the_model_does() {
     eprintln!("rank correlation of the field's and the model's costs: {rho:.3}");
     assert!(rho > 0.6, "rank correlation {rho:.3}");
 }
+
+#[test]
+fn finalists_are_the_best_plans_evaluated_each_unlike_the_better_ones() {
+    let b = bounds();
+    for kind in [PlannerKind::Rs, PlannerKind::Cem, PlannerKind::RsLbfgs] {
+        let mut bowl = Bowl::new(optimum());
+        let config = PlannerConfig {
+            kind,
+            budget: 64.0,
+            finalists: 4,
+            ..PlannerConfig::default()
+        };
+        let out = config.plan(&mut bowl, &b).unwrap();
+        let finalists = &out.finalists;
+        assert_eq!(finalists.len(), 4, "{kind:?}");
+        // The first is the plan itself; the rest follow by cost, each its own cost.
+        assert_eq!((&finalists[0].0, finalists[0].1), (&out.plan, out.cost));
+        for w in finalists.windows(2) {
+            assert!(w[0].1 <= w[1].1, "{kind:?}");
+        }
+        for (plan, cost) in finalists {
+            assert!((bowl.cost(plan) - cost).abs() < 1e-12, "{kind:?}");
+            assert!(
+                bowl.seen.contains(plan),
+                "{kind:?}: a finalist it never evaluated"
+            );
+        }
+        // Each differs from every better one by more than the separation in some parameter.
+        for (i, (later, _)) in finalists.iter().enumerate() {
+            for (better, _) in &finalists[..i] {
+                let apart = later.iter().zip(better).any(|(g, h)| {
+                    let (gu, hu) = (b.to_unit(g), b.to_unit(h));
+                    (0..5).any(|k| {
+                        let d = (gu[k] - hu[k]).abs();
+                        let d = if k == 3 { d.min(1.0 - d) } else { d };
+                        d > robocraft_planner::planners::FINALIST_SEPARATION
+                    })
+                });
+                assert!(apart, "{kind:?}: {later:?} too near {better:?}");
+            }
+        }
+    }
+    // None are asked for by default.
+    let out = PlannerConfig {
+        budget: 16.0,
+        ..PlannerConfig::default()
+    }
+    .plan(&mut Bowl::new(optimum()), &b)
+    .unwrap();
+    assert!(out.finalists.is_empty());
+}

@@ -48,14 +48,18 @@ fn shape_runs_the_closed_loop_on_the_shipped_model() {
             "1",
             "--horizon",
             "1",
+            // Enough rollouts for two plans apart (the screen's best two can lie together).
             "--budget",
-            "2",
+            "8",
             // The loop's mechanics, not its gain rule (the planner's tests cover that).
             "--min-gain",
             "0",
             // Grips within 4 mm of the observed centroid (the default allows 1.5 cm).
             "--center-reach",
             "0.004",
+            // Physics chooses between the planner's best two.
+            "--verify",
+            "2",
             "--rig",
             rig.to_str().unwrap(),
             "--json",
@@ -101,6 +105,22 @@ fn shape_runs_the_closed_loop_on_the_shipped_model() {
     }
     let seconds = v["plan_seconds"].as_array().unwrap();
     assert_eq!(seconds.len(), 1);
+    assert_eq!(result["verify"], 2);
+    let verified = &result["per_grip"][0]["verified"];
+    let costs = verified["costs_s"].as_array().unwrap();
+    let chosen = verified["chosen"].as_u64().unwrap() as usize;
+    assert_eq!(
+        (
+            costs.len(),
+            verified["model_costs_s"].as_array().unwrap().len()
+        ),
+        (2, 2)
+    );
+    let lowest = costs
+        .iter()
+        .map(|c| c.as_f64().unwrap())
+        .fold(f64::INFINITY, f64::min);
+    assert_eq!(costs[chosen].as_f64(), Some(lowest), "{verified}");
     // Spacings are the metres over the particle spacing of the default block.
     let spacing = (0.06f64 * 0.06 * 0.025 / 300.0).cbrt();
     assert!((v["cd"].as_f64().unwrap() / spacing - v["cd_s"].as_f64().unwrap()).abs() < 1e-3);

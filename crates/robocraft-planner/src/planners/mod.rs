@@ -109,6 +109,9 @@ pub struct PlannerConfig {
     /// budget. Fewer than the samples, or an objective without a screen, draws the samples
     /// uniformly (CEM: from its initial Gaussian).
     pub screen: usize,
+    /// The best plans to report beside the best ([`PlanOutcome::finalists`]), each unlike the
+    /// others, for a second judge to choose from; 0 reports none.
+    pub finalists: usize,
 }
 
 impl Default for PlannerConfig {
@@ -128,6 +131,7 @@ impl Default for PlannerConfig {
             rs_share: 0.5,
             refine: 1,
             screen: 2048,
+            finalists: 0,
         }
     }
 }
@@ -192,7 +196,16 @@ pub struct PlanOutcome {
     /// Candidate plans ranked by the objective's screen (not counted in `spent`).
     #[serde(default)]
     pub screened: usize,
+    /// With [`PlannerConfig::finalists`] K, the K lowest-cost plans evaluated, best first, each
+    /// differing from every better one by more than [`FINALIST_SEPARATION`] of some free
+    /// parameter's range; the first is [`PlanOutcome::plan`].
+    #[serde(skip)]
+    pub finalists: Vec<(Plan, f64)>,
 }
+
+/// How far apart finalists lie at least: a fraction of one free parameter's range (5 %: 4 mm
+/// of a grip centre's 8 cm, 9° of `rz`).
+pub const FINALIST_SEPARATION: f32 = 0.05;
 
 /// A planner: finds a plan of the objective's horizon within `bounds`.
 pub trait Planner {
@@ -255,6 +268,7 @@ impl Planner for PlannerConfig {
                 self.kind.name()
             )));
         }
+        let finalists = search.finalists(self.finalists);
         Ok(PlanOutcome {
             plan: search.bounds.plan_of(&search.best_u),
             cost: search.best,
@@ -262,6 +276,7 @@ impl Planner for PlannerConfig {
             seconds: start.elapsed().as_secs_f64(),
             trace: search.trace,
             screened: search.screened,
+            finalists,
         })
     }
 }
@@ -280,6 +295,8 @@ struct Search<'a> {
     best_u: Vec<f32>,
     trace: Vec<TracePoint>,
     screened: usize,
+    /// Every finite evaluation, for the finalists.
+    evaluated: Vec<(f64, Vec<f32>)>,
 }
 
 impl<'a> Search<'a> {
@@ -297,7 +314,45 @@ impl<'a> Search<'a> {
             best_u: Vec::new(),
             trace: Vec::new(),
             screened: 0,
+            evaluated: Vec::new(),
         }
+    }
+
+    /// Up to `k` of the evaluated plans, lowest cost first, each apart from every better one
+    /// by more than [`FINALIST_SEPARATION`] along some free parameter.
+    fn finalists(&self, k: usize) -> Vec<(Plan, f64)> {
+        let mut ranked: Vec<&(f64, Vec<f32>)> = self.evaluated.iter().collect();
+        ranked.sort_by(|a, b| a.0.total_cmp(&b.0));
+        let mut kept: Vec<&(f64, Vec<f32>)> = Vec::new();
+        for candidate in ranked {
+            if kept.len() == k {
+                break;
+            }
+            // `rz` wraps around: 0 and 1 of its unit range are one angle.
+            let apart = |other: &&(f64, Vec<f32>)| {
+                candidate
+                    .1
+                    .iter()
+                    .zip(&other.1)
+                    .zip(&self.free)
+                    .enumerate()
+                    .any(|(i, ((a, b), &free))| {
+                        let d = (a - b).abs();
+                        let d = if i % 5 == crate::action::RZ {
+                            d.min(1.0 - d)
+                        } else {
+                            d
+                        };
+                        free && d > FINALIST_SEPARATION
+                    })
+            };
+            if kept.iter().all(apart) {
+                kept.push(candidate);
+            }
+        }
+        kept.into_iter()
+            .map(|(c, u)| (self.bounds.plan_of(u), *c))
+            .collect()
     }
 
     fn left(&self) -> f64 {
@@ -327,6 +382,9 @@ impl<'a> Search<'a> {
             if c.is_finite() && (self.best.is_nan() || c < self.best) {
                 self.best = c;
                 self.best_u = u.clone();
+            }
+            if c.is_finite() {
+                self.evaluated.push((c, u.clone()));
             }
         }
         self.trace.push(TracePoint {

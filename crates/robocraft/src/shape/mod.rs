@@ -107,6 +107,12 @@ pub struct ShapeSettings {
     /// stop only if that finds no gain either (1: stop at once).
     #[arg(long, default_value_t = MpcConfig::default().wider_budget)]
     pub wider_budget: f64,
+    /// Let physics choose the grip among this many of the planner's best plans, each unlike
+    /// the others: the simulator, rebuilt around the observed particles, runs each one's first
+    /// grip, and the one it leaves nearest the target is executed (about 4 s of simulation a
+    /// finalist on 2 cores). 0 or 1: the model's best.
+    #[arg(long, default_value_t = MpcConfig::default().verify)]
+    pub verify: usize,
     /// Weight of the Earth Mover's distance in the shape cost the planner lowers (the paper's
     /// 0.9). `--stop` is in the same weighted spacings.
     #[arg(long, default_value_t = CostWeights::default().emd)]
@@ -370,6 +376,7 @@ impl Shaper {
             min_gain: settings.min_gain,
             stop_rise: settings.stop_rise.0,
             wider_budget: settings.wider_budget,
+            verify: settings.verify,
             weights: CostWeights {
                 emd: settings.emd_weight,
                 cd: settings.cd_weight,

@@ -102,6 +102,10 @@ pub(super) struct GripRecord {
     pub(super) rollouts: f64,
     /// Candidate plans the grip field ranked besides the rollouts.
     pub(super) screened: usize,
+    /// With `--verify`: the finalists' costs in the rebuilt simulator and under the model,
+    /// spacings, the planner's best first, and which was executed.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub(super) verified: Option<serde_json::Value>,
     pub(super) execute_seconds: f64,
 }
 
@@ -134,6 +138,9 @@ pub struct ShapeReport {
     /// The rise of the observed cost that stopped the loop (`None`: off).
     pub(crate) stop_rise: Option<f64>,
     pub(crate) wider_budget: f64,
+    /// Finalists physics chose among (`--verify`; 0: none).
+    #[serde(default)]
+    pub(crate) verify: usize,
     /// The shape cost the planner lowered.
     pub(crate) weights: robocraft_planner::CostWeights,
     /// Where grips could go.
@@ -186,6 +193,14 @@ impl ShapeReport {
                     plan_seconds: st.plan_seconds,
                     rollouts: st.spent,
                     screened: st.screened,
+                    verified: st.verified.as_ref().map(|v| {
+                        let spacings = |c: &[f64]| c.iter().map(|c| c / s).collect::<Vec<_>>();
+                        serde_json::json!({
+                            "costs_s": spacings(&v.costs),
+                            "model_costs_s": spacings(&v.model_costs),
+                            "chosen": v.chosen,
+                        })
+                    }),
                     execute_seconds: st.execute_seconds,
                 })
                 .expect("serialisable")
@@ -235,6 +250,7 @@ impl ShapeReport {
             min_gain: shaper.mpc.min_gain,
             stop_rise: shaper.mpc.stop_rise,
             wider_budget: shaper.mpc.wider_budget,
+            verify: shaper.mpc.verify,
             weights: shaper.mpc.weights,
             action_space: shaper.mpc.action_space.clone(),
             spacing: s,
