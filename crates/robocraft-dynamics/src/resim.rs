@@ -47,7 +47,7 @@ impl std::str::FromStr for Reseed {
 pub struct Resimulator {
     episode: Episode,
     reseed: Reseed,
-    /// The scene object's volume, m³, and its particle count: what a rebuilt solid keeps.
+    /// The scene object's volume, m³: what a rebuilt solid keeps.
     volume: f32,
 }
 

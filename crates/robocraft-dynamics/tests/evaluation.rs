@@ -1,10 +1,9 @@
 //! Open-loop evaluation: the still baseline, the motion explained, longer model steps.
 
 use burn::prelude::*;
-use robocraft_data::{record_episode, Episode, GripSource, RecordSpec};
 use robocraft_dynamics::config::Source;
 use robocraft_dynamics::GnnConfig;
-use robocraft_sim::{Grip, GripperTrajectory, Scene};
+use robocraft_sim::{Grip, GripperTrajectory};
 
 mod common;
 use common::*;
@@ -182,22 +181,12 @@ fn a_model_with_a_longer_time_step_steps_over_frames() {
 #[test]
 fn every_grip_starts_from_the_state_before_it_as_the_planner_rolls_it_out() {
     let dir = tempfile::tempdir().unwrap();
-    let mut scene = Scene::default();
-    scene.object.particles = 1500;
     let grips = [
         Grip::new(0.0, 0.0, 0.002, 0.3, 0.03),
         Grip::new(0.01, -0.005, 0.002, 1.7, 0.025),
     ];
-    let spec = RecordSpec {
-        scene: &scene,
-        grips: GripSource::Fixed(&grips),
-        seed: None,
-        episode: Some(0),
-        tracked: 300,
-    };
-    let ep: Episode = record_episode(&spec, &mut |_| Ok(())).unwrap();
-    let ep_dir = dir.path().join("episode_0000");
-    ep.write(&ep_dir).unwrap();
+    let ep = coarse_episode(dir.path(), &grips);
+    let scene = ep.meta.scene.clone();
     let runs = ep.grip_frames();
     assert_eq!(
         runs,

@@ -1,30 +1,24 @@
 //! The simulator rebuilt before each grip as a predictor: exact where nothing is lost, a
 //! positive share of the motion from the observation alone, and refusals.
 
-use robocraft_data::{record_episode, Episode, GripSource, RecordSpec};
+use robocraft_data::Episode;
 use robocraft_dynamics::config::Source;
 use robocraft_dynamics::{DynamicsData, GnnConfig, Reseed, Resimulator};
 use robocraft_sim::objects::{fill_around, fill_object};
 use robocraft_sim::{Grip, Scene};
 
+mod common;
+use common::coarse_episode;
+
 /// A two-grip episode on a coarse block: a pinch across x, then one across y off centre.
-fn two_grips(root: &std::path::Path) -> Scene {
-    let mut scene = Scene::default();
-    scene.object.particles = 1500;
-    let grips = [
-        Grip::new(0.0, 0.0, 0.002, 0.1, 0.03),
-        Grip::new(0.008, -0.004, 0.002, 1.6, 0.025),
-    ];
-    let spec = RecordSpec {
-        scene: &scene,
-        grips: GripSource::Fixed(&grips),
-        seed: None,
-        episode: Some(0),
-        tracked: 300,
-    };
-    let ep: Episode = record_episode(&spec, &mut |_| Ok(())).unwrap();
-    ep.write(&root.join("episode_0000")).unwrap();
-    scene
+fn two_grips(root: &std::path::Path) {
+    coarse_episode(
+        root,
+        &[
+            Grip::new(0.0, 0.0, 0.002, 0.1, 0.03),
+            Grip::new(0.008, -0.004, 0.002, 1.6, 0.025),
+        ],
+    );
 }
 
 #[test]

@@ -98,6 +98,23 @@ pub fn tiny_dataset(root: &Path) {
     }
 }
 
+/// An episode of `grips` on the default block filled with 1,500 particles, written to
+/// `root/episode_0000/`.
+pub fn coarse_episode(root: &Path, grips: &[Grip]) -> Episode {
+    let mut scene = Scene::default();
+    scene.object.particles = 1500;
+    let spec = RecordSpec {
+        scene: &scene,
+        grips: GripSource::Fixed(grips),
+        seed: None,
+        episode: Some(0),
+        tracked: 300,
+    };
+    let ep: Episode = record_episode(&spec, &mut |_| Ok(())).unwrap();
+    ep.write(&root.join("episode_0000")).unwrap();
+    ep
+}
+
 /// A model that predicts no motion at all.
 pub fn still_model(config: GnnConfig, device: &Device) -> DynamicsModel {
     let mut gnn = seeded_gnn(&config, device, 11);
