@@ -3,7 +3,7 @@
 
 use std::time::Instant;
 
-use robocraft_dynamics::GripField;
+use robocraft_dynamics::{GripField, Rebuilt};
 pub use robocraft_geom::metrics::Scores;
 use robocraft_geom::{EmdWorkspace, Points};
 use serde::{Deserialize, Serialize};
@@ -11,8 +11,6 @@ use serde::{Deserialize, Serialize};
 use crate::action::{grip_of, ActionSpace, Bounds, GripParams, Plan, Walls};
 use crate::environment::Environment;
 use crate::error::{PlannerError, Result};
-use robocraft_dynamics::Rebuilt;
-
 use crate::objective::{
     shape_cost, Combine, CostWeights, EnsembleObjective, ModelObjective, Objective, PlanningModel,
     SimObjective,
@@ -61,7 +59,7 @@ pub struct MpcConfig {
     /// Finalists the learned model's planner hands to physics: the simulator, rebuilt around
     /// the observed particles ([`Rebuilt`]), runs each one's first grip, and the one it leaves
     /// nearest the target is executed. 0 or 1 executes the model's best (the default);
-    /// about 4 s of simulation a finalist on 2 cores. The finalists lie apart
+    /// about 9 s a finalist on 2 cores. The finalists lie apart
     /// ([`crate::planners::FINALIST_SEPARATION`]).
     pub verify: usize,
     /// The shape cost.

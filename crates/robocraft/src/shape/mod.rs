@@ -109,8 +109,8 @@ pub struct ShapeSettings {
     pub wider_budget: f64,
     /// Let physics choose the grip among this many of the planner's best plans, each unlike
     /// the others: the simulator, rebuilt around the observed particles, runs each one's first
-    /// grip, and the one it leaves nearest the target is executed (about 4 s of simulation a
-    /// finalist on 2 cores). 0 or 1: the model's best.
+    /// grip, and the one it leaves nearest the target is executed (about 9 s a finalist on 2
+    /// cores, its withdrawal and settling included). 0 or 1: the model's best.
     #[arg(long, default_value_t = MpcConfig::default().verify)]
     pub verify: usize,
     /// Weight of the Earth Mover's distance in the shape cost the planner lowers (the paper's
