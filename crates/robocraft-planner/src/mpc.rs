@@ -231,6 +231,11 @@ impl Mpc<'_> {
         let mut steps: Vec<MpcStep> = Vec::new();
         let mut work = EmdWorkspace::new();
         let mut stopped = format!("{} grips done", self.config.max_grips);
+        // The volume a solid rebuilt around the observation keeps, for `verify`.
+        let volume = match self.config.verify > 1 {
+            true => Rebuilt::volume_of(world.scene())?,
+            false => 0.0,
+        };
         for g in 0..self.config.max_grips {
             let now = shape_cost(&observed, target, self.config.weights, &mut work)?;
             if now < self.config.stop_cost_spacings * self.spacing {
@@ -301,7 +306,7 @@ impl Mpc<'_> {
             let mut verified = None;
             if verify && !no_gain(&outcome) && outcome.finalists.len() > 1 {
                 let scene = world.scene();
-                let rebuilt = Rebuilt::around(scene, &observed, Rebuilt::volume_of(scene)?)?;
+                let rebuilt = Rebuilt::around(scene, &observed, volume)?;
                 let mut costs = Vec::with_capacity(outcome.finalists.len());
                 let mut best: Option<(f64, usize, Vec<[f32; 3]>)> = None;
                 for (i, (plan, _)) in outcome.finalists.iter().enumerate() {

@@ -224,6 +224,7 @@ impl Planner for PlannerConfig {
         self.validate()?;
         let start = Instant::now();
         let mut search = Search::new(objective, *bounds, self.budget);
+        search.keep_evaluated = self.finalists > 0;
         let mut rng = ChaCha8Rng::seed_from_u64(self.seed);
         match self.kind {
             PlannerKind::Random => {
@@ -295,7 +296,9 @@ struct Search<'a> {
     best_u: Vec<f32>,
     trace: Vec<TracePoint>,
     screened: usize,
-    /// Every finite evaluation, for the finalists.
+    /// Whether to keep every evaluation, for the finalists.
+    keep_evaluated: bool,
+    /// Every finite evaluation, when kept.
     evaluated: Vec<(f64, Vec<f32>)>,
 }
 
@@ -314,6 +317,7 @@ impl<'a> Search<'a> {
             best_u: Vec::new(),
             trace: Vec::new(),
             screened: 0,
+            keep_evaluated: false,
             evaluated: Vec::new(),
         }
     }
@@ -383,7 +387,7 @@ impl<'a> Search<'a> {
                 self.best = c;
                 self.best_u = u.clone();
             }
-            if c.is_finite() {
+            if self.keep_evaluated && c.is_finite() {
                 self.evaluated.push((c, u.clone()));
             }
         }
