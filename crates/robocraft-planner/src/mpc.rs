@@ -60,7 +60,7 @@ pub struct MpcConfig {
     /// the observed particles ([`Rebuilt`]), runs each one's first grip, and the one it leaves
     /// nearest the target is executed. 0 or 1 executes the model's best (the default);
     /// about 9 s a finalist on 2 cores. The finalists lie apart
-    /// ([`crate::planners::FINALIST_SEPARATION`]).
+    /// ([`PlannerConfig::finalist_separation`]).
     pub verify: usize,
     /// The shape cost.
     pub weights: CostWeights,

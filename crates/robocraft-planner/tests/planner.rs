@@ -844,12 +844,14 @@ fn a_grip_field_fitted_to_the_model_ranks_grips_as_the_model_does() {
 #[test]
 fn finalists_are_the_best_plans_evaluated_each_unlike_the_better_ones() {
     let b = bounds();
-    for kind in [PlannerKind::Rs, PlannerKind::Cem, PlannerKind::RsLbfgs] {
+    let kinds = [PlannerKind::Rs, PlannerKind::Cem, PlannerKind::RsLbfgs];
+    for (kind, separation) in kinds.into_iter().flat_map(|k| [(k, 0.05), (k, 0.3)]) {
         let mut bowl = Bowl::new(optimum());
         let config = PlannerConfig {
             kind,
             budget: 64.0,
             finalists: 4,
+            finalist_separation: separation,
             ..PlannerConfig::default()
         };
         let out = config.plan(&mut bowl, &b).unwrap();
@@ -875,7 +877,7 @@ fn finalists_are_the_best_plans_evaluated_each_unlike_the_better_ones() {
                     (0..5).any(|k| {
                         let d = (gu[k] - hu[k]).abs();
                         let d = if k == 3 { d.min(1.0 - d) } else { d };
-                        d > robocraft_planner::planners::FINALIST_SEPARATION
+                        d > separation
                     })
                 });
                 assert!(apart, "{kind:?}: {later:?} too near {better:?}");
@@ -890,4 +892,45 @@ fn finalists_are_the_best_plans_evaluated_each_unlike_the_better_ones() {
     .plan(&mut Bowl::new(optimum()), &b)
     .unwrap();
     assert!(out.finalists.is_empty());
+}
+
+#[test]
+fn planner_settings_no_planner_can_run_with_are_refused_with_the_field_named() {
+    let bad = [
+        (
+            PlannerConfig {
+                budget: 0.5,
+                ..PlannerConfig::default()
+            },
+            "budget",
+        ),
+        (
+            PlannerConfig {
+                cem_elite_fraction: 0.0,
+                ..PlannerConfig::default()
+            },
+            "cem_elite_fraction",
+        ),
+        (
+            PlannerConfig {
+                finalist_separation: 1.0,
+                ..PlannerConfig::default()
+            },
+            "finalist_separation",
+        ),
+        (
+            PlannerConfig {
+                finalist_separation: f32::NAN,
+                ..PlannerConfig::default()
+            },
+            "finalist_separation",
+        ),
+    ];
+    for (config, field) in bad {
+        let err = config.validate().unwrap_err().to_string();
+        assert!(err.contains(field), "{err}");
+        let plan = config.plan(&mut Bowl::new(optimum()), &bounds());
+        assert!(plan.is_err(), "{field}: planned anyway");
+    }
+    assert!(PlannerConfig::default().validate().is_ok());
 }

@@ -60,6 +60,8 @@ fn shape_runs_the_closed_loop_on_the_shipped_model() {
             // Physics chooses between the planner's best two.
             "--verify",
             "2",
+            "--verify-apart",
+            "0.1",
             "--rig",
             rig.to_str().unwrap(),
             "--json",
@@ -106,6 +108,7 @@ fn shape_runs_the_closed_loop_on_the_shipped_model() {
     let seconds = v["plan_seconds"].as_array().unwrap();
     assert_eq!(seconds.len(), 1);
     assert_eq!(result["verify"], 2);
+    assert!((result["verify_apart"].as_f64().unwrap() - 0.1).abs() < 1e-6);
     let verified = &result["per_grip"][0]["verified"];
     let costs = verified["costs_s"].as_array().unwrap();
     let chosen = verified["chosen"].as_u64().unwrap() as usize;
@@ -521,6 +524,10 @@ fn shape_explains_bad_targets_models_and_planners() {
     let out = run(&["--target", "C", "--model", &model, "--center-reach=-0.01"]);
     assert_eq!(out.status.code(), Some(1));
     assert!(stderr(&out).contains("center_reach"), "{}", stderr(&out));
+
+    let out = run(&["--target", "C", "--model", &model, "--verify-apart", "1.5"]);
+    assert_eq!(out.status.code(), Some(1));
+    assert!(stderr(&out).contains("--verify-apart"), "{}", stderr(&out));
 
     // A cloud of the wrong size: EMD needs the 300 particles the model works with.
     let small = dir.join("small.npy");

@@ -112,6 +112,10 @@ pub struct PlannerConfig {
     /// The best plans to report beside the best ([`PlanOutcome::finalists`]), each unlike the
     /// others, for a second judge to choose from; 0 reports none.
     pub finalists: usize,
+    /// How far apart finalists lie at least, as a fraction of one free parameter's range
+    /// (0.05: 4 mm of a grip centre's 8 cm, 9° of `rz`): a finalist differs from every better
+    /// one by more than this along some free parameter.
+    pub finalist_separation: f32,
 }
 
 impl Default for PlannerConfig {
@@ -132,6 +136,7 @@ impl Default for PlannerConfig {
             refine: 1,
             screen: 2048,
             finalists: 0,
+            finalist_separation: 0.05,
         }
     }
 }
@@ -157,6 +162,12 @@ impl PlannerConfig {
         }
         if !(self.rs_share > 0.0 && self.rs_share < 1.0) {
             return bad(format!("rs_share = {} must lie in (0, 1)", self.rs_share));
+        }
+        if !(self.finalist_separation >= 0.0 && self.finalist_separation < 1.0) {
+            return bad(format!(
+                "finalist_separation = {} must lie in [0, 1)",
+                self.finalist_separation
+            ));
         }
         for (name, v) in [
             ("cem_initial_std", self.cem_initial_std),
@@ -197,15 +208,11 @@ pub struct PlanOutcome {
     #[serde(default)]
     pub screened: usize,
     /// With [`PlannerConfig::finalists`] K, the K lowest-cost plans evaluated, best first, each
-    /// differing from every better one by more than [`FINALIST_SEPARATION`] of some free
-    /// parameter's range; the first is [`PlanOutcome::plan`].
+    /// differing from every better one by more than [`PlannerConfig::finalist_separation`] of
+    /// some free parameter's range; the first is [`PlanOutcome::plan`].
     #[serde(skip)]
     pub finalists: Vec<(Plan, f64)>,
 }
-
-/// How far apart finalists lie at least: a fraction of one free parameter's range (5 %: 4 mm
-/// of a grip centre's 8 cm, 9° of `rz`).
-pub const FINALIST_SEPARATION: f32 = 0.05;
 
 /// A planner: finds a plan of the objective's horizon within `bounds`.
 pub trait Planner {
@@ -269,7 +276,7 @@ impl Planner for PlannerConfig {
                 self.kind.name()
             )));
         }
-        let finalists = search.finalists(self.finalists);
+        let finalists = search.finalists(self.finalists, self.finalist_separation);
         Ok(PlanOutcome {
             plan: search.bounds.plan_of(&search.best_u),
             cost: search.best,
@@ -323,8 +330,8 @@ impl<'a> Search<'a> {
     }
 
     /// Up to `k` of the evaluated plans, lowest cost first, each apart from every better one
-    /// by more than [`FINALIST_SEPARATION`] along some free parameter.
-    fn finalists(&self, k: usize) -> Vec<(Plan, f64)> {
+    /// by more than `separation` along some free parameter.
+    fn finalists(&self, k: usize, separation: f32) -> Vec<(Plan, f64)> {
         let mut ranked: Vec<&(f64, Vec<f32>)> = self.evaluated.iter().collect();
         ranked.sort_by(|a, b| a.0.total_cmp(&b.0));
         let mut kept: Vec<&(f64, Vec<f32>)> = Vec::new();
@@ -347,7 +354,7 @@ impl<'a> Search<'a> {
                         } else {
                             d
                         };
-                        free && d > FINALIST_SEPARATION
+                        free && d > separation
                     })
             };
             if kept.iter().all(apart) {

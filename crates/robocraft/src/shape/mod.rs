@@ -113,6 +113,11 @@ pub struct ShapeSettings {
     /// cores, its withdrawal and settling included). 0 or 1: the model's best.
     #[arg(long, default_value_t = MpcConfig::default().verify)]
     pub verify: usize,
+    /// How far apart `--verify`'s finalists lie at least, as a fraction of one grip
+    /// parameter's range (0.05: 4 mm of a grip centre's range, 9° of `rz`); larger values hand
+    /// physics grips from other parts of the search.
+    #[arg(long, default_value_t = PlannerConfig::default().finalist_separation)]
+    pub verify_apart: f32,
     /// Weight of the Earth Mover's distance in the shape cost the planner lowers (the paper's
     /// 0.9). `--stop` is in the same weighted spacings.
     #[arg(long, default_value_t = CostWeights::default().emd)]
@@ -364,8 +369,15 @@ impl Shaper {
             }),
             seed: settings.seed,
             screen: settings.screen,
+            finalist_separation: settings.verify_apart,
             ..PlannerConfig::default()
         };
+        if !(0.0..1.0).contains(&settings.verify_apart) {
+            bail!(
+                "--verify-apart = {} must lie in [0, 1) (a fraction of a grip parameter's range)",
+                settings.verify_apart
+            );
+        }
         planner
             .validate()
             .context("checking the planner settings")?;

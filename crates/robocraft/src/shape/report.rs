@@ -141,6 +141,9 @@ pub struct ShapeReport {
     /// Finalists physics chose among (`--verify`; 0: none).
     #[serde(default)]
     pub(crate) verify: usize,
+    /// How far apart the finalists lay at least, a fraction of a grip parameter's range.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub(crate) verify_apart: Option<f32>,
     /// The shape cost the planner lowered.
     pub(crate) weights: robocraft_planner::CostWeights,
     /// Where grips could go.
@@ -251,6 +254,7 @@ impl ShapeReport {
             stop_rise: shaper.mpc.stop_rise,
             wider_budget: shaper.mpc.wider_budget,
             verify: shaper.mpc.verify,
+            verify_apart: (shaper.mpc.verify > 1).then_some(shaper.planner.finalist_separation),
             weights: shaper.mpc.weights,
             action_space: shaper.mpc.action_space.clone(),
             spacing: s,
