@@ -6,6 +6,17 @@ pub enum PlannerError {
     /// Settings are invalid or disagree with each other or with the inputs.
     #[error("{0}")]
     Config(String),
+    /// One setting is out of its range; `field` names it as the settings struct spells it,
+    /// so that a front end can name its own flag for it.
+    #[error("{field} = {value} must {rule}")]
+    Setting {
+        /// The field of the settings struct.
+        field: &'static str,
+        /// The value given, as written.
+        value: String,
+        /// What the value must be.
+        rule: &'static str,
+    },
     /// The dynamics model failed.
     #[error(transparent)]
     Dynamics(#[from] robocraft_dynamics::DynamicsError),

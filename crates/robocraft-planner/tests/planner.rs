@@ -11,8 +11,8 @@ use robocraft_dynamics::burn::prelude::Device;
 use robocraft_dynamics::{load_model, FieldGrid, GripField};
 use robocraft_planner::{
     grip_of, ActionSpace, Bounds, Combine, CostWeights, EnsembleObjective, ModelObjective,
-    Objective, Plan, Planner, PlannerConfig, PlannerKind, PlanningModel, Result, Scores,
-    SimObjective, Walls,
+    Objective, Plan, Planner, PlannerConfig, PlannerError, PlannerKind, PlanningModel, Result,
+    Scores, SimObjective, Walls,
 };
 use robocraft_sim::{Scene, Simulator};
 use robocraft_world::{Observe, World};
@@ -906,6 +906,13 @@ fn planner_settings_no_planner_can_run_with_are_refused_with_the_field_named() {
         ),
         (
             PlannerConfig {
+                refine: 0,
+                ..PlannerConfig::default()
+            },
+            "refine",
+        ),
+        (
+            PlannerConfig {
                 cem_elite_fraction: 0.0,
                 ..PlannerConfig::default()
             },
@@ -927,8 +934,12 @@ fn planner_settings_no_planner_can_run_with_are_refused_with_the_field_named() {
         ),
     ];
     for (config, field) in bad {
-        let err = config.validate().unwrap_err().to_string();
-        assert!(err.contains(field), "{err}");
+        let err = config.validate().unwrap_err();
+        match &err {
+            PlannerError::Setting { field: named, .. } => assert_eq!(*named, field, "{err}"),
+            other => panic!("{field}: refused as {other:?}, not as a setting"),
+        }
+        assert!(err.to_string().starts_with(field), "{err}");
         let plan = config.plan(&mut Bowl::new(optimum()), &bounds());
         assert!(plan.is_err(), "{field}: planned anyway");
     }

@@ -69,6 +69,12 @@ fn shape_runs_the_closed_loop_on_the_shipped_model() {
         .output()
         .unwrap();
     assert!(out.status.success(), "{}", stderr(&out));
+    // A line per grip as it goes, even with no terminal to draw the progress bar on.
+    assert!(
+        stderr(&out).contains("C grip 1: planned in"),
+        "{}",
+        stderr(&out)
+    );
     let v: serde_json::Value = serde_json::from_slice(&out.stdout).expect("one JSON line");
     for key in ["cd", "emd", "hd", "cd_s", "emd_s", "hd_s"] {
         let x = v[key].as_f64().unwrap_or_else(|| panic!("{key} in {v}"));
@@ -528,6 +534,13 @@ fn shape_explains_bad_targets_models_and_planners() {
     let out = run(&["--target", "C", "--model", &model, "--verify-apart", "1.5"]);
     assert_eq!(out.status.code(), Some(1));
     assert!(stderr(&out).contains("--verify-apart"), "{}", stderr(&out));
+    let out = run(&["--target", "C", "--model", &model, "--budget", "0.5"]);
+    assert_eq!(out.status.code(), Some(1));
+    assert!(
+        stderr(&out).contains("checking --budget"),
+        "{}",
+        stderr(&out)
+    );
 
     // A cloud of the wrong size: EMD needs the 300 particles the model works with.
     let small = dir.join("small.npy");

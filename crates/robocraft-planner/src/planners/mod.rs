@@ -144,38 +144,49 @@ impl Default for PlannerConfig {
 impl PlannerConfig {
     /// Refuses settings no planner can run with.
     pub fn validate(&self) -> Result<()> {
-        let bad = |s: String| Err(PlannerError::Config(s));
+        let bad = |field: &'static str, value: &dyn std::fmt::Display, rule: &'static str| {
+            Err(PlannerError::Setting {
+                field,
+                value: value.to_string(),
+                rule,
+            })
+        };
         if !(self.budget.is_finite() && self.budget >= 1.0) {
-            return bad(format!(
-                "planner budget = {} must be at least 1 rollout",
-                self.budget
-            ));
+            return bad("budget", &self.budget, "be at least 1 rollout");
         }
-        if self.cem_iterations == 0 || self.starts == 0 || self.refine == 0 {
-            return bad("cem_iterations, starts and refine must be at least 1".into());
+        for (field, v) in [
+            ("cem_iterations", self.cem_iterations),
+            ("starts", self.starts),
+            ("refine", self.refine),
+        ] {
+            if v == 0 {
+                return bad(field, &v, "be at least 1");
+            }
         }
         if !(self.cem_elite_fraction > 0.0 && self.cem_elite_fraction <= 1.0) {
-            return bad(format!(
-                "cem_elite_fraction = {} must lie in (0, 1]",
-                self.cem_elite_fraction
-            ));
+            return bad(
+                "cem_elite_fraction",
+                &self.cem_elite_fraction,
+                "lie in (0, 1]",
+            );
         }
         if !(self.rs_share > 0.0 && self.rs_share < 1.0) {
-            return bad(format!("rs_share = {} must lie in (0, 1)", self.rs_share));
+            return bad("rs_share", &self.rs_share, "lie in (0, 1)");
         }
         if !(self.finalist_separation >= 0.0 && self.finalist_separation < 1.0) {
-            return bad(format!(
-                "finalist_separation = {} must lie in [0, 1)",
-                self.finalist_separation
-            ));
+            return bad(
+                "finalist_separation",
+                &self.finalist_separation,
+                "lie in [0, 1) (a fraction of a free parameter's range)",
+            );
         }
-        for (name, v) in [
+        for (field, v) in [
             ("cem_initial_std", self.cem_initial_std),
             ("gd_learning_rate", self.gd_learning_rate),
             ("lbfgs_first_step", self.lbfgs_first_step),
         ] {
             if !(v.is_finite() && v > 0.0) {
-                return bad(format!("{name} = {v} must be positive"));
+                return bad(field, &v, "be positive");
             }
         }
         Ok(())

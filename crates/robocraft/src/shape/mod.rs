@@ -12,7 +12,7 @@ use robocraft_geom::Points;
 use robocraft_geom::PARTICLES;
 use robocraft_planner::{
     grip_of, ActionSpace, Combine, CostWeights, Environment, Mpc, MpcConfig, PlanWith,
-    PlannerConfig, PlannerKind, PlanningModel,
+    PlannerConfig, PlannerError, PlannerKind, PlanningModel,
 };
 use robocraft_shapes::{resolve_target, sampling_floor, TargetParams, TargetSpec};
 use robocraft_sim::objects::particle_spacing;
@@ -260,6 +260,16 @@ pub enum ActionSpaceArg {
 /// The action space of the data a model was trained on: the shaping space where every
 /// collection it names used the shaping policy, the centred one otherwise (also for a model that
 /// records no collection: the paper's policy was the only one then).
+/// The flag of `shape` and `benchmark` that sets a [`PlannerConfig`] field, for errors to name;
+/// `None` for a field no flag sets.
+fn planner_flag(field: &str) -> Option<&'static str> {
+    match field {
+        "budget" => Some("--budget"),
+        "finalist_separation" => Some("--verify-apart"),
+        _ => None,
+    }
+}
+
 fn space_of_model(config: &robocraft_dynamics::ModelConfig) -> ActionSpace {
     let collections = &config.provenance.collections;
     let shaping = !collections.is_empty()
@@ -372,15 +382,16 @@ impl Shaper {
             finalist_separation: settings.verify_apart,
             ..PlannerConfig::default()
         };
-        if !(0.0..1.0).contains(&settings.verify_apart) {
-            bail!(
-                "--verify-apart = {} must lie in [0, 1) (a fraction of a grip parameter's range)",
-                settings.verify_apart
-            );
-        }
-        planner
-            .validate()
-            .context("checking the planner settings")?;
+        planner.validate().map_err(|e| {
+            let flag = match &e {
+                PlannerError::Setting { field, .. } => planner_flag(field),
+                _ => None,
+            };
+            match flag {
+                Some(flag) => anyhow::Error::new(e).context(format!("checking {flag}")),
+                None => anyhow::Error::new(e).context("checking the planner settings"),
+            }
+        })?;
         let mpc = MpcConfig {
             horizon: settings.horizon.unwrap_or(MpcConfig::default().horizon),
             max_grips: settings.max_grips,
@@ -507,7 +518,7 @@ impl Shaper {
                 }
                 if !quiet {
                     let sc = s.scores.in_spacings(self.spacing);
-                    bar.println(format!(
+                    let line = format!(
                         "{} grip {index}: planned in {:.1} s ({} screened, {:.0} rollouts), \
                          executed in {:.1} s; now CD {:.2}, EMD {:.2} spacings",
                         target.name(),
@@ -517,7 +528,13 @@ impl Shaper {
                         s.execute_seconds,
                         sc.cd,
                         sc.emd
-                    ));
+                    );
+                    // A bar that draws nowhere (no terminal: a log, a pipe) drops printed lines.
+                    if bar.is_hidden() {
+                        eprintln!("{line}");
+                    } else {
+                        bar.println(line);
+                    }
                 }
                 bar.inc(1);
             })
