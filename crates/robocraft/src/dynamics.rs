@@ -219,12 +219,7 @@ pub fn run_train(args: &TrainArgs) -> Result<()> {
                 record.seconds,
                 if record.best { "  best" } else { "" }
             );
-            // A bar that draws nowhere (no terminal) also drops printed lines.
-            if bar.is_hidden() {
-                eprintln!("{line}");
-            } else {
-                bar.println(line);
-            }
+            crate::print_above(&bar, line);
             bar.reset();
             if let Err(e) = loss_picture(&out, &read_log(&out)) {
                 failure.get_or_insert(e);

@@ -101,3 +101,13 @@ fn main() -> ExitCode {
         }
     }
 }
+
+/// Prints `line` above `bar`, or on stderr where the bar draws nowhere (no terminal: a log, a
+/// pipe), since a hidden bar drops the lines printed through it.
+pub(crate) fn print_above(bar: &indicatif::ProgressBar, line: String) {
+    if bar.is_hidden() {
+        eprintln!("{line}");
+    } else {
+        bar.println(line);
+    }
+}

@@ -257,9 +257,6 @@ pub enum ActionSpaceArg {
     Shaping,
 }
 
-/// The action space of the data a model was trained on: the shaping space where every
-/// collection it names used the shaping policy, the centred one otherwise (also for a model that
-/// records no collection: the paper's policy was the only one then).
 /// The flag of `shape` and `benchmark` that sets a [`PlannerConfig`] field, for errors to name;
 /// `None` for a field no flag sets.
 fn planner_flag(field: &str) -> Option<&'static str> {
@@ -270,6 +267,9 @@ fn planner_flag(field: &str) -> Option<&'static str> {
     }
 }
 
+/// The action space of the data a model was trained on: the shaping space where every
+/// collection it names used the shaping policy, the centred one otherwise (also for a model that
+/// records no collection: the paper's policy was the only one then).
 fn space_of_model(config: &robocraft_dynamics::ModelConfig) -> ActionSpace {
     let collections = &config.provenance.collections;
     let shaping = !collections.is_empty()
@@ -383,14 +383,12 @@ impl Shaper {
             ..PlannerConfig::default()
         };
         planner.validate().map_err(|e| {
-            let flag = match &e {
+            let what = match &e {
                 PlannerError::Setting { field, .. } => planner_flag(field),
                 _ => None,
             };
-            match flag {
-                Some(flag) => anyhow::Error::new(e).context(format!("checking {flag}")),
-                None => anyhow::Error::new(e).context("checking the planner settings"),
-            }
+            let what = what.unwrap_or("the planner settings");
+            anyhow::Error::new(e).context(format!("checking {what}"))
         })?;
         let mpc = MpcConfig {
             horizon: settings.horizon.unwrap_or(MpcConfig::default().horizon),
@@ -529,12 +527,7 @@ impl Shaper {
                         sc.cd,
                         sc.emd
                     );
-                    // A bar that draws nowhere (no terminal: a log, a pipe) drops printed lines.
-                    if bar.is_hidden() {
-                        eprintln!("{line}");
-                    } else {
-                        bar.println(line);
-                    }
+                    crate::print_above(&bar, line);
                 }
                 bar.inc(1);
             })
