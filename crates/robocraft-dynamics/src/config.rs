@@ -52,6 +52,13 @@ pub struct GnnConfig {
     pub ring_points: usize,
     /// Height between rings, m, from the fingertip up.
     pub ring_spacing: f32,
+    /// Predict in each grip's own frame: every state and tool particle turned about the
+    /// vertical through the grip's centre so that the fingers close along x, the prediction
+    /// turned back. The network is then the same for every orientation of a grip (the gripper
+    /// and the table are symmetric about the vertical), instead of learning each one. Off in
+    /// the paper.
+    #[serde(default)]
+    pub grip_frame: bool,
 }
 
 fn one() -> usize {
@@ -80,6 +87,7 @@ impl Default for GnnConfig {
             tool_rings: 5,
             ring_points: 8,
             ring_spacing: 0.006,
+            grip_frame: false,
         }
     }
 }

@@ -10,6 +10,7 @@ use robocraft_sim::{FingerSpec, GripperTrajectory};
 
 use crate::config::{GnnConfig, Normalization, Source};
 use crate::error::{DynamicsError, Result};
+use crate::frame::GripFrame;
 use crate::tools::ToolPoints;
 
 /// Where a row of [`EpisodeArrays`] takes its particles from.
@@ -61,6 +62,31 @@ impl EpisodeArrays {
     /// Tool particles of frame `t`.
     pub fn tool_at(&self, t: usize) -> &[[f32; 3]] {
         &self.tool[t * self.m..(t + 1) * self.m]
+    }
+
+    /// Turns every grip's rows into that grip's frame ([`GripFrame`], taken at the grip's first
+    /// row). The losses (CD, EMD, HD, the tracked error) do not change under the turn; a
+    /// grip-frame model trains on turned rows so that its displacement statistics are the
+    /// grip frame's (the fingers close along x).
+    pub fn turn_into_grip_frames(&mut self, per_finger: usize) {
+        let rows = self.frames();
+        let mut t = 0;
+        while t < rows {
+            let (begin, end) = (self.grip_start[t], self.grip_end[t]);
+            if let Some(frame) = GripFrame::of_tool(self.tool_at(begin), per_finger) {
+                let turn = |pts: &mut [[f32; 3]], width: usize| {
+                    for p in &mut pts[begin * width..(end + 1) * width] {
+                        *p = frame.to_grip(*p);
+                    }
+                };
+                turn(&mut self.object, self.n);
+                turn(&mut self.tool, self.m);
+                if let Some(tracked) = &mut self.tracked {
+                    turn(tracked, self.n);
+                }
+            }
+            t = end + 1;
+        }
     }
 
     /// Reads the particles from `source` in `dir` and places `tools` on the recorded poses.

@@ -13,6 +13,7 @@
 //! - [`engine`]: which of the two runs forward rollouts, chosen once per set of weights.
 //! - [`loss`]: CD, EMD and HD as differentiable losses.
 //! - [`resim`]: the simulator rebuilt before each grip from a state, the physics reference.
+//! - [`frame`]: a grip's own frame, where a grip-frame model predicts.
 //! - [`field`]: a grip-level displacement field, the planner's cheap screen of candidate grips.
 //! - [`data`], [`train`](mod@train), [`eval`], [`store`]: samples, training, evaluation, model folders.
 #![warn(missing_docs)]
@@ -24,6 +25,7 @@ pub mod engine;
 pub mod error;
 pub mod eval;
 pub mod field;
+pub mod frame;
 pub mod graph;
 pub mod loss;
 pub mod model;
@@ -38,6 +40,7 @@ pub use engine::Engine;
 pub use error::{DynamicsError, Result};
 pub use eval::{evaluate, evaluate_predictions, EvalReport, GripScore};
 pub use field::{FieldGrid, GripField};
+pub use frame::GripFrame;
 pub use model::{from_points, to_points, DynamicsModel, Gnn};
 pub use resim::{Rebuilt, Reseed, Resimulator};
 pub use store::{load_model, save_model};

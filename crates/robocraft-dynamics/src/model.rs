@@ -202,7 +202,8 @@ impl DynamicsModel {
     /// next step, where the fingers push to; `history` `[B, N + M, 3·n_his]` the normalised
     /// displacements of every node, slot 0 the step being predicted (zero for the object).
     /// Relations are built from the detached positions; gradients flow through the relations'
-    /// offsets and the history to the positions and the tool.
+    /// offsets and the history to the positions and the tool. The inputs are taken in the
+    /// network's own frame: a grip-frame model's [`rollout`](Self::rollout) turns them first.
     pub fn step(&self, object: Tensor<3>, tool_next: Tensor<3>, history: Tensor<3>) -> StepOutput {
         self.step_with(object, tool_next, history, None)
     }
@@ -408,7 +409,54 @@ impl DynamicsModel {
 
     /// [`rollout`](Self::rollout) on the given relations of each step (see
     /// [`step_with`](Self::step_with)).
+    ///
+    /// A grip-frame model turns each graph into the frame of its tool's first frame and the
+    /// predictions back; the frame is a function of the tool particles, so gradients reach the
+    /// tool through it too.
     pub fn rollout_with(
+        &self,
+        object_past: Tensor<4>,
+        tool: Tensor<4>,
+        steps: usize,
+        given: Option<&[Relations]>,
+    ) -> (Vec<Tensor<3>>, Vec<Relations>) {
+        if !self.config.grip_frame {
+            return self.rollout_in_frame(object_past, tool, steps, given);
+        }
+        let [b, his, n, _] = object_past.dims();
+        let [_, frames, m, _] = tool.dims();
+        let k = self.config.tool_points_per_finger();
+        assert!(2 * k <= m, "a grip-frame model needs both fingers' points");
+        let first = tool
+            .clone()
+            .slice([0..b, 0..1, 0..m, 0..2])
+            .reshape([b, m, 2]);
+        let c0 = first.clone().slice([0..b, 0..k, 0..2]).mean_dim(1);
+        let c1 = first.slice([0..b, k..2 * k, 0..2]).mean_dim(1);
+        let delta = c1.clone() - c0.clone();
+        let len = delta.clone().square().sum_dim(2).add_scalar(1e-24).sqrt();
+        let unit = delta / len;
+        let turn = GraphTurn {
+            centre: (c0 + c1).mul_scalar(0.5),
+            cos: unit.clone().slice([0..b, 0..1, 0..1]),
+            sin: unit.slice([0..b, 0..1, 1..2]),
+        };
+        let past = turn
+            .to_grip(object_past.reshape([b, his * n, 3]))
+            .reshape([b, his, n, 3]);
+        let turned_tool = turn
+            .to_grip(tool.reshape([b, frames * m, 3]))
+            .reshape([b, frames, m, 3]);
+        let (predictions, relations) = self.rollout_in_frame(past, turned_tool, steps, given);
+        (
+            predictions.into_iter().map(|p| turn.to_world(p)).collect(),
+            relations,
+        )
+    }
+
+    /// [`rollout_with`](Self::rollout_with) with the inputs as they are, in the network's own
+    /// frame.
+    fn rollout_in_frame(
         &self,
         object_past: Tensor<4>,
         tool: Tensor<4>,
@@ -477,6 +525,38 @@ impl DynamicsModel {
             relations.push(out.relations);
         }
         (predictions, relations)
+    }
+}
+
+/// Each graph's turn into its grip frame ([`GripFrame`](crate::GripFrame) as tensors): `centre`
+/// `[B, 1, 2]`, `cos` and `sin` `[B, 1, 1]`.
+struct GraphTurn {
+    centre: Tensor<3>,
+    cos: Tensor<3>,
+    sin: Tensor<3>,
+}
+
+impl GraphTurn {
+    fn turn(&self, points: Tensor<3>, sign: f32) -> Tensor<3> {
+        let [b, k, _] = points.dims();
+        let xy = points.clone().slice([0..b, 0..k, 0..2]) - self.centre.clone();
+        let x = xy.clone().slice([0..b, 0..k, 0..1]);
+        let y = xy.slice([0..b, 0..k, 1..2]);
+        let sin = self.sin.clone().mul_scalar(sign);
+        let turned_x = x.clone() * self.cos.clone() + y.clone() * sin.clone();
+        let turned_y = y * self.cos.clone() - x * sin;
+        let turned = Tensor::cat(vec![turned_x, turned_y], 2) + self.centre.clone();
+        Tensor::cat(vec![turned, points.slice([0..b, 0..k, 2..3])], 2)
+    }
+
+    /// World points `[B, K, 3]` in each graph's grip frame.
+    fn to_grip(&self, points: Tensor<3>) -> Tensor<3> {
+        self.turn(points, 1.0)
+    }
+
+    /// Points of each graph's grip frame in the world.
+    fn to_world(&self, points: Tensor<3>) -> Tensor<3> {
+        self.turn(points, -1.0)
     }
 }
 

@@ -17,12 +17,17 @@ use common::*;
 /// one of the ~10⁷ pre-activations lies within rounding of zero and takes the other side of its
 /// ReLU in one of the two. That moves a tensor's gradient by up to 1e-3 of its norm (seen: 2e-5
 /// to 7e-4 over probe seeds). A missing or wrong term moves it by far more.
-fn direct_against_burn(object_history: bool, relation_layers: usize) {
+///
+/// `turn` (rad) turns the whole scene about a vertical axis first: for a grip-frame model the
+/// paths then turn it back differently (burn through a frame that is a tensor function of the
+/// tool, the direct path with the frame's gradient written out).
+fn direct_against_burn(object_history: bool, relation_layers: usize, grip_frame: bool, turn: f32) {
     use robocraft_dynamics::direct::{burn_params, DirectModel, Taping};
     let device = Device::flex().autodiff();
     let mut model = lively_model(&device, 11);
     model.config.object_history = object_history;
     model.config.relation_layers = relation_layers;
+    model.config.grip_frame = grip_frame;
     model.gnn = seeded_gnn(&model.config, &device, 11);
     assert_eq!(model.gnn.relation_encoder.layers.len(), relation_layers);
     let config = model.config.clone();
@@ -48,6 +53,13 @@ fn direct_against_burn(object_history: bool, relation_layers: usize) {
             tool.extend(frame.iter().map(|p| [p[0] + far, p[1], p[2]]));
         }
     }
+    let (sin, cos) = turn.sin_cos();
+    let turned = |p: &mut [f32; 3]| {
+        let (x, y) = (p[0] - 0.01, p[1] + 0.02);
+        *p = [cos * x - sin * y + 0.01, sin * x + cos * y - 0.02, p[2]];
+    };
+    past.iter_mut().for_each(turned);
+    tool.iter_mut().for_each(turned);
     let n = past.len() / (b * his);
     let flat = |v: &[[f32; 3]]| v.iter().flatten().copied().collect::<Vec<f32>>();
     let past_t = Tensor::<1>::from_floats(flat(&past).as_slice(), &device).reshape([b, his, n, 3]);
@@ -158,17 +170,92 @@ fn assert_close(name: &str, ours: &[f32], burn: &[f32]) {
 
 #[test]
 fn direct_rollout_matches_burn_in_values_and_gradients() {
-    direct_against_burn(false, 3);
+    direct_against_burn(false, 3, false, 0.0);
 }
 
 #[test]
 fn direct_rollout_matches_burn_with_a_one_layer_relation_encoder() {
-    direct_against_burn(false, 1);
+    direct_against_burn(false, 1, false, 0.0);
 }
 
 #[test]
 fn direct_rollout_matches_burn_with_object_history() {
-    direct_against_burn(true, 3);
+    direct_against_burn(true, 3, false, 0.0);
+}
+
+#[test]
+fn direct_rollout_matches_burn_in_the_grip_frame() {
+    // The tool's gradient includes the part that turns the frame: without it the two differ.
+    direct_against_burn(false, 1, true, 0.9);
+}
+
+/// A grip-frame model predicts the same for every orientation of a scene: turned inputs give
+/// the turned prediction, by either path.
+#[test]
+fn a_grip_frame_model_turns_with_its_scene() {
+    use robocraft_dynamics::direct::DirectModel;
+    let device = Device::flex();
+    let mut model = lively_model(&device, 11);
+    model.config.relation_layers = 1;
+    model.config.grip_frame = true;
+    model.gnn = seeded_gnn(&model.config, &device, 11);
+    let (his, steps) = (model.config.n_his, 4);
+    let (_, points) = pinch();
+    let object = block(20);
+    let scene = |angle: f32| {
+        let (sin, cos) = angle.sin_cos();
+        let turn = move |p: &[f32; 3]| [cos * p[0] - sin * p[1], sin * p[0] + cos * p[1], p[2]];
+        let past: Vec<[f32; 3]> = (0..his).flat_map(|_| object.iter().map(turn)).collect();
+        let tool: Vec<[f32; 3]> = points[20 - his + 1..20 + steps + 1]
+            .iter()
+            .flat_map(|f| f.iter().map(turn))
+            .collect();
+        (past, tool, turn)
+    };
+    let direct = DirectModel::from_model(&model);
+    let (past, tool, _) = scene(0.0);
+    let still = direct.predict(1, &past, &tool, steps);
+    let moved = still[steps - 1]
+        .iter()
+        .zip(&object)
+        .map(|(a, b)| (a[0] - b[0]).hypot(a[1] - b[1]))
+        .fold(0.0f32, f32::max);
+    assert!(moved > 1e-4, "the pinch moves the block ({moved} m)");
+    for angle in [0.5f32, 2.0, -2.8] {
+        let (past, tool, turn) = scene(angle);
+        let host = direct.predict(1, &past, &tool, steps);
+        let n = object.len();
+        let m = tool.len() / (his + steps);
+        let flat = |v: &[[f32; 3]]| v.iter().flatten().copied().collect::<Vec<f32>>();
+        let burn = model
+            .rollout(
+                Tensor::<1>::from_floats(flat(&past).as_slice(), &device).reshape([1, his, n, 3]),
+                Tensor::<1>::from_floats(flat(&tool).as_slice(), &device).reshape([
+                    1,
+                    his + steps,
+                    m,
+                    3,
+                ]),
+                steps,
+            )
+            .0;
+        for k in 0..steps {
+            let burn_k = to_points(&burn[k]);
+            for ((h, b), s) in host[k].iter().zip(&burn_k).zip(&still[k]) {
+                let expected = turn(s);
+                for a in 0..3 {
+                    assert!(
+                        (h[a] - expected[a]).abs() < 2e-6,
+                        "turned {angle} rad, step {k}: host {h:?} against {expected:?}"
+                    );
+                    assert!(
+                        (b[a] - expected[a]).abs() < 2e-6,
+                        "burn {b:?} against {expected:?}"
+                    );
+                }
+            }
+        }
+    }
 }
 
 #[test]

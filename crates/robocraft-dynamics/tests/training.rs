@@ -212,3 +212,58 @@ fn rigid_head_adds_a_rigid_motion_and_trains() {
     let rigid = model.gnn.rigid.as_ref().unwrap();
     assert!(rigid.layers[2].weight.val().grad(&grads).is_some());
 }
+
+#[test]
+fn a_grip_frame_model_trains_on_each_grip_turned_and_keeps_the_setting() {
+    let dir = tempfile::tempdir().unwrap();
+    let data: PathBuf = dir.path().join("data");
+    tiny_dataset(&data);
+    let config = GnnConfig {
+        grip_frame: true,
+        ..GnnConfig::default()
+    };
+    let opened =
+        robocraft_dynamics::DynamicsData::open(std::slice::from_ref(&data), Source::Gt, &config)
+            .unwrap();
+    let k = config.tool_points_per_finger();
+    let centroid = |pts: &[[f32; 3]]| {
+        let s = pts
+            .iter()
+            .fold([0.0f32; 2], |a, p| [a[0] + p[0], a[1] + p[1]]);
+        [s[0] / pts.len() as f32, s[1] / pts.len() as f32]
+    };
+    let mut grips = 0;
+    for episode in &opened.episodes {
+        let mut turned = episode.clone();
+        turned.turn_into_grip_frames(k);
+        for t in 0..episode.frames() {
+            // Distances within a row are kept; the fingers of a grip's rows close along x.
+            let (a, b) = (episode.object_at(t), turned.object_at(t));
+            let dist = |p: &[[f32; 3]], i: usize, j: usize| {
+                ((p[i][0] - p[j][0]).powi(2) + (p[i][1] - p[j][1]).powi(2)).sqrt()
+            };
+            assert!((dist(a, 0, 150) - dist(b, 0, 150)).abs() < 1e-6);
+            assert!((a[7][2] - b[7][2]).abs() < 1e-9, "heights stay");
+            let tool = turned.tool_at(t);
+            let (c0, c1) = (centroid(&tool[..k]), centroid(&tool[k..2 * k]));
+            assert!(
+                (c1[1] - c0[1]).abs() < 1e-5,
+                "row {t}: fingers {c0:?} {c1:?}"
+            );
+            assert!(c1[0] > c0[0], "row {t}: finger 1 on +x");
+            if episode.grip_start[t] == t {
+                grips += 1;
+            }
+        }
+    }
+    assert!(grips >= 2, "{grips} grips turned");
+    let out = dir.path().join("model");
+    let mut grip_run = run(&data, &out, 1, false);
+    grip_run.gnn = config;
+    train(&grip_run, &mut |_| {}).unwrap();
+    let saved = ModelConfig::read(&out.join(robocraft_dynamics::store::CONFIG)).unwrap();
+    assert!(
+        saved.gnn.grip_frame,
+        "the model folder records the grip frame"
+    );
+}

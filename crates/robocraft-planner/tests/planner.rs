@@ -509,9 +509,25 @@ fn batched_rollouts_equal_single_ones_to_the_bit() {
 /// grips so that the second grip's gradient flows back through the first's rollout.
 #[test]
 fn direct_plan_gradients_match_burn_over_two_grips() {
+    plan_gradients_match_burn(fixture_model());
+}
+
+/// The same for a model that predicts in each grip's frame: the frame turns with each grip's
+/// `rz`, and its gradient reaches `rz` by another route in each engine.
+#[test]
+fn direct_plan_gradients_match_burn_in_the_grip_frame() {
+    let dir = fixture_dir();
+    let (mut model, mut config) =
+        load_model(&dir, &Device::flex().autodiff()).expect("the fixture model");
+    model.config.grip_frame = true;
+    config.gnn.grip_frame = true;
+    let turned = PlanningModel::new(model, &config, Scene::default().gripper).unwrap();
+    plan_gradients_match_burn(turned);
+}
+
+fn plan_gradients_match_burn(direct: PlanningModel) {
     let scene = Scene::default();
     let start = block_particles(&Simulator::new(&scene).unwrap());
-    let direct = fixture_model();
     assert!(
         direct.engine().host().is_some(),
         "the fixture model takes the direct path"

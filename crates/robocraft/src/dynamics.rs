@@ -92,6 +92,10 @@ pub struct TrainArgs {
     /// --time-step, or the --init model's or resumed run's].
     #[arg(long)]
     motion_bound: Option<f32>,
+    /// Predict in each grip's own frame, the fingers closing along x, so that one network serves
+    /// every orientation of a grip [default: off, or the --init model's or resumed run's].
+    #[arg(long)]
+    grip_frame: bool,
     /// Fine-tune: start from this model folder's weights and normalisation statistics instead of
     /// fresh weights (its network is the one trained). The best model in --out is the initial
     /// one until an epoch beats its validation loss.
@@ -137,6 +141,7 @@ pub fn run_train(args: &TrainArgs) -> Result<()> {
             relation_layers: args.relation_layers.unwrap_or(base.relation_layers),
             time_step,
             motion_bound,
+            grip_frame: args.grip_frame || base.grip_frame,
             ..base
         },
         train: TrainConfig {

@@ -5,6 +5,7 @@ use burn::prelude::*;
 use rayon::prelude::*;
 
 use super::{DirectModel, HostGnn, StepTape, Taping};
+use crate::frame::GripFrame;
 use crate::model::DynamicsModel;
 
 /// A rollout's predictions and what its backward pass needs.
@@ -18,6 +19,81 @@ pub struct RolloutTape {
     history_states: Vec<Vec<(usize, usize)>>,
     /// The predicted states, `[B·N]` each.
     pub predictions: Vec<Vec<[f32; 3]>>,
+    /// A grip-frame model's turns, with the world inputs the backward pass needs.
+    turn: Option<Turned>,
+}
+
+/// What a grip-frame rollout turned: each graph's frame and the inputs in the world.
+#[derive(Clone, Debug)]
+struct Turned {
+    frames: Vec<GripFrame>,
+    past: Vec<[f32; 3]>,
+    tool: Vec<[f32; 3]>,
+}
+
+/// Each graph's grip frame, from its tool particles' first frame (`tool` `[B, frames, M]`);
+/// the identity turn where the fingers' centroids coincide.
+pub(crate) fn graph_frames(
+    b: usize,
+    tool: &[[f32; 3]],
+    frames: usize,
+    per_finger: usize,
+) -> Vec<GripFrame> {
+    let m = tool.len() / (b * frames).max(1);
+    (0..b)
+        .map(|g| {
+            let first = &tool[g * frames * m..(g * frames + 1) * m];
+            GripFrame::of_tool(first, per_finger).unwrap_or(GripFrame {
+                centre: [0.0; 3],
+                cos: 1.0,
+                sin: 0.0,
+            })
+        })
+        .collect()
+}
+
+/// `points`, `B` equal runs of them, each turned by its graph's `turn`.
+fn turn_runs(
+    points: &[[f32; 3]],
+    frames: &[GripFrame],
+    turn: impl Fn(&GripFrame, [f32; 3]) -> [f32; 3],
+) -> Vec<[f32; 3]> {
+    let run = points.len() / frames.len().max(1);
+    points
+        .iter()
+        .enumerate()
+        .map(|(i, &p)| turn(&frames[i / run], p))
+        .collect()
+}
+
+/// A vector (a gradient) of a world point in the grip's frame: the turn without the centre.
+fn vector_to_grip(f: &GripFrame, v: [f32; 3]) -> [f32; 3] {
+    [
+        f.cos * v[0] + f.sin * v[1],
+        -f.sin * v[0] + f.cos * v[1],
+        v[2],
+    ]
+}
+
+/// A vector of the grip's frame in the world.
+fn vector_to_world(f: &GripFrame, v: [f32; 3]) -> [f32; 3] {
+    [
+        f.cos * v[0] - f.sin * v[1],
+        f.sin * v[0] + f.cos * v[1],
+        v[2],
+    ]
+}
+
+/// `Σ ⟨g, ẑ × (p − c)⟩` over a graph's points: how a loss with gradient `g` changes as the
+/// points `p` turn about the vertical through `c`.
+fn turning(points: &[[f32; 3]], grads: &[[f32; 3]], c: [f32; 3]) -> f64 {
+    points
+        .iter()
+        .zip(grads)
+        .map(|(p, g)| {
+            f64::from(g[0]) * -f64::from(p[1] - c[1]) + f64::from(g[1]) * f64::from(p[0] - c[0])
+        })
+        .sum()
 }
 
 impl RolloutTape {
@@ -79,7 +155,52 @@ impl DirectModel {
     /// [`Taping::Inputs`] (a planner's) the same predictions on about a quarter of the memory,
     /// and no weight gradients; with [`Taping::Nothing`] each step's buffers are freed for the
     /// next.
+    ///
+    /// A grip-frame model ([`GnnConfig::grip_frame`](crate::GnnConfig::grip_frame)) turns each
+    /// graph into the frame of its tool's first frame, rolls out there, and turns the
+    /// predictions back.
     pub fn rollout_taping(
+        &self,
+        b: usize,
+        object_past: &[[f32; 3]],
+        tool: &[[f32; 3]],
+        steps: usize,
+        taping: Taping,
+    ) -> RolloutTape {
+        if !self.config.grip_frame {
+            return self.rollout_in_frame(b, object_past, tool, steps, taping);
+        }
+        let frames = graph_frames(
+            b,
+            tool,
+            self.config.n_his + steps,
+            self.config.tool_points_per_finger(),
+        );
+        let past = turn_runs(object_past, &frames, GripFrame::to_grip);
+        let turned_tool = turn_runs(tool, &frames, GripFrame::to_grip);
+        let mut tape = self.rollout_in_frame(b, &past, &turned_tool, steps, taping);
+        for p in &mut tape.predictions {
+            *p = turn_runs(p, &frames, GripFrame::to_world);
+        }
+        tape.turn = Some(Turned {
+            frames,
+            past: if taping == Taping::Nothing {
+                Vec::new()
+            } else {
+                object_past.to_vec()
+            },
+            tool: if taping == Taping::Nothing {
+                Vec::new()
+            } else {
+                tool.to_vec()
+            },
+        });
+        tape
+    }
+
+    /// [`rollout_taping`](Self::rollout_taping) with the inputs as they are, in the network's
+    /// own frame.
+    fn rollout_in_frame(
         &self,
         b: usize,
         object_past: &[[f32; 3]],
@@ -121,6 +242,7 @@ impl DirectModel {
             steps: Vec::with_capacity(steps),
             history_states: Vec::with_capacity(steps),
             predictions: Vec::with_capacity(steps),
+            turn: None,
         };
         for k in 0..steps {
             let next = his + k;
@@ -192,7 +314,81 @@ impl DirectModel {
 
     /// The backward pass behind both: weight gradients into `grads` where given, the inputs'
     /// gradients where `want_inputs` (else empty).
+    ///
+    /// For a grip-frame rollout the gradients turn into the frames and back. The frame itself
+    /// follows the tool, so the tool's gradient gains the part that turns the frame: the turn
+    /// `∂/∂θ` of the rollout at a fixed frame is `J·P − ∂P/∂O·J·O − ∂P/∂T·J·T` (the rollout
+    /// turns with its inputs, `J` the turn's generator), which reaches the tool's first frame
+    /// through the fingers' centroids.
     fn rollout_backward_into(
+        &self,
+        tape: &RolloutTape,
+        g_predictions: &[Vec<[f32; 3]>],
+        grads: Option<&mut HostGnn>,
+        want_inputs: bool,
+    ) -> RolloutInputGrads {
+        let Some(turn) = &tape.turn else {
+            return self.backward_in_frame(tape, g_predictions, grads, want_inputs);
+        };
+        let frames = &turn.frames;
+        let turned: Vec<Vec<[f32; 3]>> = g_predictions
+            .iter()
+            .map(|g| turn_runs(g, frames, vector_to_grip))
+            .collect();
+        let inner = self.backward_in_frame(tape, &turned, grads, want_inputs);
+        if !want_inputs {
+            return inner;
+        }
+        assert!(
+            !turn.tool.is_empty(),
+            "a grip-frame rollout's input gradients need a tape kept with Taping::Inputs or \
+             Taping::Weights"
+        );
+        let past = turn_runs(&inner.past, frames, vector_to_world);
+        let mut tool = turn_runs(&inner.tool, frames, vector_to_world);
+        let (n, m) = (tape.n, tape.m);
+        let his = self.config.n_his;
+        let tool_frames = his + tape.steps.len();
+        let per_finger = self.config.tool_points_per_finger();
+        for (g, f) in frames.iter().enumerate() {
+            let c = f.centre;
+            let graph = |_: &[[f32; 3]], run: usize| (g * run, (g + 1) * run);
+            let (a, z) = graph(&past, his * n);
+            let (ta, tz) = graph(&tool, tool_frames * m);
+            let mut d_theta = -turning(&turn.past[a..z], &past[a..z], c)
+                - turning(&turn.tool[ta..tz], &tool[ta..tz], c);
+            for (p, gp) in tape.predictions.iter().zip(g_predictions) {
+                d_theta += turning(&p[g * n..(g + 1) * n], &gp[g * n..(g + 1) * n], c);
+            }
+            // θ = atan2(Δy, Δx) of Δ = finger 1's centroid less finger 0's, in the first frame.
+            let first = &turn.tool[ta..ta + m];
+            let centroid = |pts: &[[f32; 3]]| {
+                pts.iter().fold([0.0f64; 2], |acc, p| {
+                    [acc[0] + f64::from(p[0]), acc[1] + f64::from(p[1])]
+                })
+            };
+            let (c0, c1) = (
+                centroid(&first[..per_finger]),
+                centroid(&first[per_finger..2 * per_finger]),
+            );
+            let k = per_finger as f64;
+            let (dx, dy) = ((c1[0] - c0[0]) / k, (c1[1] - c0[1]) / k);
+            let len2 = dx * dx + dy * dy;
+            if len2.is_nan() || len2 <= 1e-18 {
+                continue;
+            }
+            let along = [-dy / len2 * d_theta / k, dx / len2 * d_theta / k];
+            for (i, t) in tool[ta..ta + 2 * per_finger].iter_mut().enumerate() {
+                let sign = if i < per_finger { -1.0 } else { 1.0 };
+                t[0] += (sign * along[0]) as f32;
+                t[1] += (sign * along[1]) as f32;
+            }
+        }
+        RolloutInputGrads { past, tool }
+    }
+
+    /// [`rollout_backward_into`](Self::rollout_backward_into) in the network's own frame.
+    fn backward_in_frame(
         &self,
         tape: &RolloutTape,
         g_predictions: &[Vec<[f32; 3]>],

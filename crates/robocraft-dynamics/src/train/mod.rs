@@ -165,7 +165,13 @@ pub fn train(run: &TrainRun, hook: &mut dyn FnMut(TrainEvent)) -> Result<TrainSt
     run.gnn.validate()?;
     run.train.validate()?;
     let cfg = &run.train;
-    let data = DynamicsData::open(&run.data, cfg.source, &run.gnn)?;
+    let mut data = DynamicsData::open(&run.data, cfg.source, &run.gnn)?;
+    if run.gnn.grip_frame {
+        let per_finger = run.gnn.tool_points_per_finger();
+        for episode in &mut data.episodes {
+            episode.turn_into_grip_frames(per_finger);
+        }
+    }
     let names = data.names();
     let split = split_names(
         &names,
