@@ -11,6 +11,9 @@ pub struct GripFrame {
     pub cos: f32,
     /// Sine of that angle.
     pub sin: f32,
+    /// Horizontal distance between the fingers' centroids, m (0 for the identity turn): how
+    /// far a finger moves to turn the frame by a radian.
+    pub span: f32,
 }
 
 impl GripFrame {
@@ -43,7 +46,18 @@ impl GripFrame {
             ],
             cos: (dx / len) as f32,
             sin: (dy / len) as f32,
+            span: len as f32,
         })
+    }
+
+    /// No turn.
+    pub fn identity() -> GripFrame {
+        GripFrame {
+            centre: [0.0; 3],
+            cos: 1.0,
+            sin: 0.0,
+            span: 0.0,
+        }
     }
 
     /// A world point in the grip's frame.

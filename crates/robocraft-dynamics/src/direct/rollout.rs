@@ -33,21 +33,12 @@ struct Turned {
 
 /// Each graph's grip frame, from its tool particles' first frame (`tool` `[B, frames, M]`);
 /// the identity turn where the fingers' centroids coincide.
-pub(crate) fn graph_frames(
-    b: usize,
-    tool: &[[f32; 3]],
-    frames: usize,
-    per_finger: usize,
-) -> Vec<GripFrame> {
+fn graph_frames(b: usize, tool: &[[f32; 3]], frames: usize, per_finger: usize) -> Vec<GripFrame> {
     let m = tool.len() / (b * frames).max(1);
     (0..b)
         .map(|g| {
             let first = &tool[g * frames * m..(g * frames + 1) * m];
-            GripFrame::of_tool(first, per_finger).unwrap_or(GripFrame {
-                centre: [0.0; 3],
-                cos: 1.0,
-                sin: 0.0,
-            })
+            GripFrame::of_tool(first, per_finger).unwrap_or_else(GripFrame::identity)
         })
         .collect()
 }
@@ -182,18 +173,15 @@ impl DirectModel {
         for p in &mut tape.predictions {
             *p = turn_runs(p, &frames, GripFrame::to_world);
         }
+        // A backward pass needs the world inputs; a forward-only rollout keeps none.
+        let keep = |v: &[[f32; 3]]| match taping {
+            Taping::Nothing => Vec::new(),
+            _ => v.to_vec(),
+        };
         tape.turn = Some(Turned {
             frames,
-            past: if taping == Taping::Nothing {
-                Vec::new()
-            } else {
-                object_past.to_vec()
-            },
-            tool: if taping == Taping::Nothing {
-                Vec::new()
-            } else {
-                tool.to_vec()
-            },
+            past: keep(object_past),
+            tool: keep(tool),
         });
         tape
     }
@@ -351,33 +339,21 @@ impl DirectModel {
         let tool_frames = his + tape.steps.len();
         let per_finger = self.config.tool_points_per_finger();
         for (g, f) in frames.iter().enumerate() {
+            if f.span <= 0.0 {
+                continue; // the identity turn: no frame to follow
+            }
             let c = f.centre;
-            let graph = |_: &[[f32; 3]], run: usize| (g * run, (g + 1) * run);
-            let (a, z) = graph(&past, his * n);
-            let (ta, tz) = graph(&tool, tool_frames * m);
+            let (a, z) = (g * his * n, (g + 1) * his * n);
+            let (ta, tz) = (g * tool_frames * m, (g + 1) * tool_frames * m);
             let mut d_theta = -turning(&turn.past[a..z], &past[a..z], c)
                 - turning(&turn.tool[ta..tz], &tool[ta..tz], c);
             for (p, gp) in tape.predictions.iter().zip(g_predictions) {
                 d_theta += turning(&p[g * n..(g + 1) * n], &gp[g * n..(g + 1) * n], c);
             }
-            // θ = atan2(Δy, Δx) of Δ = finger 1's centroid less finger 0's, in the first frame.
-            let first = &turn.tool[ta..ta + m];
-            let centroid = |pts: &[[f32; 3]]| {
-                pts.iter().fold([0.0f64; 2], |acc, p| {
-                    [acc[0] + f64::from(p[0]), acc[1] + f64::from(p[1])]
-                })
-            };
-            let (c0, c1) = (
-                centroid(&first[..per_finger]),
-                centroid(&first[per_finger..2 * per_finger]),
-            );
-            let k = per_finger as f64;
-            let (dx, dy) = ((c1[0] - c0[0]) / k, (c1[1] - c0[1]) / k);
-            let len2 = dx * dx + dy * dy;
-            if len2.is_nan() || len2 <= 1e-18 {
-                continue;
-            }
-            let along = [-dy / len2 * d_theta / k, dx / len2 * d_theta / k];
+            // θ = atan2(Δy, Δx) of Δ = finger 1's centroid less finger 0's, in the first frame:
+            // ∂θ/∂Δ = (−sin, cos) / |Δ|, shared over each finger's points.
+            let scale = d_theta / (f64::from(f.span) * per_finger as f64);
+            let along = [-f64::from(f.sin) * scale, f64::from(f.cos) * scale];
             for (i, t) in tool[ta..ta + 2 * per_finger].iter_mut().enumerate() {
                 let sign = if i < per_finger { -1.0 } else { 1.0 };
                 t[0] += (sign * along[0]) as f32;
