@@ -435,11 +435,15 @@ impl DynamicsModel {
         let c1 = first.slice([0..b, k..2 * k, 0..2]).mean_dim(1);
         let delta = c1.clone() - c0.clone();
         let len = delta.clone().square().sum_dim(2).add_scalar(1e-24).sqrt();
+        // Fingers on one vertical give no direction: no turn, as `GripFrame::of_tool` falls back
+        // to. Elsewhere `far` is 1 and the turn's values and gradients are the unit vector's.
+        let far = len.clone().greater_elem(1e-9).float();
         let unit = delta / len;
         let turn = GraphTurn {
             centre: (c0 + c1).mul_scalar(0.5),
-            cos: unit.clone().slice([0..b, 0..1, 0..1]),
-            sin: unit.slice([0..b, 0..1, 1..2]),
+            cos: unit.clone().slice([0..b, 0..1, 0..1]) * far.clone()
+                + far.clone().neg().add_scalar(1.0),
+            sin: unit.slice([0..b, 0..1, 1..2]) * far,
         };
         let past = turn
             .to_grip(object_past.reshape([b, his * n, 3]))

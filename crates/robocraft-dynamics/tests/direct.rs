@@ -258,6 +258,66 @@ fn a_grip_frame_model_turns_with_its_scene() {
     }
 }
 
+/// Where a grip's fingers share a vertical at its first frame there is no direction to turn
+/// to: both paths then predict without a turn, as the same weights outside the grip frame do.
+#[test]
+fn a_grip_frame_without_a_direction_is_no_turn_on_both_paths() {
+    use robocraft_dynamics::direct::DirectModel;
+    let device = Device::flex();
+    let mut model = lively_model(&device, 12);
+    model.config.relation_layers = 1;
+    model.config.grip_frame = true;
+    model.gnn = seeded_gnn(&model.config, &device, 12);
+    let (his, steps) = (model.config.n_his, 3);
+    let k = model.config.tool_points_per_finger();
+    let (_, points) = pinch();
+    let object = block(21);
+    let past: Vec<[f32; 3]> = (0..his).flat_map(|_| object.iter().copied()).collect();
+    let mut frames = points[20 - his + 1..20 + steps + 1].to_vec();
+    // Finger 1 on finger 0's vertical, 1 cm higher.
+    let lifted: Vec<[f32; 3]> = frames[0][..k]
+        .iter()
+        .map(|p| [p[0], p[1], p[2] + 0.01])
+        .collect();
+    frames[0][k..2 * k].copy_from_slice(&lifted);
+    let tool: Vec<[f32; 3]> = frames.concat();
+    let host = DirectModel::from_model(&model).predict(1, &past, &tool, steps);
+    let mut world = model.clone();
+    world.config.grip_frame = false;
+    let plain = DirectModel::from_model(&world).predict(1, &past, &tool, steps);
+    assert_eq!(host, plain, "the host path turns by no angle");
+    let (n, m) = (object.len(), tool.len() / (his + steps));
+    let flat = |v: &[[f32; 3]]| v.iter().flatten().copied().collect::<Vec<f32>>();
+    let burn = model
+        .rollout(
+            Tensor::<1>::from_floats(flat(&past).as_slice(), &device).reshape([1, his, n, 3]),
+            Tensor::<1>::from_floats(flat(&tool).as_slice(), &device).reshape([
+                1,
+                his + steps,
+                m,
+                3,
+            ]),
+            steps,
+        )
+        .0;
+    let moved = plain[steps - 1]
+        .iter()
+        .zip(&object)
+        .map(|(a, b)| (a[0] - b[0]).hypot(a[1] - b[1]))
+        .fold(0.0f32, f32::max);
+    assert!(moved > 1e-4, "the grip moves the block ({moved} m)");
+    for (kk, burn_k) in burn.iter().enumerate() {
+        for (b, h) in to_points(burn_k).iter().zip(&plain[kk]) {
+            for a in 0..3 {
+                assert!(
+                    b[a].is_finite() && (b[a] - h[a]).abs() < 2e-6,
+                    "step {kk}: burn {b:?} against {h:?}"
+                );
+            }
+        }
+    }
+}
+
 #[test]
 fn direct_training_loss_and_gradients_match_burn() {
     use robocraft_dynamics::direct::{burn_params, loss_and_gradients};
