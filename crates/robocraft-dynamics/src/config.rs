@@ -24,6 +24,11 @@ pub struct GnnConfig {
     /// is most of a step's arithmetic: one layer costs about a third of three.
     #[serde(default = "three")]
     pub relation_layers: usize,
+    /// Width of the relation encoder's layers, when narrower than `hidden` (`None`: `hidden`,
+    /// the paper's). The encoder sees only a relation's kind and offset, four numbers, and runs
+    /// once per relation, so a narrow one takes a large share of a step's arithmetic away.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub relation_width: Option<usize>,
     /// Object–object relations link particles closer than this, m. 12 mm (1.8 spacings) gives
     /// 12.2 neighbours a particle in the collected data of the 6 × 6 × 2.5 cm block (fewer at
     /// its faces, about 17 inside).
@@ -77,6 +82,7 @@ impl Default for GnnConfig {
             hidden: 150,
             pstep: 2,
             relation_layers: 3,
+            relation_width: None,
             neighbor_radius: 0.012,
             tool_radius: 0.012,
             motion_bound: 0.005,
@@ -104,6 +110,11 @@ impl GnnConfig {
         6
     }
 
+    /// Width of the relation encoder's layers.
+    pub fn relation_hidden(&self) -> usize {
+        self.relation_width.unwrap_or(self.hidden)
+    }
+
     /// Tool particles per finger (rings plus the tip's centre).
     pub fn tool_points_per_finger(&self) -> usize {
         self.tool_rings * self.ring_points + 1
@@ -117,10 +128,12 @@ impl GnnConfig {
             || self.hidden == 0
             || self.pstep == 0
             || self.relation_layers == 0
+            || self.relation_width == Some(0)
             || self.time_step == 0
         {
             return bad(
-                "particles, n_his, hidden, pstep, relation_layers and time_step must be positive",
+                "particles, n_his, hidden, pstep, relation_layers, relation_width and time_step \
+                 must be positive",
             );
         }
         for (name, v) in [

@@ -75,11 +75,12 @@ impl Gnn {
         let plain = |i, o| LinearConfig::new(i, o).init(device);
         let unbiased = |i, o| LinearConfig::new(i, o).with_bias(false).init(device);
         let mut relation_widths = vec![config.edge_inputs()];
-        relation_widths.extend(std::iter::repeat_n(h, config.relation_layers));
+        let rh = config.relation_hidden();
+        relation_widths.extend(std::iter::repeat_n(rh, config.relation_layers));
         Gnn {
             node_encoder: Mlp::new(&[config.node_inputs(), h, h, h], device),
             relation_encoder: Mlp::new(&relation_widths, device),
-            relation_code: plain(h, h),
+            relation_code: plain(rh, h),
             relation_receiver: unbiased(h, h),
             relation_sender: unbiased(h, h),
             particle_code: plain(h, h),

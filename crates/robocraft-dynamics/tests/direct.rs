@@ -21,15 +21,26 @@ use common::*;
 /// `turn` (rad) turns the whole scene about a vertical axis first: for a grip-frame model the
 /// paths then turn it back differently (burn through a frame that is a tensor function of the
 /// tool, the direct path with the frame's gradient written out).
-fn direct_against_burn(object_history: bool, relation_layers: usize, grip_frame: bool, turn: f32) {
+///
+/// `relation_width` narrows the relation encoder below the hidden width.
+fn direct_against_burn(
+    object_history: bool,
+    relation_layers: usize,
+    relation_width: Option<usize>,
+    grip_frame: bool,
+    turn: f32,
+) {
     use robocraft_dynamics::direct::{burn_params, DirectModel, Taping};
     let device = Device::flex().autodiff();
     let mut model = lively_model(&device, 11);
     model.config.object_history = object_history;
     model.config.relation_layers = relation_layers;
+    model.config.relation_width = relation_width;
     model.config.grip_frame = grip_frame;
     model.gnn = seeded_gnn(&model.config, &device, 11);
     assert_eq!(model.gnn.relation_encoder.layers.len(), relation_layers);
+    let [code_in, _] = model.gnn.relation_code.weight.val().dims();
+    assert_eq!(code_in, model.config.relation_hidden());
     let config = model.config.clone();
     let (his, steps, b) = (config.n_his, 3, 2);
     let (_, points) = pinch();
@@ -122,8 +133,12 @@ fn direct_against_burn(object_history: bool, relation_layers: usize, grip_frame:
     let forward = direct.rollout_taping(b, &past, &tool, steps, Taping::Nothing);
     assert_eq!(forward.predictions, tape.predictions);
     // The relation encoder's activations are what the light tape drops: with one layer there
-    // is less of them to drop.
-    let saving = if relation_layers >= 3 { 3 } else { 2 };
+    // is less of them to drop, and less again when it is narrow.
+    let saving = match (relation_layers, relation_width) {
+        (_, Some(_)) => 1,
+        (3.., None) => 3,
+        _ => 2,
+    };
     assert!(
         light.bytes() * saving < tape.bytes(),
         "the input-only tape holds {} bytes against {}",
@@ -170,23 +185,29 @@ fn assert_close(name: &str, ours: &[f32], burn: &[f32]) {
 
 #[test]
 fn direct_rollout_matches_burn_in_values_and_gradients() {
-    direct_against_burn(false, 3, false, 0.0);
+    direct_against_burn(false, 3, None, false, 0.0);
 }
 
 #[test]
 fn direct_rollout_matches_burn_with_a_one_layer_relation_encoder() {
-    direct_against_burn(false, 1, false, 0.0);
+    direct_against_burn(false, 1, None, false, 0.0);
+}
+
+#[test]
+fn direct_rollout_matches_burn_with_a_narrow_relation_encoder() {
+    direct_against_burn(false, 1, Some(16), false, 0.0);
+    direct_against_burn(false, 2, Some(8), true, 0.4);
 }
 
 #[test]
 fn direct_rollout_matches_burn_with_object_history() {
-    direct_against_burn(true, 3, false, 0.0);
+    direct_against_burn(true, 3, None, false, 0.0);
 }
 
 #[test]
 fn direct_rollout_matches_burn_in_the_grip_frame() {
     // The tool's gradient includes the part that turns the frame: without it the two differ.
-    direct_against_burn(false, 1, true, 0.9);
+    direct_against_burn(false, 1, None, true, 0.9);
 }
 
 /// A grip-frame model predicts the same for every orientation of a scene: turned inputs give

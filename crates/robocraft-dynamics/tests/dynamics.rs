@@ -334,6 +334,70 @@ fn the_relation_encoders_depth_is_saved_checked_and_defaults_to_the_papers() {
 }
 
 #[test]
+fn the_relation_encoders_width_is_saved_checked_and_defaults_to_the_hidden_width() {
+    let device = Device::flex();
+    let gnn_config = GnnConfig {
+        relation_layers: 2,
+        relation_width: Some(12),
+        ..GnnConfig::default()
+    };
+    let model = DynamicsModel::new(
+        seeded_gnn(&gnn_config, &device, 9),
+        gnn_config,
+        Default::default(),
+    );
+    let widths: Vec<[usize; 2]> = model
+        .gnn
+        .relation_encoder
+        .layers
+        .iter()
+        .chain([&model.gnn.relation_code])
+        .map(|l| l.weight.val().dims())
+        .collect();
+    let h = model.config.hidden;
+    assert_eq!(widths, [[6, 12], [12, 12], [12, h]]);
+    let dir = tempfile::tempdir().unwrap();
+    let mut config = ModelConfig {
+        format: robocraft_dynamics::config::MODEL_FORMAT,
+        gnn: model.config.clone(),
+        normalization: model.normalization.clone(),
+        train: TrainConfig::default(),
+        fingers: fingers(),
+        provenance: Default::default(),
+    };
+    save_model(dir.path(), &model, &config).unwrap();
+    let (loaded, read) = load_model(dir.path(), &device).unwrap();
+    assert_eq!(read.gnn.relation_width, Some(12));
+    let object = block(4);
+    assert_eq!(
+        pinch_rollout_points(&model, &object),
+        pinch_rollout_points(&loaded, &object)
+    );
+
+    // Weights 12 wide under a config that says the hidden width.
+    config.gnn.relation_width = None;
+    config.write(&dir.path().join("config.json")).unwrap();
+    let text = std::fs::read_to_string(dir.path().join("config.json")).unwrap();
+    assert!(
+        !text.contains("relation_width"),
+        "the default width is not written, so older configs read the same"
+    );
+    let err = load_model(dir.path(), &device).unwrap_err().to_string();
+    assert!(err.contains("model.safetensors"), "{err}");
+
+    let mut json: serde_json::Value = serde_json::from_str(&text).unwrap();
+    json["gnn"]["relation_width"] = 0.into();
+    std::fs::write(dir.path().join("config.json"), json.to_string()).unwrap();
+    let err = ModelConfig::read(&dir.path().join("config.json"))
+        .unwrap_err()
+        .to_string();
+    assert!(
+        err.contains("config.json") && err.contains("relation_width"),
+        "{err}"
+    );
+}
+
+#[test]
 fn model_folder_errors_name_the_file() {
     let device = Device::flex();
     let model = model(&device, 7);

@@ -80,6 +80,10 @@ pub struct TrainArgs {
     /// resumed run's].
     #[arg(long, value_name = "LAYERS")]
     relation_layers: Option<usize>,
+    /// Width of the relation encoder's layers, narrower than --hidden for cheaper steps
+    /// [default: --hidden, or the --init model's or resumed run's].
+    #[arg(long, value_name = "WIDTH")]
+    relation_width: Option<usize>,
     /// Width of the network's hidden layers [default: 150, or the --init model's or resumed
     /// run's].
     #[arg(long)]
@@ -132,13 +136,20 @@ pub fn run_train(args: &TrainArgs) -> Result<()> {
         (None, _, _) => GnnConfig::default().motion_bound * time_step.max(1) as f32,
     };
     let base = base.unwrap_or_default();
+    let hidden = args.hidden.unwrap_or(base.hidden);
+    // A width equal to --hidden is the default network, recorded as such.
+    let relation_width = args
+        .relation_width
+        .or(base.relation_width)
+        .filter(|&w| w != hidden);
     let run = TrainRun {
         data: args.data.clone(),
         out: args.out.clone(),
         gnn: GnnConfig {
             pstep: args.pstep.unwrap_or(base.pstep),
-            hidden: args.hidden.unwrap_or(base.hidden),
+            hidden,
             relation_layers: args.relation_layers.unwrap_or(base.relation_layers),
+            relation_width,
             time_step,
             motion_bound,
             grip_frame: args.grip_frame || base.grip_frame,

@@ -140,6 +140,20 @@ fn train_then_eval_on_a_tiny_collection() {
         d,
         "--out",
         dir.join("other").to_str().unwrap(),
+        "--on",
+        "gt",
+        "--init",
+        m,
+        "--relation-width",
+        "8",
+    ]);
+    fails_with(&out, &["gnn", "--relation-width"]);
+    let out = robocraft(&[
+        "train",
+        "--data",
+        d,
+        "--out",
+        dir.join("other").to_str().unwrap(),
         "--init",
         dir.join("nowhere").to_str().unwrap(),
     ]);

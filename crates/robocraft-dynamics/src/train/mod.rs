@@ -518,8 +518,8 @@ fn initial_model(
     if &config.gnn != gnn {
         return Err(DynamicsError::Config(format!(
             "{}: the network to train differs from this initial model's (gnn); train it with \
-             the initial model's --pstep, --hidden, --relation-layers, --time-step and \
-             --motion-bound",
+             the initial model's --pstep, --hidden, --relation-layers, --relation-width, \
+             --time-step and --motion-bound",
             dir.join(CONFIG).display()
         )));
     }
