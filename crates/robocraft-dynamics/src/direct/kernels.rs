@@ -172,6 +172,29 @@ fn small_layer_body(
     y: &mut [f32],
     relu: bool,
 ) {
+    if no % 8 == 0 {
+        // Eight outputs at a time held in registers across the inputs: the same sums in the
+        // same order as below, without a pass over the row for each input.
+        for (y, x) in y.chunks_exact_mut(no).zip(x.chunks_exact(ni)) {
+            for (o, y) in y.chunks_exact_mut(8).enumerate() {
+                let mut acc = [0.0f32; 8];
+                if let Some(b) = bias {
+                    acc.copy_from_slice(&b[8 * o..8 * o + 8]);
+                }
+                for (i, &xi) in x.iter().enumerate() {
+                    let w = &weight[i * no + 8 * o..i * no + 8 * o + 8];
+                    for (a, w) in acc.iter_mut().zip(w) {
+                        *a += xi * w;
+                    }
+                }
+                if relu {
+                    acc.iter_mut().for_each(|a| *a = a.max(0.0));
+                }
+                y.copy_from_slice(&acc);
+            }
+        }
+        return;
+    }
     for (y, x) in y.chunks_exact_mut(no).zip(x.chunks_exact(ni)) {
         match bias {
             Some(b) => y.copy_from_slice(b),
@@ -522,4 +545,37 @@ pub(super) fn relu_mask(g: &mut [f32], a: &[f32]) {
     g.par_chunks_mut(1 << 14)
         .zip(a.par_chunks(1 << 14))
         .for_each(|(g, a)| mask_rows(g, Some(Passed::Outputs(a)), a.len(), None));
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use rand::{Rng, SeedableRng};
+
+    /// A layer of few inputs gives the bits of the plainest loop, eight outputs at a time or not.
+    #[test]
+    fn a_small_layer_is_the_plain_sums_to_the_bit() {
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(4);
+        for (ni, no) in [(6usize, 16usize), (6, 64), (3, 12), (8, 8)] {
+            let rows = 37;
+            let mut draw =
+                |k: usize| -> Vec<f32> { (0..k).map(|_| rng.random_range(-1.0f32..1.0)).collect() };
+            let (weight, bias, x) = (draw(ni * no), draw(no), draw(rows * ni));
+            for (with_bias, relu) in [(true, true), (false, false)] {
+                let b = with_bias.then_some(bias.as_slice());
+                let mut y = vec![f32::NAN; rows * no];
+                small_layer(&weight, b, ni, no, &x, &mut y, relu);
+                for r in 0..rows {
+                    for o in 0..no {
+                        let mut v = b.map_or(0.0, |b| b[o]);
+                        for i in 0..ni {
+                            v += x[r * ni + i] * weight[i * no + o];
+                        }
+                        let v = if relu { v.max(0.0) } else { v };
+                        assert_eq!(y[r * no + o].to_bits(), v.to_bits(), "{ni}→{no}, row {r}");
+                    }
+                }
+            }
+        }
+    }
 }
