@@ -210,6 +210,24 @@ fn direct_rollout_matches_burn_in_the_grip_frame() {
     direct_against_burn(false, 1, None, true, 0.9);
 }
 
+/// burn's rollout of one graph from host points: `past` `[n_his, N]`, `tool` `[n_his + steps, M]`.
+fn burn_rollout(
+    model: &robocraft_dynamics::DynamicsModel,
+    past: &[[f32; 3]],
+    tool: &[[f32; 3]],
+    steps: usize,
+) -> Vec<Vec<[f32; 3]>> {
+    let device = model.device();
+    let his = model.config.n_his;
+    let (n, m) = (past.len() / his, tool.len() / (his + steps));
+    let flat = |v: &[[f32; 3]]| v.iter().flatten().copied().collect::<Vec<f32>>();
+    let tensor = |v: &[[f32; 3]], frames: usize, k: usize| {
+        Tensor::<1>::from_floats(flat(v).as_slice(), &device).reshape([1, frames, k, 3])
+    };
+    let (predictions, _) = model.rollout(tensor(past, his, n), tensor(tool, his + steps, m), steps);
+    predictions.iter().map(to_points).collect()
+}
+
 /// A grip-frame model predicts the same for every orientation of a scene: turned inputs give
 /// the turned prediction, by either path.
 #[test]
@@ -245,24 +263,9 @@ fn a_grip_frame_model_turns_with_its_scene() {
     for angle in [0.5f32, 2.0, -2.8] {
         let (past, tool, turn) = scene(angle);
         let host = direct.predict(1, &past, &tool, steps);
-        let n = object.len();
-        let m = tool.len() / (his + steps);
-        let flat = |v: &[[f32; 3]]| v.iter().flatten().copied().collect::<Vec<f32>>();
-        let burn = model
-            .rollout(
-                Tensor::<1>::from_floats(flat(&past).as_slice(), &device).reshape([1, his, n, 3]),
-                Tensor::<1>::from_floats(flat(&tool).as_slice(), &device).reshape([
-                    1,
-                    his + steps,
-                    m,
-                    3,
-                ]),
-                steps,
-            )
-            .0;
+        let burn = burn_rollout(&model, &past, &tool, steps);
         for k in 0..steps {
-            let burn_k = to_points(&burn[k]);
-            for ((h, b), s) in host[k].iter().zip(&burn_k).zip(&still[k]) {
+            for ((h, b), s) in host[k].iter().zip(&burn[k]).zip(&still[k]) {
                 let expected = turn(s);
                 for a in 0..3 {
                     assert!(
@@ -307,20 +310,7 @@ fn a_grip_frame_without_a_direction_is_no_turn_on_both_paths() {
     world.config.grip_frame = false;
     let plain = DirectModel::from_model(&world).predict(1, &past, &tool, steps);
     assert_eq!(host, plain, "the host path turns by no angle");
-    let (n, m) = (object.len(), tool.len() / (his + steps));
-    let flat = |v: &[[f32; 3]]| v.iter().flatten().copied().collect::<Vec<f32>>();
-    let burn = model
-        .rollout(
-            Tensor::<1>::from_floats(flat(&past).as_slice(), &device).reshape([1, his, n, 3]),
-            Tensor::<1>::from_floats(flat(&tool).as_slice(), &device).reshape([
-                1,
-                his + steps,
-                m,
-                3,
-            ]),
-            steps,
-        )
-        .0;
+    let burn = burn_rollout(&model, &past, &tool, steps);
     let moved = plain[steps - 1]
         .iter()
         .zip(&object)
@@ -328,7 +318,7 @@ fn a_grip_frame_without_a_direction_is_no_turn_on_both_paths() {
         .fold(0.0f32, f32::max);
     assert!(moved > 1e-4, "the grip moves the block ({moved} m)");
     for (kk, burn_k) in burn.iter().enumerate() {
-        for (b, h) in to_points(burn_k).iter().zip(&plain[kk]) {
+        for (b, h) in burn_k.iter().zip(&plain[kk]) {
             for a in 0..3 {
                 assert!(
                     b[a].is_finite() && (b[a] - h[a]).abs() < 2e-6,

@@ -254,6 +254,18 @@ fn learns_a_rigid_translation_by_the_tool() {
 fn saved_model_predicts_identically() {
     let device = Device::flex();
     let model = model(&device, 6);
+    let (dir, config) = saved(&model);
+    let (loaded, loaded_config) = load_model(dir.path(), &device).unwrap();
+    assert_eq!(loaded_config, config);
+    let object = block(4);
+    let a = pinch_rollout_points(&model, &object);
+    let b = pinch_rollout_points(&loaded, &object);
+    assert_eq!(a, b);
+    assert!(a[0] != object, "the rollout moved nothing");
+}
+
+/// `model` saved in a fresh folder, and the config written beside it.
+fn saved(model: &DynamicsModel) -> (tempfile::TempDir, ModelConfig) {
     let dir = tempfile::tempdir().unwrap();
     let config = ModelConfig {
         format: robocraft_dynamics::config::MODEL_FORMAT,
@@ -263,14 +275,8 @@ fn saved_model_predicts_identically() {
         fingers: fingers(),
         provenance: Default::default(),
     };
-    save_model(dir.path(), &model, &config).unwrap();
-    let (loaded, loaded_config) = load_model(dir.path(), &device).unwrap();
-    assert_eq!(loaded_config, config);
-    let object = block(4);
-    let a = pinch_rollout_points(&model, &object);
-    let b = pinch_rollout_points(&loaded, &object);
-    assert_eq!(a, b);
-    assert!(a[0] != object, "the rollout moved nothing");
+    save_model(dir.path(), model, &config).unwrap();
+    (dir, config)
 }
 
 #[test]
@@ -286,16 +292,7 @@ fn the_relation_encoders_depth_is_saved_checked_and_defaults_to_the_papers() {
         Default::default(),
     );
     assert_eq!(model.gnn.relation_encoder.layers.len(), 1);
-    let dir = tempfile::tempdir().unwrap();
-    let mut config = ModelConfig {
-        format: robocraft_dynamics::config::MODEL_FORMAT,
-        gnn: model.config.clone(),
-        normalization: model.normalization.clone(),
-        train: TrainConfig::default(),
-        fingers: fingers(),
-        provenance: Default::default(),
-    };
-    save_model(dir.path(), &model, &config).unwrap();
+    let (dir, mut config) = saved(&model);
     let (loaded, _) = load_model(dir.path(), &device).unwrap();
     assert_eq!(loaded.gnn.relation_encoder.layers.len(), 1);
     let object = block(4);
@@ -356,16 +353,7 @@ fn the_relation_encoders_width_is_saved_checked_and_defaults_to_the_hidden_width
         .collect();
     let h = model.config.hidden;
     assert_eq!(widths, [[6, 12], [12, 12], [12, h]]);
-    let dir = tempfile::tempdir().unwrap();
-    let mut config = ModelConfig {
-        format: robocraft_dynamics::config::MODEL_FORMAT,
-        gnn: model.config.clone(),
-        normalization: model.normalization.clone(),
-        train: TrainConfig::default(),
-        fingers: fingers(),
-        provenance: Default::default(),
-    };
-    save_model(dir.path(), &model, &config).unwrap();
+    let (dir, mut config) = saved(&model);
     let (loaded, read) = load_model(dir.path(), &device).unwrap();
     assert_eq!(read.gnn.relation_width, Some(12));
     let object = block(4);
