@@ -19,14 +19,14 @@ pub struct GnnConfig {
     pub hidden: usize,
     /// Message-passing steps (the paper: 2).
     pub pstep: usize,
-    /// Layers of the relation encoder, each `hidden` wide with a ReLU, before the propagator's
-    /// relation-code term (the paper: 3). It runs once per relation, about 13 a particle, so it
-    /// is most of a step's arithmetic: one layer costs about a third of three.
+    /// Layers of the relation encoder, each `relation_width` wide with a ReLU, before the
+    /// propagator's relation-code term (the paper: 3). It runs once per relation, about 13 a
+    /// particle, so it is most of a step's arithmetic: one layer costs about a third of three.
     #[serde(default = "three")]
     pub relation_layers: usize,
-    /// Width of the relation encoder's layers, when narrower than `hidden` (`None`: `hidden`,
-    /// the paper's). The encoder sees only a relation's kind and offset, four numbers, and runs
-    /// once per relation, so a narrow one takes a large share of a step's arithmetic away.
+    /// Width of the relation encoder's layers (`None`: `hidden`, the paper's). The encoder sees
+    /// only a relation's kind and offset, four numbers, and runs once per relation, so a narrow
+    /// one takes a large share of a step's arithmetic away.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub relation_width: Option<usize>,
     /// Object–object relations link particles closer than this, m. 12 mm (1.8 spacings) gives
