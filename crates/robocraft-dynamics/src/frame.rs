@@ -62,21 +62,31 @@ impl GripFrame {
 
     /// A world point in the grip's frame.
     pub fn to_grip(&self, p: [f32; 3]) -> [f32; 3] {
-        let (x, y) = (p[0] - self.centre[0], p[1] - self.centre[1]);
-        [
-            self.cos * x + self.sin * y + self.centre[0],
-            -self.sin * x + self.cos * y + self.centre[1],
-            p[2],
-        ]
+        let v = self.vector_to_grip([p[0] - self.centre[0], p[1] - self.centre[1], p[2]]);
+        [v[0] + self.centre[0], v[1] + self.centre[1], v[2]]
     }
 
     /// A point of the grip's frame in the world.
     pub fn to_world(&self, p: [f32; 3]) -> [f32; 3] {
-        let (x, y) = (p[0] - self.centre[0], p[1] - self.centre[1]);
+        let v = self.vector_to_world([p[0] - self.centre[0], p[1] - self.centre[1], p[2]]);
+        [v[0] + self.centre[0], v[1] + self.centre[1], v[2]]
+    }
+
+    /// A world vector (an offset, a gradient) in the grip's frame: the turn without the centre.
+    pub fn vector_to_grip(&self, v: [f32; 3]) -> [f32; 3] {
         [
-            self.cos * x - self.sin * y + self.centre[0],
-            self.sin * x + self.cos * y + self.centre[1],
-            p[2],
+            self.cos * v[0] + self.sin * v[1],
+            -self.sin * v[0] + self.cos * v[1],
+            v[2],
+        ]
+    }
+
+    /// A vector of the grip's frame in the world.
+    pub fn vector_to_world(&self, v: [f32; 3]) -> [f32; 3] {
+        [
+            self.cos * v[0] - self.sin * v[1],
+            self.sin * v[0] + self.cos * v[1],
+            v[2],
         ]
     }
 }

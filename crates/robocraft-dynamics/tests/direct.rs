@@ -210,6 +210,15 @@ fn direct_rollout_matches_burn_in_the_grip_frame() {
     direct_against_burn(false, 1, None, true, 0.9);
 }
 
+/// A lively grip-frame model of the shipped architecture (one relation layer), weights from `seed`.
+fn grip_frame_model(device: &Device, seed: u64) -> robocraft_dynamics::DynamicsModel {
+    let mut model = lively_model(device, seed);
+    model.config.relation_layers = 1;
+    model.config.grip_frame = true;
+    model.gnn = seeded_gnn(&model.config, device, seed);
+    model
+}
+
 /// burn's rollout of one graph from host points: `past` `[n_his, N]`, `tool` `[n_his + steps, M]`.
 fn burn_rollout(
     model: &robocraft_dynamics::DynamicsModel,
@@ -234,10 +243,7 @@ fn burn_rollout(
 fn a_grip_frame_model_turns_with_its_scene() {
     use robocraft_dynamics::direct::DirectModel;
     let device = Device::flex();
-    let mut model = lively_model(&device, 11);
-    model.config.relation_layers = 1;
-    model.config.grip_frame = true;
-    model.gnn = seeded_gnn(&model.config, &device, 11);
+    let model = grip_frame_model(&device, 11);
     let (his, steps) = (model.config.n_his, 4);
     let (_, points) = pinch();
     let object = block(20);
@@ -288,10 +294,7 @@ fn a_grip_frame_model_turns_with_its_scene() {
 fn a_grip_frame_without_a_direction_is_no_turn_on_both_paths() {
     use robocraft_dynamics::direct::DirectModel;
     let device = Device::flex();
-    let mut model = lively_model(&device, 12);
-    model.config.relation_layers = 1;
-    model.config.grip_frame = true;
-    model.gnn = seeded_gnn(&model.config, &device, 12);
+    let model = grip_frame_model(&device, 12);
     let (his, steps) = (model.config.n_his, 3);
     let k = model.config.tool_points_per_finger();
     let (_, points) = pinch();

@@ -57,24 +57,6 @@ fn turn_runs(
         .collect()
 }
 
-/// A vector (a gradient) of a world point in the grip's frame: the turn without the centre.
-fn vector_to_grip(f: &GripFrame, v: [f32; 3]) -> [f32; 3] {
-    [
-        f.cos * v[0] + f.sin * v[1],
-        -f.sin * v[0] + f.cos * v[1],
-        v[2],
-    ]
-}
-
-/// A vector of the grip's frame in the world.
-fn vector_to_world(f: &GripFrame, v: [f32; 3]) -> [f32; 3] {
-    [
-        f.cos * v[0] - f.sin * v[1],
-        f.sin * v[0] + f.cos * v[1],
-        v[2],
-    ]
-}
-
 /// `Σ ⟨g, ẑ × (p − c)⟩` over a graph's points: how a loss with gradient `g` changes as the
 /// points `p` turn about the vertical through `c`.
 fn turning(points: &[[f32; 3]], grads: &[[f32; 3]], c: [f32; 3]) -> f64 {
@@ -321,7 +303,7 @@ impl DirectModel {
         let frames = &turn.frames;
         let turned: Vec<Vec<[f32; 3]>> = g_predictions
             .iter()
-            .map(|g| turn_runs(g, frames, vector_to_grip))
+            .map(|g| turn_runs(g, frames, GripFrame::vector_to_grip))
             .collect();
         let inner = self.backward_in_frame(tape, &turned, grads, want_inputs);
         if !want_inputs {
@@ -332,8 +314,8 @@ impl DirectModel {
             "a grip-frame rollout's input gradients need a tape kept with Taping::Inputs or \
              Taping::Weights"
         );
-        let past = turn_runs(&inner.past, frames, vector_to_world);
-        let mut tool = turn_runs(&inner.tool, frames, vector_to_world);
+        let past = turn_runs(&inner.past, frames, GripFrame::vector_to_world);
+        let mut tool = turn_runs(&inner.tool, frames, GripFrame::vector_to_world);
         let (n, m) = (tape.n, tape.m);
         let his = self.config.n_his;
         let tool_frames = his + tape.steps.len();
