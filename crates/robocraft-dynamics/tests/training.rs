@@ -135,6 +135,29 @@ fn fine_tuning_starts_from_the_initial_model() {
     train(&r, &mut |_| {}).unwrap();
     let again = ModelConfig::read(&dir.path().join("again/config.json")).unwrap();
     assert_eq!(again.normalization.displacement_std, [1.25e-4; 3]);
+    // The same weights may be fine-tuned into each grip's frame: only the inputs turn, so the
+    // run starts from the initial model's weights and scores them in the new frame.
+    let mut r = run(&data, &dir.path().join("framed"), 1, false);
+    r.init = Some(first.clone());
+    r.gnn.grip_frame = true;
+    let mut framed_valid = None;
+    train(&r, &mut |e| {
+        if let TrainEvent::Start { init_valid: v, .. } = e {
+            framed_valid = v;
+        }
+    })
+    .unwrap();
+    let framed_valid = framed_valid.expect("a validation score of the initial model");
+    assert_ne!(framed_valid, before, "the grips were not turned");
+    let framed = ModelConfig::read(&dir.path().join("framed/config.json")).unwrap();
+    assert!(framed.gnn.grip_frame);
+    assert_eq!(
+        GnnConfig {
+            grip_frame: false,
+            ..framed.gnn
+        },
+        initial.gnn
+    );
     // Another network cannot start from these weights.
     let mut r = run(&data, &dir.path().join("other"), 1, false);
     r.init = Some(first.clone());

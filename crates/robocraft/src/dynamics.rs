@@ -97,7 +97,9 @@ pub struct TrainArgs {
     #[arg(long)]
     motion_bound: Option<f32>,
     /// Predict in each grip's own frame, the fingers closing along x, so that one network serves
-    /// every orientation of a grip [default: off, or the --init model's or resumed run's].
+    /// every orientation of a grip [default: off, or the --init model's or resumed run's]. A
+    /// model trained without it may be fine-tuned into it (--init): the weights are the same,
+    /// the inputs turn.
     #[arg(long)]
     grip_frame: bool,
     /// Fine-tune: start from this model folder's weights and normalisation statistics instead of

@@ -508,14 +508,20 @@ fn sample_degree(data: &DynamicsData, samples: &[(usize, usize)], gnn: &GnnConfi
     crate::graph::mean_degree(&rel, gnn.particles)
 }
 
-/// The model in `dir` to fine-tune, on `device`; its network must be `gnn`.
+/// The model in `dir` to fine-tune, on `device`; its network must be `gnn`, in its own frame
+/// or in each grip's ([`GnnConfig::grip_frame`]): the frame turns the inputs, not the weights,
+/// so a model may be fine-tuned into it.
 fn initial_model(
     dir: &Path,
     gnn: &GnnConfig,
     device: &Device,
 ) -> Result<(DynamicsModel, ModelConfig)> {
     let (model, config) = crate::store::load_model(dir, device)?;
-    if &config.gnn != gnn {
+    let framed = GnnConfig {
+        grip_frame: gnn.grip_frame,
+        ..config.gnn.clone()
+    };
+    if &framed != gnn {
         return Err(DynamicsError::Config(format!(
             "{}: the network to train differs from this initial model's (gnn); train it with \
              the initial model's --pstep, --hidden, --relation-layers, --relation-width, \
