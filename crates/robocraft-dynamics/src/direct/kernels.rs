@@ -114,6 +114,110 @@ fn matmul(
     }
 }
 
+/// `c = a·b` on row-major matrices whose rows of `b` and `c` are `ldb` and `ldc` apart, on the
+/// calling thread: `a` is `[m, k]`, `b` `[k, n]` and `c` `[m, n]` within their strides.
+#[allow(clippy::too_many_arguments)]
+fn matmul_strided(
+    m: usize,
+    n: usize,
+    k: usize,
+    a: &[f32],
+    b: &[f32],
+    ldb: usize,
+    c: &mut [f32],
+    ldc: usize,
+) {
+    if m == 0 || n == 0 || k == 0 {
+        return matmul(m, n, k, a, false, b, false, c, false);
+    }
+    assert!(n <= ldb && n <= ldc);
+    assert!(a.len() >= m * k && b.len() >= (k - 1) * ldb + n && c.len() >= (m - 1) * ldc + n);
+    // SAFETY: the asserts above keep every index the strides reach inside the slices, and `c`
+    // does not alias `a` or `b` (it is borrowed mutably).
+    unsafe {
+        gemm::gemm(
+            m,
+            n,
+            k,
+            c.as_mut_ptr(),
+            1,
+            ldc as isize,
+            false,
+            a.as_ptr(),
+            1,
+            k as isize,
+            b.as_ptr(),
+            1,
+            ldb as isize,
+            1.0,
+            1.0,
+            false,
+            false,
+            false,
+            Parallelism::None,
+        );
+    }
+}
+
+/// The relation terms of every node of `b` graphs of `v` nodes, the first `n` of each objects:
+/// `x·w`, `w` the unbiased receiver and sender terms side by side (`[h, 2h]`), `[B·V, 2h]`. A
+/// tool node receives no relation, so only its sender half is computed; its receiver half is 0.
+pub(super) fn relation_terms(
+    layer: &HostLinear,
+    x: &[f32],
+    b: usize,
+    n: usize,
+    v: usize,
+) -> Vec<f32> {
+    let (h, two) = (layer.inputs, layer.outputs);
+    assert!(
+        layer.bias.is_none() && two == 2 * h,
+        "receiver and sender terms, unbiased"
+    );
+    assert_eq!(x.len(), b * v * h);
+    let mut y = buffer(b * v * two);
+    y.par_chunks_mut(v * two)
+        .zip(x.par_chunks(v * h))
+        .for_each(|(y, x)| {
+            let (objects, tools) = y.split_at_mut(n * two);
+            matmul(n, two, h, x, false, &layer.weight, false, objects, false);
+            let m = v - n;
+            if m > 0 {
+                tools
+                    .chunks_exact_mut(two)
+                    .for_each(|row| row[..h].fill(0.0));
+                let (w, x) = (&layer.weight[h..], &x[n * h..]);
+                matmul_strided(m, h, h, x, w, two, &mut tools[h..], two);
+            }
+        });
+    y
+}
+
+/// `x·w` of an unbiased `layer` on the object rows of `b` graphs of `v` rows, the first `n` of
+/// each objects, `[B·V, outputs]`. A tool row's input is its aggregated messages, which are 0
+/// (a tool node receives no relation), so its output is 0 without a product.
+pub(super) fn object_rows_forward(
+    layer: &HostLinear,
+    x: &[f32],
+    b: usize,
+    n: usize,
+    v: usize,
+) -> Vec<f32> {
+    let (ni, no) = (layer.inputs, layer.outputs);
+    assert!(layer.bias.is_none(), "an unbiased layer");
+    assert_eq!(x.len(), b * v * ni);
+    let mut y = buffer(b * v * no);
+    y.par_chunks_mut(v * no)
+        .zip(x.par_chunks(v * ni))
+        .for_each(|(y, x)| {
+            debug_assert!(x[n * ni..].iter().all(|&a| a == 0.0), "a tool row received");
+            let (objects, tools) = y.split_at_mut(n * no);
+            matmul(n, no, ni, x, false, &layer.weight, false, objects, false);
+            tools.fill(0.0);
+        });
+    y
+}
+
 /// The first row of each of the [`GROUPS`] ranges of whole chunks, and `rows` last.
 fn group_cuts(rows: usize) -> Vec<usize> {
     let chunks = rows.div_ceil(CHUNK);
@@ -575,6 +679,63 @@ mod tests {
                         assert_eq!(y[r * no + o].to_bits(), v.to_bits(), "{ni}→{no}, row {r}");
                     }
                 }
+            }
+        }
+    }
+
+    /// The relation terms and the object rows' products are the whole layer's rows, to the bit,
+    /// where they are computed, and 0 where a tool node would only ever have had 0.
+    #[test]
+    fn tool_rows_skip_only_what_they_never_use() {
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(5);
+        let (h, b, n, v) = (64usize, 3usize, 37usize, 45usize);
+        let mut draw =
+            |k: usize| -> Vec<f32> { (0..k).map(|_| rng.random_range(-1.0f32..1.0)).collect() };
+        let layer = |weight: Vec<f32>, outputs: usize| HostLinear {
+            inputs: h,
+            outputs,
+            weight,
+            bias: None,
+        };
+        let (terms, effect) = (layer(draw(h * 2 * h), 2 * h), layer(draw(h * h), h));
+        let x = draw(b * v * h);
+        let whole = |l: &HostLinear, x: &[f32]| {
+            let mut y = vec![0.0; b * v * l.outputs];
+            matmul(
+                b * v,
+                l.outputs,
+                h,
+                x,
+                false,
+                &l.weight,
+                false,
+                &mut y,
+                false,
+            );
+            y
+        };
+        let (got, want) = (relation_terms(&terms, &x, b, n, v), whole(&terms, &x));
+        for r in 0..b * v {
+            for o in 0..2 * h {
+                let k = r * 2 * h + o;
+                let (tool, receiver) = (r % v >= n, o < h);
+                let expected = if tool && receiver { 0.0 } else { want[k] };
+                assert_eq!(got[k].to_bits(), expected.to_bits(), "row {r}, output {o}");
+            }
+        }
+        // A tool row's aggregated messages are 0.
+        let mut agg = x.clone();
+        for r in (0..b * v).filter(|r| r % v >= n) {
+            agg[r * h..(r + 1) * h].fill(0.0);
+        }
+        let (got, want) = (
+            object_rows_forward(&effect, &agg, b, n, v),
+            whole(&effect, &agg),
+        );
+        for (k, (g, w)) in got.iter().zip(&want).enumerate() {
+            assert_eq!(g, w, "element {k}");
+            if (k / h) % v < n {
+                assert_eq!(g.to_bits(), w.to_bits(), "element {k}");
             }
         }
     }

@@ -21,7 +21,10 @@ use crate::config::{GnnConfig, Normalization};
 use crate::graph::{build_relations, Relations};
 use crate::model::DynamicsModel;
 
-use kernels::{buffer, chain_forward, chain_forward_masks, recycle, split_rows, Link};
+use kernels::{
+    buffer, chain_forward, chain_forward_masks, object_rows_forward, recycle, relation_terms,
+    split_rows, Link,
+};
 use relations::{message_nodes, message_sums, span, Edges};
 
 /// Rows one pass of a chain of layers takes at a time, so that its activations stay in the
@@ -323,9 +326,7 @@ impl DirectModel {
             } else {
                 &tape.effect_out[p - 1]
             };
-            let rs = chain_forward(&[(&w.relation_effects, false)], effect, rows)
-                .pop()
-                .expect("one layer");
+            let rs = relation_terms(&w.relation_effects, effect, b, n, v);
             let mut aggregate = buffer(rows * h);
             aggregate.fill(0.0);
             // A forward-only pass keeps no record of the ReLUs: no backward pass reads it.
@@ -346,9 +347,7 @@ impl DirectModel {
                     });
                 passed
             };
-            let mut next = chain_forward(&[(&w.particle_effect, false)], &aggregate, rows)
-                .pop()
-                .expect("one layer");
+            let mut next = object_rows_forward(&w.particle_effect, &aggregate, b, n, v);
             next.par_chunks_mut(h * ROWS_PER_TASK)
                 .zip(particle_code.par_chunks(h * ROWS_PER_TASK))
                 .for_each(|(y, p)| {
