@@ -123,6 +123,12 @@ fn collections(roots: &[PathBuf]) -> Result<Vec<crate::config::CollectionRecord>
     for root in roots {
         let path = root.join("collect.json");
         if !path.is_file() {
+            tracing::warn!(
+                "{}: no collect.json, so the model records no behaviour policy for this data; \
+                 the planner's `--action-space auto` judges where the model may grip by the \
+                 policies it does record (the paper's centred space where it records none)",
+                root.display()
+            );
             continue;
         }
         let text = std::fs::read_to_string(&path)

@@ -268,14 +268,37 @@ fn planner_flag(field: &str) -> Option<&'static str> {
 }
 
 /// The action space of the data a model was trained on: the shaping space where every
-/// collection it names used the shaping policy, the centred one otherwise (also for a model that
-/// records no collection: the paper's policy was the only one then).
-fn space_of_model(config: &robocraft_dynamics::ModelConfig) -> ActionSpace {
-    let collections = &config.provenance.collections;
+/// collection it and the models it was fine-tuned from name used the shaping policy, the centred
+/// one otherwise (also for a model that records no collection: the paper's policy was the only
+/// one then). A data root without `collect.json` names no collection, which is logged, since it
+/// decides where `--action-space auto` lets the planner grip.
+fn space_of_model(dir: &Path, config: &robocraft_dynamics::ModelConfig) -> ActionSpace {
+    let mut collections = Vec::new();
+    let mut unnamed = 0;
+    let mut stage = Some(&config.provenance);
+    while let Some(p) = stage {
+        collections.extend(&p.collections);
+        unnamed += p.data.len().saturating_sub(p.collections.len());
+        stage = p.init_provenance.as_deref();
+    }
     let shaping = !collections.is_empty()
         && collections
             .iter()
             .all(|c| matches!(c.policy, robocraft_data::GripPolicy::Shaping(_)));
+    if unnamed > 0 {
+        tracing::warn!(
+            "{}: {unnamed} of its training runs' data roots had no collect.json, so no behaviour \
+             policy is known for them; --action-space auto plans in the {} space by the \
+             collections it does name ({}), and --action-space shaping or centred sets it",
+            dir.display(),
+            if shaping {
+                "shaping"
+            } else {
+                "paper's centred"
+            },
+            collections.len()
+        );
+    }
     if shaping {
         ActionSpace::shaping()
     } else {
@@ -332,7 +355,7 @@ impl Shaper {
             .map(|dir| {
                 let (model, config) = load_model(dir, &device)
                     .with_context(|| format!("loading the model {}", dir.display()))?;
-                spaces.push(space_of_model(&config));
+                spaces.push(space_of_model(dir, &config));
                 let field = GripField::load(dir)
                     .with_context(|| format!("loading the grip field of {}", dir.display()))?;
                 let planning = PlanningModel::new(model, &config, scene.gripper.clone())
@@ -632,6 +655,28 @@ pub fn run_shape(args: &ShapeArgs) -> Result<()> {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// A fine-tune on data without `collect.json` plans where the data of the models it started
+    /// from was collected; a model that names no collection at all, in the centred space.
+    #[test]
+    fn the_action_space_follows_the_collections_of_every_training_stage() {
+        let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../models/default");
+        let shipped = robocraft_dynamics::ModelConfig::read(&dir.join("config.json")).unwrap();
+        assert_eq!(space_of_model(&dir, &shipped), ActionSpace::shaping());
+        let mut tuned = shipped.clone();
+        tuned.provenance.init_provenance = Some(Box::new(shipped.provenance.clone()));
+        tuned.provenance.collections.clear();
+        assert_eq!(space_of_model(&dir, &tuned), ActionSpace::shaping());
+        let mut none = tuned.clone();
+        none.provenance.init_provenance = None;
+        assert_eq!(space_of_model(&dir, &none), ActionSpace::default());
+        let mut centred = shipped.clone();
+        let mut first = shipped.provenance.clone();
+        first.collections[0].policy = robocraft_data::GripPolicy::Centred(Default::default());
+        first.init_provenance = None;
+        centred.provenance.init_provenance = Some(Box::new(first));
+        assert_eq!(space_of_model(&dir, &centred), ActionSpace::default());
+    }
 
     #[test]
     fn a_name_of_both_sets_is_the_built_in_shape_and_the_prefix_picks_the_reachable_one() {
