@@ -68,50 +68,9 @@ fn matmul(
     accumulate: bool,
 ) {
     assert!(a.len() >= m * k && b.len() >= k * n && c.len() >= m * n);
-    if m == 0 || n == 0 {
-        return;
-    }
-    if k == 0 {
-        if !accumulate {
-            c[..m * n].fill(0.0);
-        }
-        return;
-    }
-    let (a_rs, a_cs) = if a_t {
-        (1, m as isize)
-    } else {
-        (k as isize, 1)
-    };
-    let (b_rs, b_cs) = if b_t {
-        (1, k as isize)
-    } else {
-        (n as isize, 1)
-    };
-    // SAFETY: the assert above keeps every index the strides reach inside the slices, and `c`
-    // does not alias `a` or `b` (it is borrowed mutably).
-    unsafe {
-        gemm::gemm(
-            m,
-            n,
-            k,
-            c.as_mut_ptr(),
-            1,
-            n as isize,
-            accumulate,
-            a.as_ptr(),
-            a_cs,
-            a_rs,
-            b.as_ptr(),
-            b_cs,
-            b_rs,
-            1.0,
-            1.0,
-            false,
-            false,
-            false,
-            Parallelism::None,
-        );
-    }
+    let a_strides = if a_t { (1, m) } else { (k, 1) };
+    let b_strides = if b_t { (1, k) } else { (n, 1) };
+    gemm_strided(m, n, k, a, a_strides, b, b_strides, c, n, accumulate);
 }
 
 /// `c = a·b` on row-major matrices whose rows of `b` and `c` are `ldb` and `ldc` apart, on the
@@ -127,12 +86,41 @@ fn matmul_strided(
     c: &mut [f32],
     ldc: usize,
 ) {
-    if m == 0 || n == 0 || k == 0 {
-        return matmul(m, n, k, a, false, b, false, c, false);
-    }
     assert!(n <= ldb && n <= ldc);
-    assert!(a.len() >= m * k && b.len() >= (k - 1) * ldb + n && c.len() >= (m - 1) * ldc + n);
-    // SAFETY: the asserts above keep every index the strides reach inside the slices, and `c`
+    gemm_strided(m, n, k, a, (k, 1), b, (ldb, 1), c, ldc, false);
+}
+
+/// The one call into gemm: `c (+)= a·b`, `a` `[m, k]` and `b` `[k, n]` with their (row, column)
+/// strides, `c` `[m, n]` with rows `ldc` apart.
+#[allow(clippy::too_many_arguments)]
+fn gemm_strided(
+    m: usize,
+    n: usize,
+    k: usize,
+    a: &[f32],
+    (a_rs, a_cs): (usize, usize),
+    b: &[f32],
+    (b_rs, b_cs): (usize, usize),
+    c: &mut [f32],
+    ldc: usize,
+    accumulate: bool,
+) {
+    if m == 0 || n == 0 {
+        return;
+    }
+    if k == 0 {
+        if !accumulate {
+            c.chunks_mut(ldc).take(m).for_each(|row| row[..n].fill(0.0));
+        }
+        return;
+    }
+    let last = |rs: usize, cs: usize, rows: usize, cols: usize| (rows - 1) * rs + (cols - 1) * cs;
+    assert!(
+        last(a_rs, a_cs, m, k) < a.len()
+            && last(b_rs, b_cs, k, n) < b.len()
+            && last(ldc, 1, m, n) < c.len()
+    );
+    // SAFETY: the assert above keeps every index the strides reach inside the slices, and `c`
     // does not alias `a` or `b` (it is borrowed mutably).
     unsafe {
         gemm::gemm(
@@ -142,13 +130,13 @@ fn matmul_strided(
             c.as_mut_ptr(),
             1,
             ldc as isize,
-            false,
+            accumulate,
             a.as_ptr(),
-            1,
-            k as isize,
+            a_cs as isize,
+            a_rs as isize,
             b.as_ptr(),
-            1,
-            ldb as isize,
+            b_cs as isize,
+            b_rs as isize,
             1.0,
             1.0,
             false,
@@ -157,6 +145,28 @@ fn matmul_strided(
             Parallelism::None,
         );
     }
+}
+
+/// `x·w` of an unbiased `layer` on the object rows of `b` graphs of `v` rows, the first `n` of
+/// each objects, `[B·V, outputs]`; `tools` fills each graph's tool rows from their inputs.
+fn graph_products(
+    layer: &HostLinear,
+    x: &[f32],
+    (b, n, v): (usize, usize, usize),
+    tools: impl Fn(&[f32], &mut [f32]) + Sync,
+) -> Vec<f32> {
+    let (ni, no) = (layer.inputs, layer.outputs);
+    assert!(layer.bias.is_none(), "an unbiased layer");
+    assert_eq!(x.len(), b * v * ni);
+    let mut y = buffer(b * v * no);
+    y.par_chunks_mut(v * no)
+        .zip(x.par_chunks(v * ni))
+        .for_each(|(y, x)| {
+            let (objects, rest) = y.split_at_mut(n * no);
+            matmul(n, no, ni, x, false, &layer.weight, false, objects, false);
+            tools(&x[n * ni..], rest);
+        });
+    y
 }
 
 /// The relation terms of every node of `b` graphs of `v` nodes, the first `n` of each objects:
@@ -170,27 +180,16 @@ pub(super) fn relation_terms(
     v: usize,
 ) -> Vec<f32> {
     let (h, two) = (layer.inputs, layer.outputs);
-    assert!(
-        layer.bias.is_none() && two == 2 * h,
-        "receiver and sender terms, unbiased"
-    );
-    assert_eq!(x.len(), b * v * h);
-    let mut y = buffer(b * v * two);
-    y.par_chunks_mut(v * two)
-        .zip(x.par_chunks(v * h))
-        .for_each(|(y, x)| {
-            let (objects, tools) = y.split_at_mut(n * two);
-            matmul(n, two, h, x, false, &layer.weight, false, objects, false);
-            let m = v - n;
-            if m > 0 {
-                tools
-                    .chunks_exact_mut(two)
-                    .for_each(|row| row[..h].fill(0.0));
-                let (w, x) = (&layer.weight[h..], &x[n * h..]);
-                matmul_strided(m, h, h, x, w, two, &mut tools[h..], two);
-            }
-        });
-    y
+    assert_eq!(two, 2 * h, "receiver and sender terms side by side");
+    graph_products(layer, x, (b, n, v), |x, tools| {
+        let m = tools.len() / two;
+        if m > 0 {
+            tools
+                .chunks_exact_mut(two)
+                .for_each(|row| row[..h].fill(0.0));
+            matmul_strided(m, h, h, x, &layer.weight[h..], two, &mut tools[h..], two);
+        }
+    })
 }
 
 /// `x·w` of an unbiased `layer` on the object rows of `b` graphs of `v` rows, the first `n` of
@@ -203,19 +202,10 @@ pub(super) fn object_rows_forward(
     n: usize,
     v: usize,
 ) -> Vec<f32> {
-    let (ni, no) = (layer.inputs, layer.outputs);
-    assert!(layer.bias.is_none(), "an unbiased layer");
-    assert_eq!(x.len(), b * v * ni);
-    let mut y = buffer(b * v * no);
-    y.par_chunks_mut(v * no)
-        .zip(x.par_chunks(v * ni))
-        .for_each(|(y, x)| {
-            debug_assert!(x[n * ni..].iter().all(|&a| a == 0.0), "a tool row received");
-            let (objects, tools) = y.split_at_mut(n * no);
-            matmul(n, no, ni, x, false, &layer.weight, false, objects, false);
-            tools.fill(0.0);
-        });
-    y
+    graph_products(layer, x, (b, n, v), |x, tools| {
+        debug_assert!(x.iter().all(|&a| a == 0.0), "a tool row received");
+        tools.fill(0.0);
+    })
 }
 
 /// The first row of each of the [`GROUPS`] ranges of whole chunks, and `rows` last.
