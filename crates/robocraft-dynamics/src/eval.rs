@@ -5,7 +5,7 @@ use robocraft_geom::metrics::EmdWorkspace;
 use serde::Serialize;
 
 use crate::data::DynamicsData;
-use crate::error::Result;
+use crate::error::{DynamicsError, Result};
 use crate::model::DynamicsModel;
 
 /// Mean metrics at one horizon (frames after the state before the grip).
@@ -113,13 +113,57 @@ pub fn evaluate(
     episodes: &[usize],
     hook: &mut dyn FnMut(usize),
 ) -> Result<EvalReport> {
-    let device = model.device();
-    let his = model.config.n_his;
-    let stride = model.config.time_step.max(1);
-    let engine = crate::engine::Engine::for_model(model);
+    evaluate_ensemble(&[model], data, episodes, hook)
+}
+
+/// [`evaluate`] for an ensemble: each predicted frame is the mean of the models' particles (they
+/// move the same particles, so they correspond), as a planner's ensemble predicts a plan. One
+/// model scores as [`evaluate`] does, to the bit. The models must step over the same frames.
+pub fn evaluate_ensemble(
+    models: &[&DynamicsModel],
+    data: &DynamicsData,
+    episodes: &[usize],
+    hook: &mut dyn FnMut(usize),
+) -> Result<EvalReport> {
+    let Some(first) = models.first() else {
+        return Err(DynamicsError::Config("an ensemble needs a model".into()));
+    };
+    let stride = first.config.time_step.max(1);
+    if let Some(other) = models.iter().find(|m| m.config.time_step.max(1) != stride) {
+        return Err(DynamicsError::Config(format!(
+            "the ensemble's models step over different frames ({stride} and {} a step): their \
+             predictions do not fall on the same frames",
+            other.config.time_step.max(1)
+        )));
+    }
+    let engines: Vec<_> = models
+        .iter()
+        .map(|m| crate::engine::Engine::for_model(m))
+        .collect();
     let mut predict = |e: usize, s: usize, steps: usize| -> Result<Vec<Vec<[f32; 3]>>> {
-        let (past, tool, _) = data.batch(&[(e, s)], his, steps, stride, None, &device);
-        Ok(engine.rollout_points(model, &past, &tool, steps))
+        let mut each = models.iter().zip(&engines).map(|(model, engine)| {
+            let his = model.config.n_his;
+            let (past, tool, _) = data.batch(&[(e, s)], his, steps, stride, None, &model.device());
+            engine.rollout_points(model, &past, &tool, steps)
+        });
+        let mut sum = each.next().expect("one model at least");
+        if models.len() == 1 {
+            return Ok(sum);
+        }
+        for frames in each {
+            for (acc, frame) in sum.iter_mut().zip(&frames) {
+                for (a, p) in acc.iter_mut().zip(frame) {
+                    for k in 0..3 {
+                        a[k] += p[k];
+                    }
+                }
+            }
+        }
+        let k = models.len() as f32;
+        for a in sum.iter_mut().flatten() {
+            *a = a.map(|v| v / k);
+        }
+        Ok(sum)
     };
     evaluate_predictions(data, episodes, stride, &mut predict, hook)
 }

@@ -38,7 +38,7 @@ pub use config::{GnnConfig, LossKind, ModelConfig, Normalization, Source, TrainC
 pub use data::DynamicsData;
 pub use engine::Engine;
 pub use error::{DynamicsError, Result};
-pub use eval::{evaluate, evaluate_predictions, EvalReport, GripScore};
+pub use eval::{evaluate, evaluate_ensemble, evaluate_predictions, EvalReport, GripScore};
 pub use field::{FieldGrid, GripField};
 pub use frame::GripFrame;
 pub use model::{from_points, to_points, DynamicsModel, Gnn};

@@ -256,3 +256,82 @@ fn every_grip_starts_from_the_state_before_it_as_the_planner_rolls_it_out() {
     assert_eq!(report.per_grip.len(), 2);
     assert!(report.per_grip.iter().all(|g| g.step == 40), "{report:?}");
 }
+
+#[test]
+fn an_ensemble_scores_the_mean_of_its_models_predictions() {
+    let dir = tempfile::tempdir().unwrap();
+    let data_dir = dir.path().join("data");
+    tiny_dataset(&data_dir);
+    let config = GnnConfig::default();
+    let data = robocraft_dynamics::DynamicsData::open(&[data_dir], Source::Gt, &config).unwrap();
+    let device = Device::flex();
+    let lively = lively_model(&device, 3);
+    let still = still_model(config.clone(), &device);
+    let episodes = [0, 1, 2];
+    let alone = robocraft_dynamics::evaluate(&lively, &data, &episodes, &mut |_| {}).unwrap();
+    assert!(
+        alone.motion_explained.abs() > 1e-3,
+        "the model moves the block"
+    );
+    let scores = |r: &robocraft_dynamics::EvalReport| -> Vec<f64> {
+        let mut v = vec![r.cd, r.emd, r.hd, r.motion_explained];
+        v.extend(r.per_grip.iter().map(|g| g.emd));
+        v.extend(r.horizon.iter().map(|h| h.emd));
+        v
+    };
+    // One model, or one model twice ((x + x) / 2 = x), scores as the model alone, to the bit.
+    for models in [vec![&lively], vec![&lively, &lively]] {
+        let r =
+            robocraft_dynamics::evaluate_ensemble(&models, &data, &episodes, &mut |_| {}).unwrap();
+        assert_eq!(scores(&r), scores(&alone), "{} models", models.len());
+    }
+
+    // Beside a model that moves nothing, the ensemble predicts half of each particle's motion.
+    let engine = robocraft_dynamics::engine::Engine::for_model(&lively);
+    let mut halfway = |e: usize, s: usize, steps: usize| {
+        let (past, tool, _) = data.batch(&[(e, s)], config.n_his, steps, 1, None, &device);
+        let first = data.episodes[e].object_at(s);
+        Ok(engine
+            .rollout_points(&lively, &past, &tool, steps)
+            .into_iter()
+            .map(|frame| {
+                frame
+                    .iter()
+                    .zip(first)
+                    .map(|(p, f)| [0, 1, 2].map(|k| f[k] + 0.5 * (p[k] - f[k])))
+                    .collect()
+            })
+            .collect())
+    };
+    let want =
+        robocraft_dynamics::evaluate_predictions(&data, &episodes, 1, &mut halfway, &mut |_| {})
+            .unwrap();
+    let got =
+        robocraft_dynamics::evaluate_ensemble(&[&lively, &still], &data, &episodes, &mut |_| {})
+            .unwrap();
+    for (g, w) in scores(&got).iter().zip(scores(&want)) {
+        assert!((g - w).abs() <= 1e-6 * w.abs().max(1e-3), "{g} against {w}");
+    }
+    assert_ne!(scores(&got), scores(&alone));
+
+    // Models that step over different frames cannot be averaged frame by frame.
+    let coarse = still_model(
+        GnnConfig {
+            time_step: 4,
+            ..config
+        },
+        &device,
+    );
+    let err =
+        robocraft_dynamics::evaluate_ensemble(&[&lively, &coarse], &data, &episodes, &mut |_| {})
+            .unwrap_err()
+            .to_string();
+    assert!(
+        err.contains("different frames") && err.contains("1 and 4"),
+        "{err}"
+    );
+    let err = robocraft_dynamics::evaluate_ensemble(&[], &data, &episodes, &mut |_| {})
+        .unwrap_err()
+        .to_string();
+    assert!(err.contains("needs a model"), "{err}");
+}

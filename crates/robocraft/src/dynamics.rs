@@ -9,8 +9,8 @@ use robocraft_dynamics::burn::prelude::Device;
 use robocraft_dynamics::config::Source;
 use robocraft_dynamics::train::{read_state, EpochRecord};
 use robocraft_dynamics::{
-    evaluate, load_model, train, DynamicsData, FieldGrid, GnnConfig, GripField, LossKind, Reseed,
-    TrainConfig, TrainEvent, TrainRun,
+    evaluate_ensemble, load_model, train, DynamicsData, FieldGrid, GnnConfig, GripField, LossKind,
+    Reseed, TrainConfig, TrainEvent, TrainRun,
 };
 
 use crate::chart::{line_chart, Series};
@@ -312,9 +312,12 @@ fn loss_picture(out: &Path, log: &[EpochRecord]) -> Result<()> {
 /// Arguments of `robocraft eval`.
 #[derive(Args)]
 pub struct EvalArgs {
-    /// Model folder (with --resimulate, optional: it gives the split and the time step).
+    /// Model folder (with --resimulate, optional: it gives the split and the time step). Repeat
+    /// it to score an ensemble: each predicted frame is the models' mean, as `shape --ensemble
+    /// mean` predicts a plan; the split, the particles and the pictures' folder are the first
+    /// model's.
     #[arg(long, required_unless_present = "resimulate")]
-    model: Option<PathBuf>,
+    model: Vec<PathBuf>,
     /// Score the simulator itself instead of a model, rebuilt before each grip: full (every
     /// simulated particle where the recording left it, at rest) or observed (a solid of the
     /// object's volume around the tracked particles a model sees). What physics explains from
@@ -342,14 +345,17 @@ pub struct EvalArgs {
 /// Runs `robocraft eval`.
 pub fn run_eval(args: &EvalArgs) -> Result<()> {
     let device = Device::flex();
-    let loaded = match &args.model {
-        Some(dir) => Some(
-            load_model(dir, &device)
-                .with_context(|| format!("opening the model {}", dir.display()))?,
-        ),
-        None => None,
-    };
-    let config = loaded.as_ref().map(|(_, c)| c);
+    if args.resimulate.is_some() && args.model.len() > 1 {
+        bail!("--resimulate scores the simulator: give at most one --model, for the split and time step");
+    }
+    let loaded = args
+        .model
+        .iter()
+        .map(|dir| {
+            load_model(dir, &device).with_context(|| format!("opening the model {}", dir.display()))
+        })
+        .collect::<Result<Vec<_>>>()?;
+    let config = loaded.first().map(|(_, c)| c);
     let source = match (args.source, config) {
         (Some(s), _) => s,
         (None, Some(c)) if args.resimulate.is_none() => c.train.source,
@@ -361,11 +367,12 @@ pub fn run_eval(args: &EvalArgs) -> Result<()> {
     let gnn = config.map_or_else(GnnConfig::default, |c| c.gnn.clone());
     let data = DynamicsData::open(std::slice::from_ref(&args.data), source, &gnn)
         .with_context(|| format!("reading {}", args.data.display()))?;
-    if let Some(c) = config {
+    for ((_, c), dir) in loaded.iter().zip(&args.model) {
         if args.resimulate.is_none() && data.fingers != c.fingers {
             bail!(
-                "{}: the episodes' fingers differ from those the model was trained with",
-                args.data.display()
+                "{}: the episodes' fingers differ from those the model {} was trained with",
+                args.data.display(),
+                dir.display()
             );
         }
     }
@@ -403,7 +410,7 @@ pub fn run_eval(args: &EvalArgs) -> Result<()> {
     if args.json {
         bar.set_draw_target(indicatif::ProgressDrawTarget::hidden());
     }
-    let report = match (args.resimulate, &loaded) {
+    let report = match (args.resimulate, loaded.is_empty()) {
         (Some(reseed), _) => {
             // The time step of the model beside it, else the shipped model's keyframe of 4.
             let stride = config.map_or(4, |c| c.gnn.time_step.max(1));
@@ -411,13 +418,17 @@ pub fn run_eval(args: &EvalArgs) -> Result<()> {
                 bar.set_position(done as u64)
             })?
         }
-        (None, Some((model, _))) => evaluate(model, &data, &episodes, &mut |done| {
-            bar.set_position(done as u64)
-        })?,
-        (None, None) => unreachable!("clap requires --model without --resimulate"),
+        (None, false) => {
+            let models: Vec<_> = loaded.iter().map(|(m, _)| m).collect();
+            evaluate_ensemble(&models, &data, &episodes, &mut |done| {
+                bar.set_position(done as u64)
+            })
+            .context("scoring the models")?
+        }
+        (None, true) => unreachable!("clap requires --model without --resimulate"),
     };
     bar.finish_and_clear();
-    let out = match (&args.out, &args.model) {
+    let out = match (&args.out, args.model.first()) {
         (Some(out), _) => out.clone(),
         (None, Some(model)) => model.join(match args.resimulate {
             Some(Reseed::Full) => format!("resimulate_full_{}", args.split),
@@ -507,7 +518,7 @@ pub fn run_eval(args: &EvalArgs) -> Result<()> {
             "hd_parts": {"predicted": report.still_hd_parts[0], "observed": report.still_hd_parts[1]},
         },
         "spacing": s, "frames": report.frames, "episodes": report.episodes, "grips": report.grips,
-        "split": args.split, "on": source, "resimulate": args.resimulate,
+        "split": args.split, "on": source, "resimulate": args.resimulate, "models": args.model,
         "motion_floor": floor.as_ref().map(|f| f.json()),
         "motion_explained": report.motion_explained,
         "motion_explained_median": report.motion_explained_median,

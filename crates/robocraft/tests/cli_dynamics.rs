@@ -262,6 +262,27 @@ fn train_then_eval_on_a_tiny_collection() {
     assert_eq!(v["episodes"], 1);
     let out = robocraft(&["eval", "--model", m, "--data", d, "--split", "holdout"]);
     fails_with(&out, &["--split holdout"]);
+    // An ensemble of the model with itself predicts what the model does, and says who scored.
+    let twice = ok(&robocraft(&[
+        "eval", "--model", m, "--model", m, "--data", d, "--split", "test", "--json",
+    ]));
+    let w: serde_json::Value = serde_json::from_str(twice.trim()).unwrap();
+    for k in ["cd", "emd", "hd", "motion_explained"] {
+        assert_eq!(w[k], v[k], "{k}");
+    }
+    assert_eq!(w["models"].as_array().map(Vec::len), Some(2), "{w}");
+    let out = robocraft(&[
+        "eval",
+        "--resimulate",
+        "full",
+        "--model",
+        m,
+        "--model",
+        m,
+        "--data",
+        d,
+    ]);
+    fails_with(&out, &["--resimulate", "at most one --model"]);
     let out = robocraft(&["eval", "--model", d, "--data", d]);
     fails_with(&out, &["config.json", "missing"]);
 
