@@ -7,6 +7,7 @@ use serde::Serialize;
 use crate::data::DynamicsData;
 use crate::error::{DynamicsError, Result};
 use crate::model::DynamicsModel;
+use crate::tools::ToolPoints;
 
 /// Mean metrics at one horizon (frames after the state before the grip).
 #[derive(Clone, Debug, Serialize)]
@@ -118,7 +119,8 @@ pub fn evaluate(
 
 /// [`evaluate`] for an ensemble: each predicted frame is the mean of the models' particles (they
 /// move the same particles, so they correspond), as a planner's ensemble predicts a plan. One
-/// model scores as [`evaluate`] does, to the bit. The models must step over the same frames.
+/// model scores as [`evaluate`] does, to the bit. `data` holds the first model's particles and
+/// tool particles; the others must see the same ones and step over the same frames.
 pub fn evaluate_ensemble(
     models: &[&DynamicsModel],
     data: &DynamicsData,
@@ -134,6 +136,22 @@ pub fn evaluate_ensemble(
             "the ensemble's models step over different frames ({stride} and {} a step): their \
              predictions do not fall on the same frames",
             other.config.time_step.max(1)
+        )));
+    }
+    let sees = |m: &DynamicsModel| {
+        (
+            m.config.particles,
+            ToolPoints::new(&m.config, &data.fingers),
+        )
+    };
+    if let Some(other) = models.iter().find(|m| sees(m) != sees(first)) {
+        return Err(DynamicsError::Config(format!(
+            "the ensemble's models see different particles ({} object and {} tool particles, \
+             and {} and {}): one set of episodes cannot feed both",
+            first.config.particles,
+            sees(first).1.len(),
+            other.config.particles,
+            sees(other).1.len()
         )));
     }
     let engines: Vec<_> = models

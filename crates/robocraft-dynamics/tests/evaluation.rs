@@ -318,7 +318,7 @@ fn an_ensemble_scores_the_mean_of_its_models_predictions() {
     let coarse = still_model(
         GnnConfig {
             time_step: 4,
-            ..config
+            ..config.clone()
         },
         &device,
     );
@@ -330,6 +330,19 @@ fn an_ensemble_scores_the_mean_of_its_models_predictions() {
         err.contains("different frames") && err.contains("1 and 4"),
         "{err}"
     );
+    // Nor can models that see other tool particles than the episodes were read for.
+    let ringed = still_model(
+        GnnConfig {
+            tool_rings: config.tool_rings + 1,
+            ..config
+        },
+        &device,
+    );
+    let err =
+        robocraft_dynamics::evaluate_ensemble(&[&lively, &ringed], &data, &episodes, &mut |_| {})
+            .unwrap_err()
+            .to_string();
+    assert!(err.contains("different particles"), "{err}");
     let err = robocraft_dynamics::evaluate_ensemble(&[], &data, &episodes, &mut |_| {})
         .unwrap_err()
         .to_string();
