@@ -144,12 +144,13 @@ pub fn evaluate_ensemble(
             ToolPoints::new(&m.config, &data.fingers),
         )
     };
-    if let Some(other) = models.iter().find(|m| sees(m) != sees(first)) {
+    let seen = sees(first);
+    if let Some(other) = models.iter().find(|m| sees(m) != seen) {
         return Err(DynamicsError::Config(format!(
             "the ensemble's models see different particles ({} object and {} tool particles, \
              and {} and {}): one set of episodes cannot feed both",
-            first.config.particles,
-            sees(first).1.len(),
+            seen.0,
+            seen.1.len(),
             other.config.particles,
             sees(other).1.len()
         )));

@@ -8,13 +8,19 @@ use robocraft_sim::{Grip, GripperTrajectory};
 mod common;
 use common::*;
 
-#[test]
-fn a_model_that_moves_nothing_scores_the_still_baseline() {
+/// The tiny collection, read for `config`; the folder lives as long as the guard.
+fn tiny_data(config: &GnnConfig) -> (tempfile::TempDir, robocraft_dynamics::DynamicsData) {
     let dir = tempfile::tempdir().unwrap();
     let data_dir = dir.path().join("data");
     tiny_dataset(&data_dir);
+    let data = robocraft_dynamics::DynamicsData::open(&[data_dir], Source::Gt, config).unwrap();
+    (dir, data)
+}
+
+#[test]
+fn a_model_that_moves_nothing_scores_the_still_baseline() {
     let config = GnnConfig::default();
-    let data = robocraft_dynamics::DynamicsData::open(&[data_dir], Source::Gt, &config).unwrap();
+    let (_dir, data) = tiny_data(&config);
     let device = Device::flex();
     let still = still_model(config, &device);
     let mut seen = 0;
@@ -50,11 +56,8 @@ fn a_model_that_moves_nothing_scores_the_still_baseline() {
 
 #[test]
 fn a_predictor_of_the_true_motion_explains_all_of_it() {
-    let dir = tempfile::tempdir().unwrap();
-    let data_dir = dir.path().join("data");
-    tiny_dataset(&data_dir);
     let config = GnnConfig::default();
-    let data = robocraft_dynamics::DynamicsData::open(&[data_dir], Source::Gt, &config).unwrap();
+    let (_dir, data) = tiny_data(&config);
     for stride in [1, 4] {
         let mut truth = |e: usize, s: usize, steps: usize| {
             let ep = &data.episodes[e];
@@ -259,11 +262,8 @@ fn every_grip_starts_from_the_state_before_it_as_the_planner_rolls_it_out() {
 
 #[test]
 fn an_ensemble_scores_the_mean_of_its_models_predictions() {
-    let dir = tempfile::tempdir().unwrap();
-    let data_dir = dir.path().join("data");
-    tiny_dataset(&data_dir);
     let config = GnnConfig::default();
-    let data = robocraft_dynamics::DynamicsData::open(&[data_dir], Source::Gt, &config).unwrap();
+    let (_dir, data) = tiny_data(&config);
     let device = Device::flex();
     let lively = lively_model(&device, 3);
     let still = still_model(config.clone(), &device);
