@@ -55,6 +55,44 @@ pub struct GripScore {
     /// `1 − emd / still_emd`: 1 for the true motion, 0 for none, below 0 for a prediction worse
     /// than holding still; `None` where the grip moved nothing (`still_emd` 0).
     pub explained: Option<f64>,
+    /// How much of the true motion the prediction carries along it, particle by particle:
+    /// `Σ p·t / Σ t·t` over the particles' predicted (`p`) and true (`t`) displacements from
+    /// the state before the grip. 1 for the true motion, ½ for half of it, 0 for none, and
+    /// blind to motion across the truth; `None` where the grip moved nothing. Particle `i` of
+    /// a rollout is particle `i` of the state it started from, so this holds where the
+    /// recording tracks its particles (`gt`, or perceived frames carried by `perceive --track`).
+    pub gain: Option<f64>,
+    /// The cosine between the predicted and the true displacement fields, particle by particle:
+    /// 1 where the prediction moves every particle along its true motion, in proportion;
+    /// `None` where either moved nothing.
+    pub alignment: Option<f64>,
+}
+
+/// Sums over the particles of one grip's predicted (`p`) and true (`t`) displacements from the
+/// state before it: `Σ p·t`, `Σ p·p`, `Σ t·t`, m².
+fn displacement_products(
+    first: &[[f32; 3]],
+    predicted: &[[f32; 3]],
+    truth: &[[f32; 3]],
+) -> [f64; 3] {
+    let mut sums = [0.0f64; 3];
+    for ((a, p), t) in first.iter().zip(predicted).zip(truth) {
+        for i in 0..3 {
+            let dp = f64::from(p[i]) - f64::from(a[i]);
+            let dt = f64::from(t[i]) - f64::from(a[i]);
+            sums[0] += dp * dt;
+            sums[1] += dp * dp;
+            sums[2] += dt * dt;
+        }
+    }
+    sums
+}
+
+/// `Σ p·t / Σ t·t` and `Σ p·t / √(Σ p·p · Σ t·t)` of [`displacement_products`], where defined.
+fn gain_and_alignment([pt, pp, tt]: [f64; 3]) -> (Option<f64>, Option<f64>) {
+    let gain = (tt > 0.0).then(|| pt / tt);
+    let alignment = (pp > 0.0 && tt > 0.0).then(|| pt / (pp * tt).sqrt());
+    (gain, alignment)
 }
 
 /// Accuracy of open-loop rollouts over every grip of a set of episodes.
@@ -99,6 +137,11 @@ pub struct EvalReport {
     /// The median of the grips' own shares ([`GripScore::explained`], grips that moved nothing
     /// left out).
     pub motion_explained_median: f64,
+    /// [`GripScore::gain`] pooled over the grips' last frames (`Σ p·t / Σ t·t` over every
+    /// grip's particles); 0 where no grip moved anything.
+    pub motion_gain: f64,
+    /// [`GripScore::alignment`] pooled the same way; 0 where no prediction moved anything.
+    pub motion_alignment: f64,
     /// Each grip's last frame scored against holding still.
     pub per_grip: Vec<GripScore>,
     /// A few frames of the first grip, for pictures.
@@ -204,6 +247,7 @@ pub fn evaluate_predictions(
     let mut examples = Vec::new();
     let mut per_grip = Vec::new();
     let mut grips = 0;
+    let mut products = [0.0f64; 3];
     for (done, &e) in episodes.iter().enumerate() {
         let ep = &data.episodes[e];
         let mut starts: Vec<usize> = ep.grip_start.clone();
@@ -241,6 +285,15 @@ pub fn evaluate_predictions(
                 per_frame.push(((k + 1) * stride, model_score));
                 if k + 1 == steps {
                     let (emd, still_emd) = (model_score[1], still_score[1]);
+                    let sums = displacement_products(
+                        ep.object_at(s),
+                        &pred[k],
+                        ep.object_at(s + steps * stride),
+                    );
+                    for (acc, v) in products.iter_mut().zip(sums) {
+                        *acc += v;
+                    }
+                    let (gain, alignment) = gain_and_alignment(sums);
                     per_grip.push(GripScore {
                         episode: ep.name.clone(),
                         grip: g,
@@ -248,6 +301,8 @@ pub fn evaluate_predictions(
                         emd,
                         still_emd,
                         explained: (still_emd > 0.0).then(|| 1.0 - emd / still_emd),
+                        gain,
+                        alignment,
                     });
                 }
                 for (acc, v) in still.iter_mut().zip(still_score) {
@@ -326,6 +381,7 @@ pub fn evaluate_predictions(
         n if n % 2 == 1 => shares[n / 2],
         n => 0.5 * (shares[n / 2 - 1] + shares[n / 2]),
     };
+    let (motion_gain, motion_alignment) = gain_and_alignment(products);
     Ok(EvalReport {
         cd,
         emd,
@@ -343,6 +399,8 @@ pub fn evaluate_predictions(
         horizon,
         motion_explained,
         motion_explained_median,
+        motion_gain: motion_gain.unwrap_or(0.0),
+        motion_alignment: motion_alignment.unwrap_or(0.0),
         per_grip,
         examples,
     })

@@ -40,10 +40,16 @@ fn a_model_that_moves_nothing_scores_the_still_baseline() {
     for share in [report.motion_explained, report.motion_explained_median] {
         assert!(share.abs() < 1e-9, "{share}");
     }
+    // It carries none of the true motion, and has no direction to align.
+    assert!(report.motion_gain.abs() < 1e-12 && report.motion_alignment == 0.0);
     for g in &report.per_grip {
         assert_eq!(g.step, 40);
         assert!(
             g.still_emd > 0.0 && g.explained.unwrap().abs() < 1e-9,
+            "{g:?}"
+        );
+        assert!(
+            g.gain.unwrap().abs() < 1e-12 && g.alignment.is_none(),
             "{g:?}"
         );
     }
@@ -77,6 +83,9 @@ fn a_predictor_of_the_true_motion_explains_all_of_it() {
             assert!((share - 1.0).abs() < 1e-12, "{share}");
         }
         assert!(report.cd.abs() < 1e-12 && report.emd.abs() < 1e-12);
+        for v in [report.motion_gain, report.motion_alignment] {
+            assert!((v - 1.0).abs() < 1e-12, "{v}");
+        }
         // Halfway between the first frame and the truth, particle by particle: part of the
         // motion, neither none nor all of it (the EMD need not halve exactly, since the optimal
         // matching of the halfway cloud may differ from the tracking).
@@ -105,6 +114,47 @@ fn a_predictor_of_the_true_motion_explains_all_of_it() {
         for share in [report.motion_explained, report.motion_explained_median] {
             assert!((0.3..0.8).contains(&share), "{share}");
         }
+        // It carries half of the true motion, along it: gain ½, alignment 1, grip by grip.
+        assert!(
+            (report.motion_gain - 0.5).abs() < 1e-4,
+            "{}",
+            report.motion_gain
+        );
+        assert!((report.motion_alignment - 1.0).abs() < 1e-6);
+        for g in &report.per_grip {
+            assert!((g.gain.unwrap() - 0.5).abs() < 1e-4, "{g:?}");
+        }
+        // Every particle moved across its true motion as far as it truly moved, by a turn of
+        // each displacement a quarter round about the vertical: no gain, no alignment, however
+        // far the particles move.
+        let mut across = |e: usize, s: usize, steps: usize| {
+            let ep = &data.episodes[e];
+            let first = ep.object_at(s);
+            Ok((1..=steps)
+                .map(|k| {
+                    let t = ep.object_at(s + k * stride);
+                    first
+                        .iter()
+                        .zip(t)
+                        .map(|(a, b)| [a[0] - (b[1] - a[1]), a[1] + (b[0] - a[0]), a[2]])
+                        .collect()
+                })
+                .collect())
+        };
+        let report = robocraft_dynamics::evaluate_predictions(
+            &data,
+            &[0, 1, 2],
+            stride,
+            &mut across,
+            &mut |_| {},
+        )
+        .unwrap();
+        assert!(report.motion_gain.abs() < 1e-4, "{}", report.motion_gain);
+        assert!(
+            report.motion_alignment.abs() < 1e-4,
+            "{}",
+            report.motion_alignment
+        );
         // A predictor that gives the wrong number of frames is refused.
         let mut short = |_: usize, _: usize, _: usize| Ok(Vec::new());
         assert!(robocraft_dynamics::evaluate_predictions(

@@ -522,6 +522,8 @@ pub fn run_eval(args: &EvalArgs) -> Result<()> {
         "motion_floor": floor.as_ref().map(|f| f.json()),
         "motion_explained": report.motion_explained,
         "motion_explained_median": report.motion_explained_median,
+        "motion_gain": report.motion_gain,
+        "motion_alignment": report.motion_alignment,
         "per_grip": report.per_grip,
         "horizon": report.horizon,
     });
@@ -575,6 +577,10 @@ pub fn run_eval(args: &EvalArgs) -> Result<()> {
             report.motion_explained_median,
             last(|g| g.emd),
             last(|g| g.still_emd)
+        );
+        eprintln!(
+            "  the predicted displacements against the true ones, particle by particle at the grips' last frames: gain {:.3} (the share of the true motion carried along it), alignment {:.3} (cosine)",
+            report.motion_gain, report.motion_alignment
         );
         if let Some(f) = &floor {
             let m = f.mean();

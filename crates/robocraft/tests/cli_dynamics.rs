@@ -212,7 +212,18 @@ fn train_then_eval_on_a_tiny_collection() {
         let (e, st) = (g["emd"].as_f64().unwrap(), g["still_emd"].as_f64().unwrap());
         let x = g["explained"].as_f64().unwrap();
         assert!((x - (1.0 - e / st)).abs() < 1e-12 && g["step"] == 40, "{g}");
+        // A cosine lies in [-1, 1]; the gain has no bound but is a finite number here.
+        let (gain, cos) = (g["gain"].as_f64().unwrap(), g["alignment"].as_f64());
+        assert!(
+            gain.is_finite() && cos.is_none_or(|c| c.abs() <= 1.0 + 1e-12),
+            "{g}"
+        );
     }
+    let cos = v["motion_alignment"].as_f64().unwrap();
+    assert!(
+        v["motion_gain"].as_f64().unwrap().is_finite() && cos.abs() <= 1.0 + 1e-12,
+        "{v}"
+    );
     // Errors grow with the horizon on average: the last step is no better than the first.
     let h = v["horizon"].as_array().unwrap();
     assert!(h.last().unwrap()["emd"].as_f64() >= h[0]["emd"].as_f64());
