@@ -64,6 +64,27 @@ pub struct GnnConfig {
     /// the paper.
     #[serde(default)]
     pub grip_frame: bool,
+    /// Views of the scene a prediction averages: the network runs on the scene turned about
+    /// the vertical by each multiple of a full turn over `view_turns`, each prediction is
+    /// turned back, and their mean is the model's. The physics has the symmetry and the
+    /// network only learns it approximately, so the views err differently and their mean errs
+    /// less; each costs a rollout. 1: the network alone, the paper's. The network sees only
+    /// offsets between particles and heights, so the turns may be about any vertical; they are
+    /// about the world's.
+    #[serde(default = "one", skip_serializing_if = "is_one")]
+    pub view_turns: usize,
+    /// With each of the `view_turns` also its mirror image (x → −x before the turn), which the
+    /// physics allows too (the fingers are alike): twice the views.
+    #[serde(default, skip_serializing_if = "is_false")]
+    pub view_mirror: bool,
+}
+
+fn is_one(v: &usize) -> bool {
+    *v == 1
+}
+
+fn is_false(v: &bool) -> bool {
+    !*v
 }
 
 fn one() -> usize {
@@ -94,6 +115,8 @@ impl Default for GnnConfig {
             ring_points: 8,
             ring_spacing: 0.006,
             grip_frame: false,
+            view_turns: 1,
+            view_mirror: false,
         }
     }
 }
@@ -120,6 +143,25 @@ impl GnnConfig {
         self.tool_rings * self.ring_points + 1
     }
 
+    /// The views a prediction averages ([`GnnConfig::view_turns`], [`GnnConfig::view_mirror`]),
+    /// as maps of (x, y) `[[a, b], [c, d]]` (row-major), the network's own view first.
+    pub fn views(&self) -> Vec<[f32; 4]> {
+        let turns = self.view_turns.max(1);
+        let mut views = Vec::with_capacity(turns * (1 + usize::from(self.view_mirror)));
+        for k in 0..turns {
+            let (sin, cos) = match k {
+                0 => (0.0, 1.0),
+                _ => (std::f64::consts::TAU * k as f64 / turns as f64).sin_cos(),
+            };
+            let (c, s) = (cos as f32, sin as f32);
+            views.push([c, -s, s, c]);
+            if self.view_mirror {
+                views.push([-c, -s, -s, c]);
+            }
+        }
+        views
+    }
+
     /// Checks the values are usable.
     pub fn validate(&self) -> Result<()> {
         let bad = |what: &str| Err(DynamicsError::Config(format!("GnnConfig: {what}")));
@@ -130,10 +172,17 @@ impl GnnConfig {
             || self.relation_layers == 0
             || self.relation_width == Some(0)
             || self.time_step == 0
+            || self.view_turns == 0
         {
             return bad(
-                "particles, n_his, hidden, pstep, relation_layers, relation_width and time_step \
-                 must be positive",
+                "particles, n_his, hidden, pstep, relation_layers, relation_width, time_step and \
+                 view_turns must be positive",
+            );
+        }
+        if self.rigid_head && self.views().len() > 1 {
+            return bad(
+                "view_turns above 1 and view_mirror are the host path's, which a rigid head \
+                 does not run on",
             );
         }
         for (name, v) in [

@@ -309,6 +309,36 @@ fn loss_picture(out: &Path, log: &[EpochRecord]) -> Result<()> {
     )
 }
 
+/// The views a model's predictions average, over what its folder says (`eval`, `shape`,
+/// `benchmark`).
+#[derive(Args, Clone, Debug, Default)]
+pub struct ViewArgs {
+    /// Average each prediction over this many turns of the scene about the vertical (a full
+    /// turn over N apart), each prediction turned back: the physics is the same under a turn
+    /// and the network is not quite, so the turns err differently and their mean errs less, at
+    /// N times the rollouts [default: the model folder's view_turns, 1 for the shipped model]
+    #[arg(long)]
+    pub view_turns: Option<usize>,
+    /// With each turn its mirror image too (x → −x), twice the rollouts [default: the model
+    /// folder's view_mirror, off]
+    #[arg(long)]
+    pub view_mirror: bool,
+}
+
+impl ViewArgs {
+    /// Sets the views of `config`, the network settings of a model just opened from `dir`.
+    pub fn apply(&self, config: &mut GnnConfig, dir: &Path) -> Result<()> {
+        if let Some(turns) = self.view_turns {
+            config.view_turns = turns;
+        }
+        config.view_mirror |= self.view_mirror;
+        config
+            .validate()
+            .with_context(|| format!("the views asked of the model {}", dir.display()))?;
+        Ok(())
+    }
+}
+
 /// Arguments of `robocraft eval`.
 #[derive(Args)]
 pub struct EvalArgs {
@@ -340,6 +370,8 @@ pub struct EvalArgs {
     /// Print the metrics as JSON.
     #[arg(long)]
     json: bool,
+    #[command(flatten)]
+    views: ViewArgs,
 }
 
 /// Runs `robocraft eval`.
@@ -352,7 +384,11 @@ pub fn run_eval(args: &EvalArgs) -> Result<()> {
         .model
         .iter()
         .map(|dir| {
-            load_model(dir, &device).with_context(|| format!("opening the model {}", dir.display()))
+            let (mut model, mut config) = load_model(dir, &device)
+                .with_context(|| format!("opening the model {}", dir.display()))?;
+            args.views.apply(&mut model.config, dir)?;
+            config.gnn = model.config.clone();
+            Ok((model, config))
         })
         .collect::<Result<Vec<_>>>()?;
     let config = loaded.first().map(|(_, c)| c);

@@ -224,6 +224,29 @@ fn train_then_eval_on_a_tiny_collection() {
         v["motion_gain"].as_f64().unwrap().is_finite() && cos.abs() <= 1.0 + 1e-12,
         "{v}"
     );
+    // Views of the scene: a model's prediction averaged over turns and mirror images scores
+    // as a model too; none is refused with the setting named. The model folder is unchanged.
+    let out = ok(&robocraft(&[
+        "eval",
+        "--model",
+        m,
+        "--data",
+        d,
+        "--json",
+        "--view-turns",
+        "2",
+        "--view-mirror",
+    ]));
+    let w: serde_json::Value = serde_json::from_str(out.trim()).unwrap();
+    assert_eq!(w["grips"], v["grips"]);
+    assert!(
+        w["emd"].as_f64().unwrap().is_finite() && w["emd"] != v["emd"],
+        "{w}"
+    );
+    let out = robocraft(&["eval", "--model", m, "--data", d, "--view-turns", "0"]);
+    fails_with(&out, &["view_turns must be positive", m]);
+    let saved = std::fs::read_to_string(model.join("config.json")).unwrap();
+    assert!(!saved.contains("view"), "{saved}");
     // Errors grow with the horizon on average: the last step is no better than the first.
     let h = v["horizon"].as_array().unwrap();
     assert!(h.last().unwrap()["emd"].as_f64() >= h[0]["emd"].as_f64());

@@ -21,6 +21,53 @@ pub struct RolloutTape {
     pub predictions: Vec<Vec<[f32; 3]>>,
     /// A grip-frame model's turns, with the world inputs the backward pass needs.
     turn: Option<Turned>,
+    /// A model of several views: the views and the rollout of all of them, whose mean the
+    /// predictions are.
+    viewed: Option<Box<Viewed>>,
+}
+
+/// What a rollout of several views ran: the views' maps of (x, y) and their rollout, view by
+/// view, each view's graphs in the caller's order.
+#[derive(Clone, Debug)]
+struct Viewed {
+    views: Vec<[f32; 4]>,
+    inner: RolloutTape,
+}
+
+/// `p` under the view `v` (x, y mapped, z kept).
+fn view_point(v: &[f32; 4], p: [f32; 3]) -> [f32; 3] {
+    [v[0] * p[0] + v[1] * p[1], v[2] * p[0] + v[3] * p[1], p[2]]
+}
+
+/// `p` under the inverse of the view `v`, which is orthogonal: its transpose.
+fn unview_point(v: &[f32; 4], p: [f32; 3]) -> [f32; 3] {
+    [v[0] * p[0] + v[2] * p[1], v[1] * p[0] + v[3] * p[1], p[2]]
+}
+
+/// `points` under each view in turn, one run after another.
+fn view_runs(points: &[[f32; 3]], views: &[[f32; 4]]) -> Vec<[f32; 3]> {
+    views
+        .iter()
+        .flat_map(|v| points.iter().map(move |&p| view_point(v, p)))
+        .collect()
+}
+
+/// The views' runs of `points` (as [`view_runs`] lays them out) each taken back by its view's
+/// inverse, summed point by point and times `scale`.
+fn unview_sum(points: &[[f32; 3]], views: &[[f32; 4]], scale: f32) -> Vec<[f32; 3]> {
+    let len = points.len() / views.len().max(1);
+    (0..len)
+        .map(|i| {
+            let mut acc = [0.0f32; 3];
+            for (j, v) in views.iter().enumerate() {
+                let q = unview_point(v, points[j * len + i]);
+                for a in 0..3 {
+                    acc[a] += q[a];
+                }
+            }
+            acc.map(|x| x * scale)
+        })
+        .collect()
 }
 
 /// What a grip-frame rollout turned: each graph's frame and the inputs in the world.
@@ -72,7 +119,8 @@ fn turning(points: &[[f32; 3]], grads: &[[f32; 3]], c: [f32; 3]) -> f64 {
 impl RolloutTape {
     /// Bytes of the steps' tapes ([`StepTape::bytes`]).
     pub fn bytes(&self) -> usize {
-        self.steps.iter().map(StepTape::bytes).sum()
+        self.steps.iter().map(StepTape::bytes).sum::<usize>()
+            + self.viewed.as_ref().map_or(0, |v| v.inner.bytes())
     }
 }
 
@@ -131,8 +179,48 @@ impl DirectModel {
     ///
     /// A grip-frame model ([`GnnConfig::grip_frame`](crate::GnnConfig::grip_frame)) turns each
     /// graph into the frame of its tool's first frame, rolls out there, and turns the
-    /// predictions back.
+    /// predictions back. A model of several views ([`GnnConfig::views`](crate::GnnConfig::views))
+    /// rolls out every view of every graph in one batch and predicts their mean.
     pub fn rollout_taping(
+        &self,
+        b: usize,
+        object_past: &[[f32; 3]],
+        tool: &[[f32; 3]],
+        steps: usize,
+        taping: Taping,
+    ) -> RolloutTape {
+        let views = self.config.views();
+        if views.len() <= 1 {
+            return self.rollout_one_view(b, object_past, tool, steps, taping);
+        }
+        let k = views.len();
+        let inner = self.rollout_one_view(
+            k * b,
+            &view_runs(object_past, &views),
+            &view_runs(tool, &views),
+            steps,
+            taping,
+        );
+        let scale = 1.0 / k as f32;
+        let predictions = inner
+            .predictions
+            .iter()
+            .map(|p| unview_sum(p, &views, scale))
+            .collect();
+        RolloutTape {
+            b,
+            n: inner.n,
+            m: inner.m,
+            steps: Vec::new(),
+            history_states: Vec::new(),
+            predictions,
+            turn: None,
+            viewed: Some(Box::new(Viewed { views, inner })),
+        }
+    }
+
+    /// [`rollout_taping`](Self::rollout_taping) of the network's own view.
+    fn rollout_one_view(
         &self,
         b: usize,
         object_past: &[[f32; 3]],
@@ -213,6 +301,7 @@ impl DirectModel {
             history_states: Vec::with_capacity(steps),
             predictions: Vec::with_capacity(steps),
             turn: None,
+            viewed: None,
         };
         for k in 0..steps {
             let next = his + k;
@@ -297,6 +386,30 @@ impl DirectModel {
         grads: Option<&mut HostGnn>,
         want_inputs: bool,
     ) -> RolloutInputGrads {
+        if let Some(viewed) = &tape.viewed {
+            // The prediction is the mean of each view's taken back, so view j's own prediction
+            // has the gradient of the mean under view j, over the number of views; an input's
+            // gradient is the sum of its views' taken back.
+            let views = &viewed.views;
+            let scale = 1.0 / views.len() as f32;
+            let g_views: Vec<Vec<[f32; 3]>> = g_predictions
+                .iter()
+                .map(|g| {
+                    views
+                        .iter()
+                        .flat_map(|v| g.iter().map(move |&x| view_point(v, x).map(|y| y * scale)))
+                        .collect()
+                })
+                .collect();
+            let inner = self.rollout_backward_into(&viewed.inner, &g_views, grads, want_inputs);
+            if !want_inputs {
+                return inner;
+            }
+            return RolloutInputGrads {
+                past: unview_sum(&inner.past, views, 1.0),
+                tool: unview_sum(&inner.tool, views, 1.0),
+            };
+        }
         let Some(turn) = &tape.turn else {
             return self.backward_in_frame(tape, g_predictions, grads, want_inputs);
         };

@@ -67,6 +67,8 @@ pub struct ShapeSettings {
     /// every model predicts it does).
     #[arg(long, value_enum, default_value_t = EnsembleArg::Mean)]
     pub ensemble: EnsembleArg,
+    #[command(flatten)]
+    pub views: crate::dynamics::ViewArgs,
     /// Planner: cem (the cross-entropy method, its first round screened), rs-lbfgs (the
     /// paper's), rs, gd, lbfgs, random (no model), or sim (random shooting through the MPM
     /// simulator itself).
@@ -353,8 +355,10 @@ impl Shaper {
         let models = model_dirs
             .iter()
             .map(|dir| {
-                let (model, config) = load_model(dir, &device)
+                let (mut model, mut config) = load_model(dir, &device)
                     .with_context(|| format!("loading the model {}", dir.display()))?;
+                settings.views.apply(&mut model.config, dir)?;
+                config.gnn = model.config.clone();
                 spaces.push(space_of_model(dir, &config));
                 let field = GripField::load(dir)
                     .with_context(|| format!("loading the grip field of {}", dir.display()))?;

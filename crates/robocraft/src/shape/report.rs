@@ -125,6 +125,9 @@ pub struct ShapeReport {
     /// How the models' costs combined, when there were several (`mean` or `worst`).
     #[serde(skip_serializing_if = "Option::is_none")]
     pub(crate) ensemble: Option<Combine>,
+    /// Views each of the first model's predictions averaged (`--view-turns`, `--view-mirror`;
+    /// 1: the network alone).
+    pub(crate) views: usize,
     pub(crate) budget: f64,
     /// The planner's seed.
     pub(crate) seed: u64,
@@ -241,6 +244,10 @@ impl ShapeReport {
                 dirs.join(", ")
             }),
             ensemble: (shaper.models.len() > 1).then_some(shaper.combine),
+            views: shaper
+                .models
+                .first()
+                .map_or(1, |m| m.plain.config.views().len()),
             budget: shaper.planner.budget,
             seed: shaper.planner.seed,
             screen: if shaper.models.iter().any(|m| m.field().is_some()) {
