@@ -60,6 +60,27 @@ fn a_model_that_moves_nothing_scores_the_still_baseline() {
     );
 }
 
+/// The scores of a predictor that moves each particle from `a`, where it was before a grip, to
+/// `f(a, b)`, given `b`, where the recording has it at each predicted frame.
+fn moved_by(
+    data: &robocraft_dynamics::DynamicsData,
+    stride: usize,
+    f: impl Fn(&[f32; 3], &[f32; 3]) -> [f32; 3],
+) -> robocraft_dynamics::EvalReport {
+    let mut predict = |e: usize, s: usize, steps: usize| {
+        let ep = &data.episodes[e];
+        let first = ep.object_at(s);
+        Ok((1..=steps)
+            .map(|k| {
+                let t = ep.object_at(s + k * stride);
+                first.iter().zip(t).map(|(a, b)| f(a, b)).collect()
+            })
+            .collect())
+    };
+    robocraft_dynamics::evaluate_predictions(data, &[0, 1, 2], stride, &mut predict, &mut |_| {})
+        .unwrap()
+}
+
 #[test]
 fn a_predictor_of_the_true_motion_explains_all_of_it() {
     let config = GnnConfig::default();
@@ -89,28 +110,7 @@ fn a_predictor_of_the_true_motion_explains_all_of_it() {
         // Halfway between the first frame and the truth, particle by particle: part of the
         // motion, neither none nor all of it (the EMD need not halve exactly, since the optimal
         // matching of the halfway cloud may differ from the tracking).
-        let mut half = |e: usize, s: usize, steps: usize| {
-            let ep = &data.episodes[e];
-            let first = ep.object_at(s);
-            Ok((1..=steps)
-                .map(|k| {
-                    let t = ep.object_at(s + k * stride);
-                    first
-                        .iter()
-                        .zip(t)
-                        .map(|(a, b)| [0, 1, 2].map(|i| 0.5 * (a[i] + b[i])))
-                        .collect()
-                })
-                .collect())
-        };
-        let report = robocraft_dynamics::evaluate_predictions(
-            &data,
-            &[0, 1, 2],
-            stride,
-            &mut half,
-            &mut |_| {},
-        )
-        .unwrap();
+        let report = moved_by(&data, stride, |a, b| [0, 1, 2].map(|i| 0.5 * (a[i] + b[i])));
         for share in [report.motion_explained, report.motion_explained_median] {
             assert!((0.3..0.8).contains(&share), "{share}");
         }
@@ -127,28 +127,9 @@ fn a_predictor_of_the_true_motion_explains_all_of_it() {
         // Every particle moved across its true motion as far as it truly moved, by a turn of
         // each displacement a quarter round about the vertical: no gain, no alignment, however
         // far the particles move.
-        let mut across = |e: usize, s: usize, steps: usize| {
-            let ep = &data.episodes[e];
-            let first = ep.object_at(s);
-            Ok((1..=steps)
-                .map(|k| {
-                    let t = ep.object_at(s + k * stride);
-                    first
-                        .iter()
-                        .zip(t)
-                        .map(|(a, b)| [a[0] - (b[1] - a[1]), a[1] + (b[0] - a[0]), a[2]])
-                        .collect()
-                })
-                .collect())
-        };
-        let report = robocraft_dynamics::evaluate_predictions(
-            &data,
-            &[0, 1, 2],
-            stride,
-            &mut across,
-            &mut |_| {},
-        )
-        .unwrap();
+        let report = moved_by(&data, stride, |a, b| {
+            [a[0] - (b[1] - a[1]), a[1] + (b[0] - a[0]), a[2]]
+        });
         assert!(report.motion_gain.abs() < 1e-4, "{}", report.motion_gain);
         assert!(
             report.motion_alignment.abs() < 1e-4,
