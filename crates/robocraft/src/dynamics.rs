@@ -326,15 +326,22 @@ pub struct ViewArgs {
 }
 
 impl ViewArgs {
-    /// Sets the views of `config`, the network settings of a model just opened from `dir`.
-    pub fn apply(&self, config: &mut GnnConfig, dir: &Path) -> Result<()> {
+    /// Sets the views of a model just opened from `dir`: its network's settings and the
+    /// folder's record of them, which stay one.
+    pub fn apply(
+        &self,
+        model: &mut robocraft_dynamics::DynamicsModel,
+        config: &mut robocraft_dynamics::ModelConfig,
+        dir: &Path,
+    ) -> Result<()> {
+        let gnn = &mut model.config;
         if let Some(turns) = self.view_turns {
-            config.view_turns = turns;
+            gnn.view_turns = turns;
         }
-        config.view_mirror |= self.view_mirror;
-        config
-            .validate()
+        gnn.view_mirror |= self.view_mirror;
+        gnn.validate()
             .with_context(|| format!("the views asked of the model {}", dir.display()))?;
+        config.gnn = gnn.clone();
         Ok(())
     }
 }
@@ -386,8 +393,7 @@ pub fn run_eval(args: &EvalArgs) -> Result<()> {
         .map(|dir| {
             let (mut model, mut config) = load_model(dir, &device)
                 .with_context(|| format!("opening the model {}", dir.display()))?;
-            args.views.apply(&mut model.config, dir)?;
-            config.gnn = model.config.clone();
+            args.views.apply(&mut model, &mut config, dir)?;
             Ok((model, config))
         })
         .collect::<Result<Vec<_>>>()?;

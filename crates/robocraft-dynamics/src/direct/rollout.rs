@@ -189,10 +189,11 @@ impl DirectModel {
         steps: usize,
         taping: Taping,
     ) -> RolloutTape {
-        let views = self.config.views();
-        if views.len() <= 1 {
+        // Most models have one view: no list to build for each rollout.
+        if self.config.view_turns <= 1 && !self.config.view_mirror {
             return self.rollout_one_view(b, object_past, tool, steps, taping);
         }
+        let views = self.config.views();
         let k = views.len();
         let inner = self.rollout_one_view(
             k * b,

@@ -357,8 +357,7 @@ impl Shaper {
             .map(|dir| {
                 let (mut model, mut config) = load_model(dir, &device)
                     .with_context(|| format!("loading the model {}", dir.display()))?;
-                settings.views.apply(&mut model.config, dir)?;
-                config.gnn = model.config.clone();
+                settings.views.apply(&mut model, &mut config, dir)?;
                 spaces.push(space_of_model(dir, &config));
                 let field = GripField::load(dir)
                     .with_context(|| format!("loading the grip field of {}", dir.display()))?;
