@@ -143,11 +143,17 @@ impl GnnConfig {
         self.tool_rings * self.ring_points + 1
     }
 
+    /// How many views a prediction averages: the length of [`GnnConfig::views`], without
+    /// building them.
+    pub fn view_count(&self) -> usize {
+        self.view_turns.max(1) * (1 + usize::from(self.view_mirror))
+    }
+
     /// The views a prediction averages ([`GnnConfig::view_turns`], [`GnnConfig::view_mirror`]),
     /// as maps of (x, y) `[[a, b], [c, d]]` (row-major), the network's own view first.
     pub fn views(&self) -> Vec<[f32; 4]> {
         let turns = self.view_turns.max(1);
-        let mut views = Vec::with_capacity(turns * (1 + usize::from(self.view_mirror)));
+        let mut views = Vec::with_capacity(self.view_count());
         for k in 0..turns {
             let (sin, cos) = match k {
                 0 => (0.0, 1.0),
@@ -179,7 +185,7 @@ impl GnnConfig {
                  view_turns must be positive",
             );
         }
-        if self.rigid_head && self.views().len() > 1 {
+        if self.rigid_head && self.view_count() > 1 {
             return bad(
                 "view_turns above 1 and view_mirror are the host path's, which a rigid head \
                  does not run on",

@@ -81,6 +81,7 @@ fn the_views_are_turns_and_their_mirror_images_the_networks_own_first() {
     config.view_mirror = true;
     let views = config.views();
     assert_eq!(views.len(), 8);
+    assert_eq!(config.view_count(), views.len());
     assert_eq!(views[0], [1.0, 0.0, 0.0, 1.0]);
     for v in &views {
         // Orthogonal: its transpose is its inverse.

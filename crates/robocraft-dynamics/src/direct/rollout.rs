@@ -190,7 +190,7 @@ impl DirectModel {
         taping: Taping,
     ) -> RolloutTape {
         // Most models have one view: no list to build for each rollout.
-        if self.config.view_turns <= 1 && !self.config.view_mirror {
+        if self.config.view_count() == 1 {
             return self.rollout_one_view(b, object_past, tool, steps, taping);
         }
         let views = self.config.views();

@@ -247,7 +247,7 @@ impl ShapeReport {
             views: shaper
                 .models
                 .first()
-                .map_or(1, |m| m.plain.config.views().len()),
+                .map_or(1, |m| m.plain.config.view_count()),
             budget: shaper.planner.budget,
             seed: shaper.planner.seed,
             screen: if shaper.models.iter().any(|m| m.field().is_some()) {
